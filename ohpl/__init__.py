@@ -1,0 +1,21 @@
+"""OHPL: One-shot Hand-eye Policy Learner.
+
+A DQN agent learns, from one hand-eye image, to localise an object by shifting and zooming a
+square RoI; the same policy then drives a simulated arm to reach the object.
+"""
+
+__version__ = "0.1.0"
+
+# The 7 actions, in this order everywhere (proxy name, robot name).
+ACTIONS = (
+    ("shift_left", "move_left"),
+    ("shift_right", "move_right"),
+    ("shift_up", "move_up"),
+    ("shift_down", "move_down"),
+    ("zoom_in", "move_forward"),
+    ("zoom_out", "move_backward"),
+    ("noop", "stop"),
+)
+N_ACTIONS = len(ACTIONS)
+IMAGE_SIZE = 360  # side of the hand-eye image I
+STATE_SIZE = 84  # side of the agent's input state

@@ -1,0 +1,3 @@
+from ohpl.cli import main
+
+raise SystemExit(main())
