@@ -1,0 +1,123 @@
+"""Images and boxes: loading with validation, the crop-and-resize state, Jaccard, corruptions."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from ohpl import IMAGE_SIZE, STATE_SIZE
+
+MIN_BOX = 20  # smallest RoI side (pixels)
+
+
+def check_image(image) -> np.ndarray:
+    """Return ``image`` as a contiguous HxWx3 uint8 array, or raise ValueError saying why not."""
+    arr = np.asarray(image)
+    if arr.dtype != np.uint8:
+        raise ValueError(f"image must be uint8, got {arr.dtype}")
+    if arr.ndim != 3 or arr.shape[2] != 3:
+        raise ValueError(f"image must be HxWx3 RGB, got shape {arr.shape}")
+    if min(arr.shape[:2]) < MIN_BOX:
+        raise ValueError(f"image must be at least {MIN_BOX}x{MIN_BOX} pixels, got {arr.shape[1]}x{arr.shape[0]}")
+    return np.ascontiguousarray(arr)
+
+
+def load_image(path: str | os.PathLike) -> np.ndarray:
+    """Read an RGB image file; grayscale, RGBA and unreadable files are refused."""
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"image file not found: {path}")
+    raw = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if raw is None:
+        raise ValueError(f"cannot read image file: {path}")
+    if raw.ndim == 2 or raw.shape[2] == 1:
+        raise ValueError(f"image must be RGB, {path} is grayscale")
+    if raw.shape[2] == 4:
+        raise ValueError(f"image must be RGB, {path} has an alpha channel (RGBA)")
+    if raw.dtype != np.uint8:
+        raise ValueError(f"image must be 8-bit, {path} is {raw.dtype}")
+    return check_image(cv2.cvtColor(raw, cv2.COLOR_BGR2RGB))
+
+
+def save_image(path: str | os.PathLike, image: np.ndarray) -> Path:
+    """Write an RGB uint8 image atomically (format from the suffix)."""
+    from ohpl.manifest import atomic_write
+
+    image = check_image(image)
+    ok, buf = cv2.imencode(Path(path).suffix or ".png", cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
+    if not ok:
+        raise ValueError(f"cannot encode image as {Path(path).suffix}")
+    return atomic_write(path, lambda tmp: Path(tmp).write_bytes(buf.tobytes()))
+
+
+def check_box(box, image_shape=(IMAGE_SIZE, IMAGE_SIZE)) -> tuple[int, int, int]:
+    """Validate a square box ``(x, y, w)`` (top-left pixel and side) inside an image of ``image_shape``."""
+    try:
+        values = list(box)
+    except TypeError:
+        raise ValueError(f"box must be (x, y, w), got {box!r}") from None
+    if len(values) != 3:
+        raise ValueError(f"box must have 3 values (x, y, w), got {len(values)}")
+    out = []
+    for name, v in zip("xyw", values):
+        if isinstance(v, (bool, np.bool_)) or not float(v).is_integer():
+            raise ValueError(f"box {name} must be an integer, got {v!r}")
+        out.append(int(v))
+    x, y, w = out
+    h_img, w_img = image_shape[:2]
+    if x < 0 or y < 0:
+        raise ValueError(f"box x and y must be non-negative, got ({x}, {y}, {w})")
+    if w < MIN_BOX:
+        raise ValueError(f"box side w must be at least {MIN_BOX}, got {w}")
+    if x + w > w_img or y + w > h_img:
+        raise ValueError(f"box ({x}, {y}, {w}) leaves the {w_img}x{h_img} image")
+    return x, y, w
+
+
+def parse_box(text: str) -> tuple[int, int, int]:
+    """Parse ``"x,y,w"`` or a path to a JSON file ``{"x": .., "y": .., "w": ..}``."""
+    import json
+
+    if Path(text).suffix == ".json":
+        try:
+            data = json.loads(Path(text).read_text())
+            return tuple(data[k] for k in "xyw")  # type: ignore[return-value]
+        except (OSError, json.JSONDecodeError, KeyError, TypeError) as err:
+            raise ValueError(f"cannot read box from {text}: {err}") from None
+    parts = text.split(",")
+    if len(parts) != 3:
+        raise ValueError(f"box must be 'x,y,w', got {text!r}")
+    try:
+        return tuple(float(p) for p in parts)  # type: ignore[return-value]
+    except ValueError:
+        raise ValueError(f"box must be three numbers 'x,y,w', got {text!r}") from None
+
+
+def jaccard(a, b) -> float:
+    """Jaccard index (IoU) of two square boxes ``(x, y, w)``."""
+    ix = min(a[0] + a[2], b[0] + b[2]) - max(a[0], b[0])
+    iy = min(a[1] + a[2], b[1] + b[2]) - max(a[1], b[1])
+    if ix <= 0 or iy <= 0:
+        return 0.0
+    inter = ix * iy
+    return inter / (a[2] * a[2] + b[2] * b[2] - inter)
+
+
+def to_state(image: np.ndarray, box=None) -> np.ndarray:
+    """The agent's input: ``image[y:y+w, x:x+w]`` (whole image if no box) resized to 84x84x3 uint8."""
+    if box is not None:
+        x, y, w = box
+        image = image[y : y + w, x : x + w]
+    return cv2.resize(image, (STATE_SIZE, STATE_SIZE), interpolation=cv2.INTER_AREA)
+
+
+def gaussian_blur(image: np.ndarray, kernel: int) -> np.ndarray:
+    return cv2.GaussianBlur(image, (kernel, kernel), 0)
+
+
+def gaussian_noise(image: np.ndarray, variance: float, rng: np.random.Generator) -> np.ndarray:
+    noisy = image.astype(np.float32) + rng.normal(0.0, np.sqrt(variance), image.shape)
+    return np.clip(np.rint(noisy), 0, 255).astype(np.uint8)
