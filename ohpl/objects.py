@@ -1,0 +1,203 @@
+"""The objects to reach: YCB from ``$OHPL_YCB_DIR``, textured ``pybullet_data`` objects, or any URDF/OBJ.
+
+YCB layouts read: the official ``<id>/google_16k/{textured.obj,textured.mtl,texture_map.png}``
+(a URDF is generated for each object) and the same folders with ``<name>.urdf`` files at the root,
+which are used as they are.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import re
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pybullet as p
+import pybullet_data
+
+from ohpl.manifest import write_text
+
+ENV_VAR = "OHPL_YCB_DIR"
+FETCH_HINT = f"get the YCB objects with `ohpl fetch-ycb --dest DIR` then `export {ENV_VAR}=DIR`"
+
+# The paper's objects in its order: short name -> YCB id (the id is also the object's folder).
+PAPER_OBJECTS = {
+    "baseball": "055_baseball",
+    "cup-H": "065-h_cups",
+    "cup-J": "065-j_cups",
+    "rubiks": "077_rubiks_cube",
+    "apple": "013_apple",
+    "mug": "025_mug",
+    "can": "002_master_chef_can",
+    "cracker": "003_cracker_box",
+}
+
+# Textured or coloured objects of table-top size that ship inside pybullet_data.
+FALLBACK_OBJECTS = {
+    "duck": "duck_vhacd.urdf",
+    "teddy": "teddy_vhacd.urdf",
+    "mug": "objects/mug.urdf",
+    "lego": "lego/lego.urdf",
+    "domino": "domino/domino.urdf",
+    "jenga": "jenga/jenga.urdf",
+    "ball": "sphere_small.urdf",
+    "toy": "random_urdfs/000/000.urdf",
+}
+
+_MASS = 0.2  # kg, for generated URDFs and bare OBJ files
+
+
+@dataclass(frozen=True)
+class ObjectSpec:
+    name: str
+    urdf: Path | None
+    obj: Path | None
+    source: str  # "ycb" | "pybullet_data" | "path"
+
+
+def ycb_dir() -> Path | None:
+    """The YCB folder named by ``$OHPL_YCB_DIR``; None when unset."""
+    value = os.environ.get(ENV_VAR)
+    if not value:
+        return None
+    path = Path(value).expanduser()
+    if not path.is_dir():
+        raise ValueError(f"{ENV_VAR}={value}: the folder does not exist; {FETCH_HINT}")
+    return path
+
+
+def object_set() -> str:
+    """Which object set is in use, for figure labels: "ycb" or "pybullet_data"."""
+    return "ycb" if ycb_dir() is not None else "pybullet_data"
+
+
+def available_objects() -> list[str]:
+    """The names resolve_object knows: the paper objects present in the YCB folder, else the fallback set."""
+    root = ycb_dir()
+    if root is None:
+        return list(FALLBACK_OBJECTS)
+    return [name for name, ycb_id in PAPER_OBJECTS.items() if _ycb_obj(root, ycb_id).is_file()]
+
+
+def default_objects() -> list[str]:
+    return available_objects()
+
+
+def resolve_object(name_or_path: str) -> ObjectSpec:
+    """A known object name (or YCB id), or a path to a .urdf or .obj file."""
+    path = Path(name_or_path).expanduser()
+    if path.suffix.lower() in (".urdf", ".obj"):
+        if not path.is_file():
+            raise ValueError(f"object file {name_or_path} does not exist")
+        is_urdf = path.suffix.lower() == ".urdf"
+        return ObjectSpec(path.stem, path if is_urdf else None, None if is_urdf else path, "path")
+
+    root = ycb_dir()
+    if root is None:
+        if name_or_path in FALLBACK_OBJECTS:
+            urdf = Path(pybullet_data.getDataPath()) / FALLBACK_OBJECTS[name_or_path]
+            return ObjectSpec(name_or_path, urdf, None, "pybullet_data")
+        raise ValueError(
+            f"unknown object {name_or_path!r}; available (pybullet_data, no {ENV_VAR} set): "
+            f"{', '.join(FALLBACK_OBJECTS)}, or a path to a .urdf/.obj file; {FETCH_HINT}"
+        )
+
+    ids = {**PAPER_OBJECTS, **{v: v for v in PAPER_OBJECTS.values()}}
+    names = {v: k for k, v in PAPER_OBJECTS.items()}
+    if name_or_path not in ids:
+        raise ValueError(
+            f"unknown object {name_or_path!r}; available in {root}: "
+            f"{', '.join(available_objects()) or 'none'}, or a path to a .urdf/.obj file"
+        )
+    ycb_id = ids[name_or_path]
+    obj = _ycb_obj(root, ycb_id)
+    if not obj.is_file():
+        raise ValueError(
+            f"object {name_or_path!r} is not in {root} (no {obj.relative_to(root)}); "
+            f"get it with `ohpl fetch-ycb --dest {root} --objects {ycb_id}`"
+        )
+    urdf = root / f"{re.sub(r'^[0-9]+[-_]', '', ycb_id)}.urdf"  # 065-h_cups -> h_cups.urdf
+    return ObjectSpec(names[ycb_id], urdf if urdf.is_file() else _generated_urdf(ycb_id, obj), obj, "ycb")
+
+
+def load_object(client: int, spec: ObjectSpec, position, orientation=(0, 0, 0, 1), fixed=True, scale=1.0) -> int:
+    """Load ``spec`` into a PyBullet client with the bottom centre of its bounding box at ``position``."""
+    if spec.urdf is not None:
+        body = p.loadURDF(str(spec.urdf), position, orientation, useFixedBase=fixed,
+                          globalScaling=scale, physicsClientId=client)
+    else:
+        mesh = dict(shapeType=p.GEOM_MESH, fileName=str(spec.obj), meshScale=[scale] * 3, physicsClientId=client)
+        body = p.createMultiBody(
+            baseMass=0 if fixed else _MASS,
+            baseCollisionShapeIndex=p.createCollisionShape(**mesh),
+            baseVisualShapeIndex=p.createVisualShape(**mesh),  # the .mtl texture comes with the mesh
+            basePosition=position, baseOrientation=orientation, physicsClientId=client,
+        )
+    links = range(-1, p.getNumJoints(body, physicsClientId=client))
+    boxes = np.array([p.getAABB(body, link, physicsClientId=client) for link in links])
+    low, high = boxes[:, 0].min(axis=0), boxes[:, 1].max(axis=0)
+    bottom_centre = np.array([(low[0] + high[0]) / 2, (low[1] + high[1]) / 2, low[2]])
+    base, _ = p.getBasePositionAndOrientation(body, physicsClientId=client)
+    shifted = np.array(base) + np.asarray(position, dtype=float) - bottom_centre
+    p.resetBasePositionAndOrientation(body, shifted.tolist(), orientation, physicsClientId=client)
+    return body
+
+
+def _ycb_obj(root: Path, ycb_id: str) -> Path:
+    return root / ycb_id / "google_16k" / "textured.obj"
+
+
+def _generated_urdf(ycb_id: str, obj: Path) -> Path:
+    """A cached URDF for an official-layout object: the mesh centred in x, y and resting on z = 0.
+
+    It goes to the user's cache folder (a temp folder if that is not writable), never into the YCB
+    folder, which may be shared or read-only.
+    """
+    stat = obj.stat()
+    key = hashlib.sha1(f"{obj.resolve()}:{stat.st_mtime_ns}:{stat.st_size}".encode()).hexdigest()[:12]
+    name = f"{ycb_id}-{key}.urdf"
+    caches = (Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "ohpl" / "urdf",
+              Path(tempfile.gettempdir()) / "ohpl_urdf")
+    for cache in caches:
+        if (cache / name).is_file():
+            return cache / name
+
+    low, high = _obj_bounds(obj)
+    origin = -np.array([(low[0] + high[0]) / 2, (low[1] + high[1]) / 2, low[2]])
+    size = high - low
+    inertia = _MASS / 12 * (size[[1, 0, 0]] ** 2 + size[[2, 2, 1]] ** 2)  # solid box of the same size
+    vhacd = obj.with_name("textured_vhacd.stl")
+    collision = vhacd if vhacd.is_file() else obj
+    xyz = " ".join(f"{v:.6f}" for v in origin)
+    text = f"""<robot name="{ycb_id}">
+  <link name="base_link">
+    <visual>
+      <origin xyz="{xyz}" rpy="0 0 0"/>
+      <geometry><mesh filename="{obj.resolve()}" scale="1 1 1"/></geometry>
+      <material name="texture"><color rgba="1 1 1 1"/></material>
+    </visual>
+    <collision>
+      <origin xyz="{xyz}" rpy="0 0 0"/>
+      <geometry><mesh filename="{collision.resolve()}" scale="1 1 1"/></geometry>
+    </collision>
+    <inertial>
+      <mass value="{_MASS}"/>
+      <inertia ixx="{inertia[0]:.3e}" ixy="0" ixz="0" iyy="{inertia[1]:.3e}" iyz="0" izz="{inertia[2]:.3e}"/>
+    </inertial>
+  </link>
+</robot>
+"""
+    try:
+        return write_text(caches[0] / name, text)
+    except OSError:
+        return write_text(caches[1] / name, text)
+
+
+def _obj_bounds(obj: Path) -> tuple[np.ndarray, np.ndarray]:
+    """Min and max corner of the vertices of an OBJ file."""
+    with open(obj) as f:
+        vertices = np.array([line.split()[1:4] for line in f if line.startswith("v ")], dtype=float)
+    return vertices.min(axis=0), vertices.max(axis=0)
