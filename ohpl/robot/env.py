@@ -1,0 +1,117 @@
+"""``ReachEnv``: the reaching task as a gymnasium env (composes Sim, Arm and Scene).
+
+Observation: the 360x360 hand-eye render through ``ohpl.images.to_state`` (84x84x3 uint8),
+the same pipeline as the proxy's state. Actions: the 7 of ``ohpl.ACTIONS`` move the camera
+0.02 m in its own frame (left, right, up, down, forward, backward, stop); a move that would leave
+the reachable region leaves the robot where it is, as the proxy keeps a box that would leave ``I``.
+Reward: the proxy's, with the view Jaccard ``J`` (see ``scene``): +1 if J > 0.8, 0.5 (J - 1) if
+0 < J <= 0.8, -1 if J = 0. Terminated on success (the camera in the target area), truncated
+at T_max = 50 steps.
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+
+from ohpl import ACTIONS, IMAGE_SIZE, STATE_SIZE
+from ohpl.images import to_state
+from ohpl.robot import scene as sc
+from ohpl.robot.arm import REST_POSE, quat_from_matrix
+from ohpl.robot.camera import Intrinsics, view_matrix
+from ohpl.robot.sim import LIGHTS, Sim, check_choice
+
+_MOVES = {  # robot action -> (right, up, forward) in steps
+    "move_left": (-1, 0, 0), "move_right": (1, 0, 0), "move_up": (0, 1, 0), "move_down": (0, -1, 0),
+    "move_forward": (0, 0, 1), "move_backward": (0, 0, -1), "stop": (0, 0, 0),
+}
+MOVES = np.array([sc.camera_offset(*_MOVES[robot]) * sc.STEP for _, robot in ACTIONS])
+
+
+class ReachEnv(gym.Env):
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+
+    def __init__(self, object="mug", mode="static", start="M", light="left", renderer="auto",
+                 robot_urdf=None, gripper_link=None, max_steps: int = sc.T_MAX, render_mode=None,
+                 intrinsics: Intrinsics = Intrinsics()):
+        check_choice("mode", mode, sc.MODES)
+        check_choice("light", light, tuple(LIGHTS))
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"unknown render_mode {render_mode!r}; valid: rgb_array")
+        self.render_mode, self.mode, self.light, self.max_steps = render_mode, mode, light, int(max_steps)
+        self.sim = Sim(renderer)
+        try:
+            self.scene = sc.Scene(self.sim, object, mode, robot_urdf, gripper_link, intrinsics)
+            self.start = start
+            self.scene.start_position(start)  # refuses unknown or unreachable starts now
+        except Exception:
+            self.sim.close()
+            raise
+        self.renderer = self.sim.renderer
+        self.observation_space = gym.spaces.Box(0, 255, (STATE_SIZE, STATE_SIZE, 3), np.uint8)
+        self.action_space = gym.spaces.Discrete(len(ACTIONS))
+        self._projection = intrinsics.projection()
+        self._image = None
+
+    # -- gymnasium API ---------------------------------------------------------------------
+    def reset(self, *, seed=None, options=None):
+        """Options ``start`` and ``light`` switch the start pose and light without rebuilding."""
+        super().reset(seed=seed)
+        options = options or {}
+        light = options.get("light", self.light)
+        check_choice("light", light, tuple(LIGHTS))
+        start = self.scene.start_position(options.get("start", self.start))
+        self.start, self.light = options.get("start", self.start), light
+        if self.mode == "moving":
+            self.scene.reset_object()
+        self.scene.arm.set_joints(REST_POSE)
+        self.ik_error = self.scene.arm.move_camera(start, sc.CAMERA_ROTATION, refinements=30)
+        self.command = start
+        self.t = 0
+        return self._observe(), self._info()
+
+    def step(self, action):
+        if not self.action_space.contains(action):
+            raise ValueError(f"action must be an integer in [0, {len(ACTIONS)}), got {action!r}")
+        target = self.command + MOVES[int(action)]
+        if MOVES[int(action)].any() and self.scene.in_region(target):
+            self.ik_error = self.scene.arm.move_camera(target, sc.CAMERA_ROTATION)
+            self.command = target
+        if self.mode == "moving":
+            self.scene.move_object(self.np_random)
+        self.t += 1
+        obs, info = self._observe(), self._info()
+        j = info["jaccard"]
+        reward = 1.0 if info["success"] else (0.5 * (j - 1) if j > 0 else -1.0)
+        return obs, reward, info["success"], self.t >= self.max_steps and not info["success"], info
+
+    def render(self):
+        """The last 360x360 hand-eye image."""
+        return self._image
+
+    def close(self):
+        self.sim.close()
+
+    # -- views -----------------------------------------------------------------------------
+    def hand_eye_view(self, light=None, segmentation=False):
+        pos, rot = self.scene.arm.camera_pose()
+        return self.sim.render(IMAGE_SIZE, IMAGE_SIZE, view_matrix(rot, pos), self._projection,
+                               light or self.light, segmentation)
+
+    def workspace_view(self, width=360, height=360):
+        return self.scene.workspace_view(width, height, self.light)
+
+    def _observe(self):
+        self._image = self.hand_eye_view()
+        return to_state(self._image)
+
+    def _info(self):
+        pos, rot = self.scene.arm.camera_pose()
+        goal = self.scene.goal_position()
+        j = self.scene.view_jaccard(pos)
+        return {
+            "ee_position": pos, "ee_orientation": np.array(quat_from_matrix(rot)),
+            "object_position": self.scene.object_centre(), "goal_position": goal,
+            "distance": float(np.linalg.norm(pos - goal)), "jaccard": j,
+            "success": j > sc.SUCCESS_JACCARD, "ik_error": self.ik_error, "step": self.t,
+        }

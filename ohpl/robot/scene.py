@@ -1,0 +1,196 @@
+"""The task scene: floor, grey platform, the object, the goal pose, start poses and target area.
+
+World frame: the camera always looks along +x with its up along +z (orientation held), so the
+camera's right is -y. All numbers are in metres; one action moves the camera 0.02 m.
+
+- Object: on a grey box (0.2 x 0.2 x 0.30 m, top at z = 0.30) at x = 0.55, y = 0. Its centre is
+  the centre of its bounding box.
+- Goal pose: the camera 0.30 m in front of the object centre (``GOAL_DEPTH``), on its axis.
+- Start poses: 30 steps (0.60 m) behind the goal; M on the goal's axis, the others offset by
+  0.08 m (4 steps) to the camera's left/right and up/down: ML, MR, T, TL, TR, B, BL, BR.
+  From M the object is 0.90 m away and the goal view is the centred box of side
+  360 * 0.30 / 0.90 = 120 px in ``I``; every start sees the object (offsets of at most 0.08 m
+  move it at most 34 px from the centre of a 0.84 m wide view).
+- Target area: the camera positions whose view, at the object's depth, has a Jaccard index
+  above 0.8 with the goal view (the proxy's success test, in the workspace). With the 50 deg
+  camera the goal view is 0.280 m wide; the area reaches along the axis from 0.032 m in front
+  of the goal to 0.035 m behind it, sideways 0.031 m along one axis at the goal depth, and it
+  holds the whole cube of +-0.012 m around the goal (corners included), so a camera on the
+  0.02 m action grid within one half step of the goal on each axis succeeds.
+  ``target_area_extent`` recomputes these numbers.
+- Reachable region: the box of camera positions from 0.06 m behind the farthest start to 0.06 m
+  beyond the goal along x, and +-0.16 m (8 steps) around the axis in y and z; an action that
+  would leave it leaves the robot where it is. It keeps the gripper at least 0.1 m from the
+  platform and object, so the robot never touches them.
+- Moving mode: the object floats at the same height (no platform); every step it moves by a
+  velocity drawn afresh in x, y and z, up to 0.01 m per step per axis, kept within 0.04 m
+  (x) and 0.06 m (y, z) of where it started, so its goal pose stays inside the region.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from ohpl.robot.arm import Arm
+from ohpl.robot.camera import Intrinsics, square_jaccard
+from ohpl.robot.sim import p, quiet
+
+STEP = 0.02
+T_MAX = 50
+GOAL_DEPTH = 0.30
+START_STEPS = 30
+START_OFFSET = 0.08
+SUCCESS_JACCARD = 0.8
+OBJECT_XY = (0.55, 0.0)
+PLATFORM_SIZE = (0.2, 0.2, 0.40)
+ROBOT_BASE = (-0.25, -0.35, 0.0)
+REGION_MARGIN = 0.06
+REGION_HALF_WIDTH = 0.16
+MOVE_SPEED = 0.01
+MOVE_RANGE = (0.04, 0.06, 0.06)
+
+# Camera rotation in the world: columns x right = -y, y down = -z, z forward = +x.
+CAMERA_ROTATION = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+
+# Start offsets (right, up) in the camera frame, metres.
+STARTS = {
+    "M": (0.0, 0.0), "ML": (-1.0, 0.0), "MR": (1.0, 0.0),
+    "T": (0.0, 1.0), "TL": (-1.0, 1.0), "TR": (1.0, 1.0),
+    "B": (0.0, -1.0), "BL": (-1.0, -1.0), "BR": (1.0, -1.0),
+}
+STARTS = {k: (START_OFFSET * r, START_OFFSET * u) for k, (r, u) in STARTS.items()}
+MODES = ("static", "moving")
+
+
+def camera_offset(right: float, up: float, forward: float) -> np.ndarray:
+    """World displacement of a move expressed in the camera frame (right, up, forward)."""
+    return CAMERA_ROTATION @ np.array([right, -up, forward])
+
+
+def view_jaccard(intr: Intrinsics, camera_position, object_centre, goal_depth=GOAL_DEPTH) -> float:
+    """Jaccard index, at the object's depth, of the camera's view and the goal view."""
+    rel = CAMERA_ROTATION.T @ (np.asarray(object_centre) - np.asarray(camera_position))
+    if rel[2] <= 0:
+        return 0.0
+    return square_jaccard(intr.footprint(rel[2]), rel[:2], intr.footprint(goal_depth), (0.0, 0.0))
+
+
+def target_area_extent(intr: Intrinsics = Intrinsics()) -> dict:
+    """The target area's size (m): on-axis depth range, one-axis lateral reach, inscribed cube."""
+    c = np.array([GOAL_DEPTH, 0.0, 0.0])
+
+    def inside(forward=0.0, right=0.0, up=0.0):
+        return view_jaccard(intr, camera_offset(right, up, forward), c) > SUCCESS_JACCARD
+
+    def reach(fn, lo=0.0, hi=0.2):
+        for _ in range(40):
+            mid = (lo + hi) / 2
+            lo, hi = (mid, hi) if fn(mid) else (lo, mid)
+        return lo
+
+    corners = lambda h: all(inside(a * h, b * h, d * h) for a in (-1, 1) for b in (-1, 1) for d in (-1, 1))
+    return {
+        "goal_depth": GOAL_DEPTH,
+        "goal_view_width": intr.footprint(GOAL_DEPTH),
+        "forward": reach(lambda h: inside(forward=h)),
+        "backward": reach(lambda h: inside(forward=-h)),
+        "lateral": reach(lambda h: inside(right=h)),
+        "cube_half_side": reach(corners),
+    }
+
+
+class Scene:
+    """Floor, platform (static mode), object and robot in one client, with the task geometry."""
+
+    def __init__(self, sim, object="mug", mode="static", robot_urdf=None, gripper_link=None,
+                 intrinsics: Intrinsics = Intrinsics()):
+        from ohpl.objects import load_object, resolve_object
+
+        if mode not in MODES:
+            raise ValueError(f"unknown mode {mode!r}; valid: {', '.join(MODES)}")
+        self.sim, self.mode, self.intrinsics = sim, mode, intrinsics
+        c = sim.client
+        self.spec = resolve_object(str(object))
+        self.floor = p.loadURDF("plane.urdf", physicsClientId=c)
+        self.platform = None
+        top = PLATFORM_SIZE[2]
+        if mode == "static":
+            half = [s / 2 for s in PLATFORM_SIZE]
+            self.platform = p.createMultiBody(
+                0, p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=c),
+                p.createVisualShape(p.GEOM_BOX, halfExtents=half, rgbaColor=(0.5, 0.5, 0.5, 1), physicsClientId=c),
+                (*OBJECT_XY, top / 2), physicsClientId=c,
+            )
+        with quiet():
+            self.object = load_object(c, self.spec, (*OBJECT_XY, top), fixed=True)
+        self.object_orientation = p.getBasePositionAndOrientation(self.object, physicsClientId=c)[1]
+        self.arm = Arm(c, robot_urdf, gripper_link, ROBOT_BASE)
+        self.home_centre = self.object_centre()
+        self.home_goal = self.home_centre - GOAL_DEPTH * CAMERA_ROTATION[:, 2]
+        lo = camera_offset(-REGION_HALF_WIDTH, -REGION_HALF_WIDTH, -START_STEPS * STEP - REGION_MARGIN)
+        hi = camera_offset(REGION_HALF_WIDTH, REGION_HALF_WIDTH, REGION_MARGIN)
+        self.region = (self.home_goal + np.minimum(lo, hi), self.home_goal + np.maximum(lo, hi))
+
+    # -- geometry --------------------------------------------------------------------------
+    def object_centre(self) -> np.ndarray:
+        lo, hi = p.getAABB(self.object, physicsClientId=self.sim.client)
+        return (np.array(lo) + np.array(hi)) / 2
+
+    def start_position(self, start) -> np.ndarray:
+        """Camera position of a named start, or of ``(right, up)`` offsets in metres."""
+        if isinstance(start, str):
+            if start not in STARTS:
+                raise ValueError(f"unknown start {start!r}; valid: {', '.join(STARTS)}")
+            start = STARTS[start]
+        right, up = (float(v) for v in start)
+        pos = self.home_goal + camera_offset(right, up, -START_STEPS * STEP)
+        if not self.in_region(pos):
+            raise ValueError(f"start {start} is outside the reachable region "
+                             f"(+-{REGION_HALF_WIDTH} m right/up around the goal axis)")
+        return pos
+
+    def in_region(self, position) -> bool:
+        return bool(np.all(position >= self.region[0] - 1e-9) and np.all(position <= self.region[1] + 1e-9))
+
+    def goal_position(self) -> np.ndarray:
+        return self.object_centre() - GOAL_DEPTH * CAMERA_ROTATION[:, 2]
+
+    def view_jaccard(self, camera_position) -> float:
+        return view_jaccard(self.intrinsics, camera_position, self.object_centre())
+
+    def clearance(self, margin: float = 0.05) -> float:
+        """Smallest distance (m, capped at ``margin``) from the robot to the object or platform."""
+        dists = [margin]
+        for body in (self.object, self.platform):
+            if body is not None:
+                pts = p.getClosestPoints(self.arm.body, body, margin, physicsClientId=self.sim.client)
+                dists += [pt[8] for pt in pts]
+        return min(dists)
+
+    # -- moving object ---------------------------------------------------------------------
+    def reset_object(self) -> None:
+        self._place_object(self.home_centre)
+
+    def move_object(self, rng: np.random.Generator) -> np.ndarray:
+        """One step of the floating object: fresh random velocity (m/step), kept in range."""
+        velocity = rng.uniform(-MOVE_SPEED, MOVE_SPEED, 3)
+        centre = self.object_centre() + velocity
+        centre = np.clip(centre, self.home_centre - MOVE_RANGE, self.home_centre + MOVE_RANGE)
+        self._place_object(centre)
+        return velocity
+
+    def _place_object(self, centre) -> None:
+        c = self.sim.client
+        base = np.array(p.getBasePositionAndOrientation(self.object, physicsClientId=c)[0])
+        p.resetBasePositionAndOrientation(
+            self.object, base + (np.asarray(centre) - self.object_centre()), self.object_orientation, physicsClientId=c
+        )
+
+    # -- views -----------------------------------------------------------------------------
+    def workspace_view(self, width=360, height=360, light="left") -> np.ndarray:
+        """Third-person view of the robot and the object (for GIFs and figures)."""
+        target = (self.home_goal + self.home_centre) / 2 - np.array([0.25, 0.1, 0.1])
+        view = p.computeViewMatrix(target + np.array([0.1, 1.3, 0.7]), target, (0, 0, 1))
+        proj = p.computeProjectionMatrixFOV(60, width / height, 0.05, 10)
+        return self.sim.render(width, height, view, proj, light)

@@ -1,0 +1,113 @@
+"""The PyBullet client: one DIRECT connection, the renderer and the three lights.
+
+``renderer="egl"`` loads pybullet's eglRenderer plugin (on CPU it runs on Mesa's llvmpipe);
+``"tiny"`` uses TinyRenderer; ``"auto"`` tries EGL and falls back to tiny. Once the plugin is
+loaded every ``getCameraImage`` of the client goes to it, so ``Sim.renderer`` records what
+actually draws the images.
+
+Lights are directions towards the light in the world frame (the camera looks along +x, its left
+is +y). With pybullet's default coefficients the direction hardly changes the shading, so the
+ambient term is low and the diffuse term high: the lit side of the object is clearly brighter.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import pkgutil
+import sys
+
+import numpy as np
+
+
+@contextlib.contextmanager
+def quiet():
+    """Silence C-level stdout (pybullet's banner, EGL and URDF chatter) so JSON output stays clean."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        with open(os.devnull, "w") as devnull:
+            os.dup2(devnull.fileno(), 1)
+            yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
+with quiet():
+    import pybullet as p
+    import pybullet_data
+
+RENDERERS = ("auto", "egl", "tiny")
+
+LIGHTS = {
+    "left": (-0.35, 1.0, 0.5),
+    "right": (-0.35, -1.0, 0.5),
+    "above": (-0.4, 0.0, 1.0),
+}
+LIGHT_COEFFS = {"lightAmbientCoeff": 0.2, "lightDiffuseCoeff": 0.9, "lightSpecularCoeff": 0.1}
+
+
+def check_choice(kind: str, value, valid) -> None:
+    if value not in valid:
+        raise ValueError(f"unknown {kind} {value!r}; valid: {', '.join(map(str, valid))}")
+
+
+class Sim:
+    """A DIRECT PyBullet client with a chosen renderer; ``render`` draws one camera image."""
+
+    _egl_client: int | None = None
+
+    def __init__(self, renderer: str = "auto"):
+        check_choice("renderer", renderer, RENDERERS)
+        self.client = p.connect(p.DIRECT)
+        p.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=self.client)
+        self.renderer = "tiny"
+        if renderer != "tiny":
+            if self._load_egl():
+                self.renderer = "egl"
+            elif renderer == "egl":
+                self.close()
+                raise ValueError("renderer 'egl' unavailable: the eglRenderer plugin did not load, or another "
+                                 "EGL client is open in this process (close it first)")
+
+    def _load_egl(self) -> bool:
+        # Two EGL clients in one process crash on render: the second one falls back.
+        loader = pkgutil.get_loader("eglRenderer")
+        if loader is None or Sim._egl_client is not None:
+            return False
+        with quiet():
+            ok = p.loadPlugin(loader.get_filename(), "_eglRendererPlugin", physicsClientId=self.client) >= 0
+        if ok:
+            Sim._egl_client = self.client
+        return ok
+
+    def render(self, width, height, view, projection, light="left", segmentation=False):
+        """RGB uint8 image (and the body-id mask if ``segmentation``) lit from ``light``."""
+        check_choice("light", light, tuple(LIGHTS))
+        flags = 0 if segmentation else p.ER_NO_SEGMENTATION_MASK
+        with quiet():
+            _, _, rgba, _, seg = p.getCameraImage(
+                width, height, view, projection,
+                lightDirection=LIGHTS[light], shadow=1, flags=flags,
+                renderer=p.ER_BULLET_HARDWARE_OPENGL if self.renderer == "egl" else p.ER_TINY_RENDERER,
+                physicsClientId=self.client, **LIGHT_COEFFS,
+            )
+        rgb = np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)[:, :, :3].copy()
+        if not segmentation:
+            return rgb
+        return rgb, np.asarray(seg, dtype=np.int32).reshape(height, width)
+
+    def close(self) -> None:
+        if self.client is not None and p.isConnected(self.client):
+            with quiet():
+                p.disconnect(self.client)
+        if Sim._egl_client == self.client:
+            Sim._egl_client = None
+        self.client = None
+
+    def __del__(self):
+        try:
+            self.close()
+        except Exception:  # interpreter shutdown
+            pass
