@@ -125,6 +125,7 @@ class Scene:
         with quiet():
             self.object = load_object(c, self.spec, (*OBJECT_XY, top), fixed=True)
         self.object_orientation = p.getBasePositionAndOrientation(self.object, physicsClientId=c)[1]
+        self._centre = self._measure_centre()
         self.arm = Arm(c, robot_urdf, gripper_link, ROBOT_BASE)
         self.home_centre = self.object_centre()
         self.home_goal = self.home_centre - GOAL_DEPTH * CAMERA_ROTATION[:, 2]
@@ -134,8 +135,14 @@ class Scene:
 
     # -- geometry --------------------------------------------------------------------------
     def object_centre(self) -> np.ndarray:
-        lo, hi = p.getAABB(self.object, physicsClientId=self.sim.client)
-        return (np.array(lo) + np.array(hi)) / 2
+        """Centre of the object's bounding box (all links)."""
+        return self._centre.copy()
+
+    def _measure_centre(self) -> np.ndarray:
+        c = self.sim.client
+        links = range(-1, p.getNumJoints(self.object, physicsClientId=c))
+        boxes = np.array([p.getAABB(self.object, link, physicsClientId=c) for link in links])
+        return (boxes[:, 0].min(0) + boxes[:, 1].max(0)) / 2
 
     def start_position(self, start) -> np.ndarray:
         """Camera position of a named start, or of ``(right, up)`` offsets in metres."""
@@ -184,8 +191,9 @@ class Scene:
         c = self.sim.client
         base = np.array(p.getBasePositionAndOrientation(self.object, physicsClientId=c)[0])
         p.resetBasePositionAndOrientation(
-            self.object, base + (np.asarray(centre) - self.object_centre()), self.object_orientation, physicsClientId=c
+            self.object, base + (np.asarray(centre) - self._centre), self.object_orientation, physicsClientId=c
         )
+        self._centre = np.array(centre, dtype=float)
 
     # -- views -----------------------------------------------------------------------------
     def workspace_view(self, width=360, height=360, light="left") -> np.ndarray:

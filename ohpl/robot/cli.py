@@ -1,0 +1,72 @@
+"""``ohpl capture`` and ``ohpl reach``: registered into the main CLI by ``add_commands``."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from ohpl.robot.scene import STARTS, T_MAX
+from ohpl.robot.sim import LIGHTS, RENDERERS
+
+
+def add_commands(subparsers) -> None:
+    cap = subparsers.add_parser("capture", help="capture I, its target box and the test images")
+    cap.add_argument("--object", required=True, help="object name or path to a URDF/OBJ")
+    cap.add_argument("--light", default="left", help=f"one of {', '.join(LIGHTS)}")
+    cap.add_argument("--out", required=True, help="output folder")
+    cap.add_argument("--renderer", default="auto", help=f"one of {', '.join(RENDERERS)}")
+    cap.add_argument("--robot-urdf", default=None, help="arm-with-gripper URDF (default: airo-models UR5e + 2F-85)")
+    cap.set_defaults(func=run_capture)
+
+    rea = subparsers.add_parser("reach", help="deploy an agent zero-shot in the robot workspace")
+    rea.add_argument("--agent", required=True, help="agent file (agent.pt)")
+    rea.add_argument("--object", required=True, help="object name or path to a URDF/OBJ")
+    rea.add_argument("--start", default="M", help=f"one of {', '.join(STARTS)}")
+    rea.add_argument("--light", default="left", help=f"one of {', '.join(LIGHTS)}")
+    rea.add_argument("--moving", action="store_true", help="floating object with random velocity")
+    rea.add_argument("--trials", type=int, default=1)
+    rea.add_argument("--seed", type=int, default=0)
+    rea.add_argument("--renderer", default="auto", help=f"one of {', '.join(RENDERERS)}")
+    rea.add_argument("--robot-urdf", default=None)
+    rea.add_argument("--json", action="store_true", help="print one JSON object")
+    rea.add_argument("--gif", default=None, help="save the first trial as a GIF (workspace | hand-eye)")
+    rea.set_defaults(func=run_reach)
+
+
+def _check(args) -> None:
+    for name, value, valid in (("light", args.light, LIGHTS), ("renderer", args.renderer, RENDERERS),
+                               ("start", getattr(args, "start", "M"), STARTS)):
+        if value not in valid:
+            raise ValueError(f"unknown {name} {value!r}; valid: {', '.join(valid)}")
+
+
+def run_capture(args) -> int:
+    from ohpl.robot.capture import capture
+
+    _check(args)
+    res = capture(args.object, args.out, args.light, args.renderer, args.robot_urdf)
+    x, y, w = res["box"]
+    print(f"wrote {res['image']} (renderer {res['renderer']}), target box x={x} y={y} w={w}, "
+          f"{len(res['test_boxes'])} test images")
+    return 0
+
+
+def run_reach(args) -> int:
+    from ohpl.agent import load_agent
+    from ohpl.robot.deploy import reach
+
+    _check(args)
+    if args.trials < 1:
+        raise ValueError(f"--trials must be at least 1, got {args.trials}")
+    if not Path(args.agent).is_file():
+        raise ValueError(f"agent file not found: {args.agent}")
+    agent = load_agent(args.agent)
+    res = reach(agent.act, args.object, args.start, args.light, args.moving, args.trials, args.seed,
+                args.renderer, args.robot_urdf, args.gif)
+    if args.json:
+        print(json.dumps(res))
+    else:
+        print(f"{res['object']} {res['mode']} start {res['start']} light {res['light']}: "
+              f"success {100 * res['success_ratio']:.1f}% (SE {100 * res['se']:.1f}) over {res['trials']} "
+              f"trials, mean {res['mean_steps']:.1f} of {T_MAX} steps")
+    return 0

@@ -1,0 +1,220 @@
+"""The robot workspace: scene, arm, camera, actions, target box, lights, env API, capture, deploy."""
+
+import json
+import os
+
+import numpy as np
+import pytest
+
+from ohpl import ACTIONS
+from ohpl.images import jaccard, to_state
+from ohpl.robot import ReachEnv
+from ohpl.robot import scene as sc
+from ohpl.robot.capture import capture, target_box
+from ohpl.robot.deploy import reach, success_stats
+
+YCB = "/work/shared/assets/ycb"
+UR5_URDF = "/work/shared/assets/ur5_robotiq/urdf/ur5_robotiq_85.urdf"
+needs_ycb = pytest.mark.skipif(not os.path.isdir(os.environ.get("OHPL_YCB_DIR", "")),
+                               reason="OHPL_YCB_DIR unset: the YCB objects are not available "
+                                      "(ohpl fetch-ycb, then export OHPL_YCB_DIR)")
+OBJECT = "mug"  # in both the YCB and the pybullet_data sets
+A = {robot: i for i, (_, robot) in enumerate(ACTIONS)}
+
+
+@pytest.fixture(scope="module")
+def env():
+    e = ReachEnv(OBJECT)
+    yield e
+    e.close()
+
+
+def object_mask(env, light=None):
+    _, seg = env.hand_eye_view(light, segmentation=True)
+    return seg == env.scene.object
+
+
+def centroid_and_area(mask):
+    ys, xs = np.nonzero(mask)
+    return np.array([xs.mean(), ys.mean()]), mask.mean()
+
+
+@pytest.mark.parametrize("robot_urdf", [None, UR5_URDF], ids=["ur5e-airo", "ur5-shared"])
+def test_scene_builds_and_gripper_is_rigid(robot_urdf):
+    e = ReachEnv(OBJECT, robot_urdf=robot_urdf)
+    try:
+        e.reset(seed=0)
+        arm = e.scene.arm
+        ref = arm.gripper_in_flange()
+        drift, errors = 0.0, []
+        for k in range(sc.T_MAX):  # a zig-zag episode over the region
+            _, _, term, trunc, info = e.step([A["move_forward"], A["move_left"], A["move_up"]][k % 3])
+            drift = max(drift, float(np.linalg.norm(arm.gripper_in_flange() - ref)))
+            errors.append(info["ik_error"])
+            assert e.scene.clearance() > 0, "the robot touched the object or platform"
+            if term or trunc:
+                break
+        assert drift <= 1e-3
+        assert max(errors) <= 2e-3
+        assert e.renderer in ("egl", "tiny")
+    finally:
+        e.close()
+
+
+@needs_ycb
+@pytest.mark.parametrize("name", ["cracker", "baseball"])
+def test_scene_with_ycb_objects(name):
+    e = ReachEnv(name)
+    try:
+        e.reset(seed=0)
+        assert e.scene.spec.source == "ycb"
+        assert object_mask(e).sum() > 100  # the object is in view from M
+    finally:
+        e.close()
+
+
+def test_scene_with_fallback_object(monkeypatch):
+    monkeypatch.delenv("OHPL_YCB_DIR", raising=False)
+    e = ReachEnv("duck")
+    try:
+        e.reset(seed=0)
+        assert e.scene.spec.source == "pybullet_data"
+        assert object_mask(e).sum() > 50
+    finally:
+        e.close()
+
+
+def test_every_action_moves_the_camera_one_step_the_right_way(env):
+    env.reset(seed=0, options={"start": "M"})
+    expected = {"move_left": (0, 1, 0), "move_right": (0, -1, 0), "move_up": (0, 0, 1), "move_down": (0, 0, -1),
+                "move_forward": (1, 0, 0), "move_backward": (-1, 0, 0), "stop": (0, 0, 0)}
+    for robot, direction in expected.items():
+        before, rot_before = env.scene.arm.camera_pose()
+        env.step(A[robot])
+        after, rot_after = env.scene.arm.camera_pose()
+        np.testing.assert_allclose(after - before, sc.STEP * np.array(direction), atol=2e-3)
+        np.testing.assert_allclose(rot_after, rot_before, atol=1e-3)  # orientation held
+
+
+def test_image_moves_as_under_the_matching_proxy_action(env):
+    """Shift left in the proxy (box x decreases) and move left in the robot move the object the same way."""
+    env.reset(seed=0, options={"start": "M"})
+    for _ in range(10):
+        env.step(A["move_forward"])
+    image_mask = object_mask(env)
+    box = (90, 90, 180)
+    proxy = {"shift_left": (-18, 0, 0), "shift_right": (18, 0, 0), "shift_up": (0, -18, 0),
+             "shift_down": (0, 18, 0), "zoom_in": (18, 18, -36), "zoom_out": (-18, -18, 36)}
+
+    def crop_stats(b):
+        x, y, w = b
+        return centroid_and_area(to_state(image_mask[y:y + w, x:x + w, None].astype(np.uint8).repeat(3, 2))[..., 0] > 0)
+
+    c0, a0 = crop_stats(box)
+    for i, (name, robot) in enumerate(ACTIONS[:6]):
+        pc, pa = crop_stats(tuple(np.add(box, proxy[name])))
+        start = env.scene.arm.joint_positions(), env.command.copy()
+        rc0, ra0 = centroid_and_area(object_mask(env))
+        env.step(i)
+        rc, ra = centroid_and_area(object_mask(env))
+        env.scene.arm.set_joints(start[0])
+        env.command = start[1]
+        if name.startswith("shift"):
+            axis = 0 if name in ("shift_left", "shift_right") else 1
+            assert np.sign(pc - c0)[axis] == np.sign(rc - rc0)[axis] != 0, name
+        else:
+            assert np.sign(pa - a0) == np.sign(ra - ra0) != 0, name
+
+
+def test_goal_view_matches_the_crop_of_I_at_the_target_box(env):
+    env.reset(seed=0, options={"start": "M"})
+    box = target_box(env)
+    x, y, w = box
+    crop = object_mask(env)[y:y + w, x:x + w].astype(np.uint8)
+    env.scene.arm.move_camera(env.scene.goal_position(), sc.CAMERA_ROTATION, refinements=30)
+    goal = object_mask(env)
+    crop = to_state(np.repeat(crop[..., None], 3, 2) * 255)[..., 0] > 127
+    goal = to_state(np.repeat(goal[..., None].astype(np.uint8), 3, 2) * 255)[..., 0] > 127
+    assert (crop & goal).sum() / (crop | goal).sum() >= 0.9
+    assert box == (120, 120, 120)  # centred, side 360 * 0.30 / 0.90
+
+
+def test_target_area_and_starts():
+    ext = sc.target_area_extent()
+    assert ext["cube_half_side"] > sc.STEP / 2  # a grid point within half a step succeeds
+    e = ReachEnv(OBJECT, mode="static")
+    try:
+        for start in sc.STARTS:
+            e.reset(options={"start": start})
+            assert not e._info()["success"]
+            assert object_mask(e).sum() > 100, f"object not in view from {start}"
+            depth = (e.scene.goal_position() - e.command) @ sc.CAMERA_ROTATION[:, 2]
+            assert depth == pytest.approx(sc.START_STEPS * sc.STEP)
+            box = target_box(e)
+            assert jaccard(box, (120, 120, 120)) > 0.3
+    finally:
+        e.close()
+
+
+def test_each_light_changes_the_image(env):
+    env.reset(seed=0, options={"start": "M"})
+    for _ in range(20):
+        env.step(A["move_forward"])
+    images = {light: env.hand_eye_view(light).astype(int) for light in ("left", "right", "above")}
+    mask = object_mask(env)
+    for a, b in (("left", "right"), ("left", "above"), ("right", "above")):
+        assert np.abs(images[a] - images[b])[mask].mean() > 5, (a, b)
+
+
+def test_check_env_and_seeding():
+    from gymnasium.utils.env_checker import check_env
+
+    e = ReachEnv(OBJECT, mode="moving")
+    try:
+        check_env(e, skip_render_check=True)
+        o1, _ = e.reset(seed=3)
+        t1 = [e.step(A["move_forward"])[4]["object_position"] for _ in range(3)]
+        o2, _ = e.reset(seed=3)
+        t2 = [e.step(A["move_forward"])[4]["object_position"] for _ in range(3)]
+        np.testing.assert_array_equal(o1, o2)
+        np.testing.assert_allclose(t1, t2)
+        assert np.linalg.norm(t1[-1] - e.scene.home_centre) > 0  # the object moved
+        assert e.scene.platform is None
+        assert e.render().shape == (360, 360, 3)
+    finally:
+        e.close()
+
+
+@pytest.mark.parametrize("kwargs,match", [
+    ({"start": "X"}, "valid: M, ML"), ({"start": (0.5, 0.0)}, "outside the reachable region"),
+    ({"light": "side"}, "valid: left, right, above"), ({"mode": "flying"}, "valid: static, moving"),
+    ({"renderer": "vulkan"}, "valid: auto, egl, tiny"),
+])
+def test_bad_input_is_refused(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        ReachEnv(OBJECT, **kwargs)
+
+
+def test_step_refuses_bad_action(env):
+    env.reset(seed=0)
+    with pytest.raises(ValueError):
+        env.step(7)
+
+
+def test_forward_policy_reaches_from_M_and_stats(env, tmp_path):
+    res = reach(lambda obs: A["move_forward"], OBJECT, "M", "left", trials=1, env=env, gif=tmp_path / "r.gif")
+    # the target area begins 0.035 m behind the goal: success on step 29 of the 30
+    assert res["success_ratio"] == 1.0 and res["episodes"][0]["steps"] == sc.START_STEPS - 1
+    assert (tmp_path / "r.gif").stat().st_size > 0
+    assert success_stats([1, 0, 1, 1]) == (0.75, pytest.approx(np.sqrt(0.75 * 0.25 / 4)))
+
+
+def test_capture_writes_I_box_tests_and_manifest(tmp_path):
+    res = capture(OBJECT, tmp_path, test_images=False)
+    box = json.loads((tmp_path / "target.json").read_text())
+    assert box == {"x": 120, "y": 120, "w": 120} and res["box"] == (120, 120, 120)
+    manifest = json.loads((tmp_path / "manifest.json").read_text())
+    assert manifest["renderer"] in ("egl", "tiny") and manifest["params"]["object"] == OBJECT
+    from ohpl.images import load_image
+
+    assert load_image(tmp_path / "image.png").shape == (360, 360, 3)
