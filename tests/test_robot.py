@@ -10,6 +10,7 @@ from ohpl import ACTIONS
 from ohpl.images import jaccard, to_state
 from ohpl.robot import ReachEnv
 from ohpl.robot import scene as sc
+from ohpl.robot.arm import REST_POSE
 from ohpl.robot.capture import capture, target_box
 from ohpl.robot.deploy import reach, success_stats
 
@@ -56,6 +57,14 @@ def test_scene_builds_and_gripper_is_rigid(robot_urdf):
                 break
         assert drift <= 1e-3
         assert max(errors) <= 2e-3
+        lo, hi = e.scene.region  # every corner of the region is reached step by step
+        for corner in np.array(np.meshgrid(*zip(lo, hi))).T.reshape(-1, 3):
+            arm.set_joints(REST_POSE)
+            here = e.scene.start_position("M")
+            arm.move_camera(here, sc.CAMERA_ROTATION, refinements=30)
+            n = int(np.ceil(np.abs(corner - here).max() / sc.STEP))
+            err = max(arm.move_camera(here + (corner - here) * k / n, sc.CAMERA_ROTATION) for k in range(1, n + 1))
+            assert err <= 2e-3, corner
         assert e.renderer in ("egl", "tiny")
     finally:
         e.close()
@@ -218,3 +227,21 @@ def test_capture_writes_I_box_tests_and_manifest(tmp_path):
     from ohpl.images import load_image
 
     assert load_image(tmp_path / "image.png").shape == (360, 360, 3)
+
+
+def test_cli_commands_refuse_bad_input(tmp_path):
+    import argparse
+
+    from ohpl.robot.cli import add_commands
+
+    parser = argparse.ArgumentParser()
+    add_commands(parser.add_subparsers(dest="command"))
+    args = parser.parse_args(["capture", "--object", OBJECT, "--out", str(tmp_path), "--light", "side"])
+    with pytest.raises(ValueError, match="valid: left, right, above"):
+        args.func(args)
+    args = parser.parse_args(["reach", "--agent", str(tmp_path / "none.pt"), "--object", OBJECT, "--start", "Q"])
+    with pytest.raises(ValueError, match="unknown start"):
+        args.func(args)
+    args = parser.parse_args(["reach", "--agent", str(tmp_path / "none.pt"), "--object", OBJECT])
+    with pytest.raises(ValueError, match="agent file not found"):
+        args.func(args)

@@ -212,7 +212,7 @@ class Arm:
         return fr.T @ (gp - fp)
 
     # -- motion ----------------------------------------------------------------------------
-    def move_camera(self, position, rotation, refinements: int = 4, tol: float = 2e-4) -> float:
+    def move_camera(self, position, rotation, refinements: int = 10, tol: float = 2e-4) -> float:
         """Set the joints so the camera is at ``position`` with ``rotation``; returns the error (m).
 
         The solver starts from the current joints, so small moves keep the arm's posture."""

@@ -88,4 +88,4 @@ def save_gif(path, frames, fps=5) -> Path:
 
     from ohpl.manifest import atomic_write
 
-    return atomic_write(path, lambda tmp: imageio.mimsave(tmp, frames, format="GIF", duration=1 / fps, loop=0))
+    return atomic_write(path, lambda tmp: imageio.mimsave(tmp, frames, format="GIF", duration=1000 / fps, loop=0))

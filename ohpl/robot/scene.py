@@ -6,6 +6,7 @@ camera's right is -y. All numbers are in metres; one action moves the camera 0.0
 - Object: on a grey box (0.2 x 0.2 x 0.30 m, top at z = 0.30) at x = 0.55, y = 0. Its centre is
   the centre of its bounding box.
 - Goal pose: the camera 0.30 m in front of the object centre (``GOAL_DEPTH``), on its axis.
+- Robot: base at (-0.25, -0.35, 0), beside the start poses and out of the camera's view.
 - Start poses: 30 steps (0.60 m) behind the goal; M on the goal's axis, the others offset by
   0.08 m (4 steps) to the camera's left/right and up/down: ML, MR, T, TL, TR, B, BL, BR.
   From M the object is 0.90 m away and the goal view is the centred box of side
@@ -15,13 +16,14 @@ camera's right is -y. All numbers are in metres; one action moves the camera 0.0
   above 0.8 with the goal view (the proxy's success test, in the workspace). With the 50 deg
   camera the goal view is 0.280 m wide; the area reaches along the axis from 0.032 m in front
   of the goal to 0.035 m behind it, sideways 0.031 m along one axis at the goal depth, and it
-  holds the whole cube of +-0.012 m around the goal (corners included), so a camera on the
+  holds the whole cube of +-0.0155 m around the goal (corners included), so a camera on the
   0.02 m action grid within one half step of the goal on each axis succeeds.
   ``target_area_extent`` recomputes these numbers.
-- Reachable region: the box of camera positions from 0.06 m behind the farthest start to 0.06 m
-  beyond the goal along x, and +-0.16 m (8 steps) around the axis in y and z; an action that
-  would leave it leaves the robot where it is. It keeps the gripper at least 0.1 m from the
-  platform and object, so the robot never touches them.
+- Reachable region: the box of camera positions from 0.04 m behind the starts to 0.04 m beyond
+  the goal along x, and +-0.14 m (7 steps) around the axis in y and z; an action that would
+  leave it leaves the robot where it is. Both robots reach all of it with the orientation held
+  (at its back top corners the UR5 is near full stretch), and it keeps the fingertips at least
+  0.16 m from the platform's front face, so the robot never touches platform or object.
 - Moving mode: the object floats at the same height (no platform); every step it moves by a
   velocity drawn afresh in x, y and z, up to 0.01 m per step per axis, kept within 0.04 m
   (x) and 0.06 m (y, z) of where it started, so its goal pose stays inside the region.
@@ -45,8 +47,8 @@ SUCCESS_JACCARD = 0.8
 OBJECT_XY = (0.55, 0.0)
 PLATFORM_SIZE = (0.2, 0.2, 0.40)
 ROBOT_BASE = (-0.25, -0.35, 0.0)
-REGION_MARGIN = 0.06
-REGION_HALF_WIDTH = 0.16
+REGION_MARGIN = 0.04
+REGION_HALF_WIDTH = 0.14
 MOVE_SPEED = 0.01
 MOVE_RANGE = (0.04, 0.06, 0.06)
 
