@@ -31,7 +31,6 @@ camera's right is -y. All numbers are in metres; one action moves the camera 0.0
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
 from ohpl.robot.arm import Arm
