@@ -106,11 +106,19 @@ def jaccard(a, b) -> float:
     return inter / (a[2] * a[2] + b[2] * b[2] - inter)
 
 
-def to_state(image: np.ndarray, box=None) -> np.ndarray:
-    """The agent's input: ``image[y:y+w, x:x+w]`` (whole image if no box) resized to 84x84x3 uint8."""
+def to_state(image: np.ndarray, box=None, image_f32: np.ndarray | None = None) -> np.ndarray:
+    """The agent's input: ``image[y:y+w, x:x+w]`` (whole image if no box) resized to 84x84x3 uint8
+    with cv2's INTER_AREA.
+
+    ``image_f32`` (``image`` as float32) takes cv2's faster float path for non-integer downscales;
+    rounded, it gives the same bytes as the uint8 path (checked in the tests for every side 20..360).
+    """
     if box is not None:
         x, y, w = box
         image = image[y : y + w, x : x + w]
+        if image_f32 is not None and w > STATE_SIZE and w % STATE_SIZE:
+            out = cv2.resize(image_f32[y : y + w, x : x + w], (STATE_SIZE, STATE_SIZE), interpolation=cv2.INTER_AREA)
+            return np.rint(out, out=out).astype(np.uint8)
     return cv2.resize(image, (STATE_SIZE, STATE_SIZE), interpolation=cv2.INTER_AREA)
 
 

@@ -15,8 +15,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import pybullet as p
-import pybullet_data
+
+from ohpl.bullet import p, pybullet_data
 
 from ohpl.manifest import write_text
 

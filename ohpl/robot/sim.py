@@ -12,31 +12,11 @@ ambient term is low and the diffuse term high: the lit side of the object is cle
 
 from __future__ import annotations
 
-import contextlib
-import os
 import pkgutil
-import sys
 
 import numpy as np
 
-
-@contextlib.contextmanager
-def quiet():
-    """Silence C-level stdout (pybullet's banner, EGL and URDF chatter) so JSON output stays clean."""
-    sys.stdout.flush()
-    saved = os.dup(1)
-    try:
-        with open(os.devnull, "w") as devnull:
-            os.dup2(devnull.fileno(), 1)
-            yield
-    finally:
-        os.dup2(saved, 1)
-        os.close(saved)
-
-
-with quiet():
-    import pybullet as p
-    import pybullet_data
+from ohpl.bullet import p, pybullet_data, quiet  # noqa: F401
 
 RENDERERS = ("auto", "egl", "tiny")
 

@@ -1,0 +1,260 @@
+"""DQN (Mnih et al. 2013) for the proxy task: one readable training loop, one config dataclass.
+
+Checkpoints are one file (weights, config, metadata) written atomically every
+``checkpoint_every`` episodes with what a resume needs (optimiser, replay, RNG states, counters);
+the finished agent is written without the resume state. Loading uses ``weights_only=True``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import time
+from dataclasses import asdict, dataclass, fields
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch.nn import functional as F
+from tqdm.auto import tqdm
+
+from ohpl import N_ACTIONS, STATE_SIZE
+from ohpl.env import LocalisationEnv
+from ohpl.manifest import atomic_write, provenance, write_text
+from ohpl.network import ARCHS, QNetwork
+
+FORMAT = "ohpl-agent/1"
+HISTORY_COLUMNS = ("episode", "return", "steps", "success", "final_jaccard", "eps", "lr", "loss", "wall_s")
+
+
+@dataclass
+class DQNConfig:
+    arch: str = "full"
+    episodes: int = 1000
+    t_max: int = 50
+    gamma: float = 0.85
+    lr: float = 1e-3
+    lr_decay: float = 0.999  # per episode (exponential)
+    batch_size: int = 32
+    replay_size: int = 5000
+    learning_starts: int = 500  # transitions stored before the first update
+    target_update: int = 500  # steps between target-network syncs
+    eps_start: float = 0.95
+    eps_end: float = 0.05
+    eps_anneal: float = 0.5  # fraction of the episodes over which eps decays exponentially to eps_end
+    grad_clip: float = 10.0
+    checkpoint_every: int = 50  # episodes
+    seed: int = 0
+
+    def __post_init__(self):
+        if self.arch not in ARCHS:
+            raise ValueError(f"arch must be one of {', '.join(ARCHS)}, got {self.arch!r}")
+        for name in ("episodes", "t_max", "batch_size", "replay_size", "target_update", "checkpoint_every"):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"{name} must be a positive integer, got {getattr(self, name)!r}")
+        if not 0 < self.gamma < 1 or not 0 < self.eps_anneal <= 1:
+            raise ValueError("gamma must be in (0, 1) and eps_anneal in (0, 1]")
+
+    @classmethod
+    def from_dict(cls, values: dict) -> "DQNConfig":
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(values) - known)
+        if unknown:
+            raise ValueError(f"unknown DQN parameter(s): {', '.join(unknown)}; known: {', '.join(sorted(known))}")
+        return cls(**values)
+
+    def epsilon(self, episode: int) -> float:
+        frac = min(1.0, episode / (self.eps_anneal * self.episodes))
+        return self.eps_start * (self.eps_end / self.eps_start) ** frac
+
+
+class Replay:
+    """A ring buffer of uint8 transitions."""
+
+    def __init__(self, size: int):
+        shape = (size, STATE_SIZE, STATE_SIZE, 3)
+        self.obs = torch.zeros(shape, dtype=torch.uint8)
+        self.next_obs = torch.zeros(shape, dtype=torch.uint8)
+        self.actions = torch.zeros(size, dtype=torch.int64)
+        self.rewards = torch.zeros(size, dtype=torch.float32)
+        self.terminated = torch.zeros(size, dtype=torch.float32)
+        self.pos, self.full, self.size = 0, False, size
+
+    def __len__(self):
+        return self.size if self.full else self.pos
+
+    def add(self, obs, action, reward, next_obs, terminated):
+        i = self.pos
+        self.obs[i] = torch.from_numpy(obs)
+        self.next_obs[i] = torch.from_numpy(next_obs)
+        self.actions[i], self.rewards[i], self.terminated[i] = action, reward, float(terminated)
+        self.pos = (i + 1) % self.size
+        self.full = self.full or self.pos == 0
+
+    def sample(self, rng: np.random.Generator, batch: int):
+        idx = torch.from_numpy(rng.integers(0, len(self), batch))
+        return self.obs[idx], self.actions[idx], self.rewards[idx], self.next_obs[idx], self.terminated[idx]
+
+    def state_dict(self):
+        return {k: getattr(self, k) for k in ("obs", "next_obs", "actions", "rewards", "terminated", "pos", "full")}
+
+    def load_state_dict(self, state):
+        for k, v in state.items():
+            setattr(self, k, v)
+
+
+class Agent:
+    """A trained Q-network: ``agent(obs) -> action`` (greedy); also usable as ``agent(obs, info)``."""
+
+    def __init__(self, net: QNetwork, config: DQNConfig, metadata: dict | None = None):
+        self.net = net.eval()
+        self.config = config
+        self.metadata = metadata or {}
+
+    @property
+    def arch(self) -> str:
+        return self.net.arch
+
+    @torch.inference_mode()
+    def q_values(self, obs: np.ndarray) -> np.ndarray:
+        return self.net(torch.from_numpy(np.ascontiguousarray(obs))[None])[0].numpy()
+
+    def act(self, obs: np.ndarray) -> int:
+        return int(self.q_values(obs).argmax())
+
+    def __call__(self, obs, info=None) -> int:
+        return self.act(obs)
+
+
+def image_digest(image: np.ndarray) -> str:
+    return hashlib.sha256(np.ascontiguousarray(image).tobytes()).hexdigest()
+
+
+def read_checkpoint(path) -> dict:
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"agent checkpoint not found: {path}")
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as err:  # torch raises many types for a bad file
+        raise ValueError(f"cannot read agent checkpoint {path}: {type(err).__name__}: {err}") from None
+    if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT:
+        raise ValueError(f"{path} is not an OHPL agent checkpoint (format {FORMAT})")
+    return ckpt
+
+
+def load_agent(path) -> Agent:
+    ckpt = read_checkpoint(path)
+    config = DQNConfig.from_dict(ckpt["config"])
+    net = QNetwork(config.arch)
+    net.load_state_dict(ckpt["state_dict"])
+    return Agent(net, config, {**ckpt["metadata"], "task": ckpt["task"], "progress": ckpt["progress"]})
+
+
+def history_csv_path(out) -> Path:
+    out = Path(out)
+    return out.with_name(out.stem + ".history.csv")
+
+
+def _write_history(path: Path, rows: list[dict]):
+    lines = [",".join(HISTORY_COLUMNS)]
+    lines += [",".join(f"{r[c]:.6g}" if isinstance(r[c], float) else str(int(r[c])) for c in HISTORY_COLUMNS) for r in rows]
+    write_text(path, "\n".join(lines) + "\n")
+
+
+def train(image: np.ndarray, target_box, config: DQNConfig, out, resume: bool = False,
+          progress: bool = True, extra_metadata: dict | None = None) -> Agent:
+    """Train a DQN on the proxy task over ``image``; checkpoints go to ``out`` (resumable)."""
+    out = Path(out)
+    env = LocalisationEnv(image, target_box, t_max=config.t_max)
+    task = {"image_sha256": image_digest(env.image), "image_shape": list(env.image.shape), "target_box": list(env.target)}
+    torch.manual_seed(config.seed)
+    rng = np.random.default_rng(config.seed)
+    q = QNetwork(config.arch)
+    q_target = QNetwork(config.arch)
+    q_target.load_state_dict(q.state_dict())
+    optimiser = torch.optim.RMSprop(q.parameters(), lr=config.lr)
+    scheduler = torch.optim.lr_scheduler.ExponentialLR(optimiser, gamma=config.lr_decay)
+    replay = Replay(config.replay_size)
+    history: list[dict] = []
+    episode, step = 0, 0
+    env.reset(seed=config.seed)
+
+    if resume and out.exists():
+        ckpt = read_checkpoint(out)
+        if ckpt["task"] != task or ckpt["config"] != asdict(config):
+            raise ValueError(f"cannot resume {out}: it was trained on another image, box or config")
+        if ckpt["progress"]["complete"]:
+            return load_agent(out)
+        r = ckpt["resume"]
+        q.load_state_dict(ckpt["state_dict"])
+        q_target.load_state_dict(r["target"])
+        optimiser.load_state_dict(r["optimiser"])
+        scheduler.load_state_dict(r["scheduler"])
+        replay.load_state_dict(r["replay"])
+        rng.bit_generator.state = r["rng"]
+        env.np_random.bit_generator.state = r["env_rng"]
+        torch.set_rng_state(r["torch_rng"])
+        history, episode, step = list(ckpt["history"]), ckpt["progress"]["episode"], ckpt["progress"]["step"]
+    elif out.exists() and not resume:
+        raise ValueError(f"{out} exists: pass resume=True (--resume) to go on, or choose another path")
+
+    metadata = {**provenance(asdict(config)), **(extra_metadata or {})}
+
+    def save(complete: bool):
+        ckpt = {"format": FORMAT, "config": asdict(config), "state_dict": q.state_dict(), "metadata": metadata,
+                "task": task, "history": history,
+                "progress": {"episode": episode, "step": step, "complete": complete}}
+        if not complete:
+            ckpt["resume"] = {"target": q_target.state_dict(), "optimiser": optimiser.state_dict(),
+                              "scheduler": scheduler.state_dict(), "replay": replay.state_dict(),
+                              "rng": rng.bit_generator.state, "env_rng": env.np_random.bit_generator.state,
+                              "torch_rng": torch.get_rng_state()}
+        atomic_write(out, lambda tmp: torch.save(ckpt, tmp))
+        _write_history(history_csv_path(out), history)
+
+    bar = tqdm(total=config.episodes, initial=episode, desc=f"train {config.arch}", unit="ep", disable=not progress)
+    start = time.perf_counter() - (history[-1]["wall_s"] if history else 0.0)
+    while episode < config.episodes:
+        eps = config.epsilon(episode)
+        obs, info = env.reset()
+        ret, losses, done, t = 0.0, [], False, 0
+        while not done:
+            if rng.random() < eps:
+                action = int(rng.integers(N_ACTIONS))
+            else:
+                with torch.no_grad():
+                    action = int(q(torch.from_numpy(obs)[None]).argmax())
+            next_obs, r, terminated, truncated, info = env.step(action)
+            replay.add(obs, action, r, next_obs, terminated)
+            obs, ret, done, t, step = next_obs, ret + r, terminated or truncated, t + 1, step + 1
+            if len(replay) >= max(config.learning_starts, config.batch_size):
+                losses.append(_update(q, q_target, optimiser, replay.sample(rng, config.batch_size), config))
+            if step % config.target_update == 0:
+                q_target.load_state_dict(q.state_dict())
+        history.append({"episode": episode, "return": ret, "steps": t, "success": int(terminated),
+                        "final_jaccard": info["jaccard"], "eps": eps, "lr": scheduler.get_last_lr()[0],
+                        "loss": float(np.mean(losses)) if losses else float("nan"),
+                        "wall_s": time.perf_counter() - start})
+        scheduler.step()
+        episode += 1
+        recent = history[-50:]
+        bar.set_postfix(success=f"{np.mean([h['success'] for h in recent]):.2f}", eps=f"{eps:.2f}")
+        bar.update()
+        if episode % config.checkpoint_every == 0 and episode < config.episodes:
+            save(complete=False)
+    bar.close()
+    save(complete=True)
+    return Agent(q, config, {**metadata, "task": task})
+
+
+def _update(q, q_target, optimiser, batch, config: DQNConfig) -> float:
+    obs, actions, rewards, next_obs, terminated = batch
+    with torch.no_grad():
+        target = rewards + config.gamma * (1.0 - terminated) * q_target(next_obs).max(1).values
+    pred = q(obs).gather(1, actions[:, None])[:, 0]
+    loss = F.smooth_l1_loss(pred, target)
+    optimiser.zero_grad(set_to_none=True)
+    loss.backward()
+    torch.nn.utils.clip_grad_norm_(q.parameters(), config.grad_clip)
+    optimiser.step()
+    return loss.detach().item()

@@ -1,0 +1,126 @@
+"""The proxy task: sequential object localisation in one image (paper, Sec. III).
+
+A square RoI ``b = (x, y, w)`` moves over the image ``I``; the state is the RoI resized to 84x84x3.
+Actions (in ``ohpl.ACTIONS`` order): shift left, right, up, down by ``sigma*w``; zoom in
+(``w' = w(1 - 2 sigma)``, centred) and zoom out (its inverse); no-op. ``sigma ~ U[0.05, 0.15]`` is
+drawn every step. A move that would leave ``I`` or give ``w' < 20`` or ``w' > 360`` is refused.
+Reward: +1 if J > 0.8; 0.5 (J - 1) if 0 < J <= 0.8; -1 if J = 0. Terminated at J > 0.8,
+truncated at ``t_max`` steps.
+"""
+
+from __future__ import annotations
+
+import cv2
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from ohpl import IMAGE_SIZE, N_ACTIONS, STATE_SIZE
+from ohpl.images import MIN_BOX, check_box, check_image, jaccard, to_state
+
+SUCCESS_IOU = 0.8
+ALPHA = 0.5
+SIGMA_RANGE = (0.05, 0.15)
+T_MAX = 50
+
+
+def reward(iou: float, success_iou: float = SUCCESS_IOU, alpha: float = ALPHA) -> float:
+    if iou > success_iou:
+        return 1.0
+    if iou > 0:
+        return alpha * (iou - 1.0)
+    return -1.0
+
+
+def transition(box, action: int, sigma: float, image_shape, max_w: int = IMAGE_SIZE):
+    """Next box after ``action`` with step ratio ``sigma``; the same box if the move is refused."""
+    x, y, w = box
+    if action == 4:  # zoom in, centred
+        d = max(1, round(sigma * w))
+        new = (x + d, y + d, w - 2 * d)
+    elif action == 5:  # zoom out: the inverse of zoom in with the same sigma
+        d = max(1, round(sigma * w / (1 - 2 * sigma)))
+        new = (x - d, y - d, w + 2 * d)
+    elif action < 4:
+        d = max(1, round(sigma * w))
+        dx, dy = ((-d, 0), (d, 0), (0, -d), (0, d))[action]
+        new = (x + dx, y + dy, w)
+    else:  # no-op
+        return box
+    nx, ny, nw = new
+    h_img, w_img = image_shape[:2]
+    if nx < 0 or ny < 0 or nx + nw > w_img or ny + nw > h_img or nw < MIN_BOX or nw > max_w:
+        return box
+    return new
+
+
+def random_box_containing(target, image_shape, rng: np.random.Generator):
+    """A random square box (position and size) inside the image that contains ``target``."""
+    tx, ty, tw = target
+    h_img, w_img = image_shape[:2]
+    w = int(rng.integers(tw, min(h_img, w_img) + 1))
+    x = int(rng.integers(max(0, tx + tw - w), min(tx, w_img - w) + 1))
+    y = int(rng.integers(max(0, ty + tw - w), min(ty, h_img - w) + 1))
+    return x, y, w
+
+
+class LocalisationEnv(gym.Env):
+    """Gymnasium env over one HxWx3 uint8 image and a target box ``(x, y, w)``.
+
+    ``reset(options={"box": (x, y, w)})`` starts from a given box; otherwise the start box is random
+    and contains the target. ``terminate_on_success=False`` runs full ``t_max`` rollouts (evaluation).
+    """
+
+    metadata = {"render_modes": ["rgb_array"]}
+
+    def __init__(self, image, target_box, t_max: int = T_MAX, sigma_range=SIGMA_RANGE,
+                 success_iou: float = SUCCESS_IOU, terminate_on_success: bool = True,
+                 render_mode: str | None = "rgb_array"):
+        self.image = check_image(image)
+        self._image_f32 = self.image.astype(np.float32)
+        self.target = check_box(target_box, self.image.shape)
+        if t_max < 1:
+            raise ValueError(f"t_max must be at least 1, got {t_max}")
+        lo, hi = sigma_range
+        if not 0 < lo <= hi < 0.5:
+            raise ValueError(f"sigma_range must satisfy 0 < low <= high < 0.5, got {sigma_range}")
+        self.t_max, self.sigma_range, self.success_iou = t_max, (lo, hi), success_iou
+        self.terminate_on_success = terminate_on_success
+        self.render_mode = render_mode
+        self.max_w = min(IMAGE_SIZE, *self.image.shape[:2])
+        self.observation_space = spaces.Box(0, 255, (STATE_SIZE, STATE_SIZE, 3), np.uint8)
+        self.action_space = spaces.Discrete(N_ACTIONS)
+        self.box = self.target
+        self.t = 0
+
+    def _info(self, iou: float) -> dict:
+        return {"box": self.box, "jaccard": iou, "t": self.t}
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        box = (options or {}).get("box")
+        self.box = check_box(box, self.image.shape) if box is not None else random_box_containing(
+            self.target, self.image.shape, self.np_random)
+        self.t = 0
+        return to_state(self.image, self.box, self._image_f32), self._info(jaccard(self.box, self.target))
+
+    def step(self, action):
+        if not self.action_space.contains(action):
+            raise ValueError(f"action must be an integer in [0, {N_ACTIONS}), got {action!r}")
+        sigma = float(self.np_random.uniform(*self.sigma_range))
+        self.box = transition(self.box, int(action), sigma, self.image.shape, self.max_w)
+        self.t += 1
+        iou = jaccard(self.box, self.target)
+        terminated = self.terminate_on_success and iou > self.success_iou
+        truncated = not terminated and self.t >= self.t_max
+        return to_state(self.image, self.box, self._image_f32), reward(iou, self.success_iou), terminated, truncated, self._info(iou)
+
+    def render(self):
+        return draw_boxes(self.image, [self.target, self.box], [(255, 220, 0), (255, 120, 0)])
+
+
+def draw_boxes(image: np.ndarray, boxes, colours, thickness: int = 2) -> np.ndarray:
+    out = image.copy()
+    for (x, y, w), colour in zip(boxes, colours):
+        cv2.rectangle(out, (int(x), int(y)), (int(x + w - 1), int(y + w - 1)), tuple(int(c) for c in colour), thickness)
+    return out
