@@ -62,6 +62,9 @@ class DQNConfig:
             raise ValueError(f"unknown DQN parameter(s): {', '.join(unknown)}; known: {', '.join(sorted(known))}")
         return cls(**values)
 
+    def learning_rate(self, episode: int) -> float:
+        return self.lr * self.lr_decay**episode
+
     def epsilon(self, episode: int) -> float:
         frac = min(1.0, episode / (self.eps_anneal * self.episodes))
         return self.eps_start * (self.eps_end / self.eps_start) ** frac
@@ -164,16 +167,27 @@ def _write_history(path: Path, rows: list[dict]):
 def train(image: np.ndarray, target_box, config: DQNConfig, out, resume: bool = False,
           progress: bool = True, extra_metadata: dict | None = None) -> Agent:
     """Train a DQN on the proxy task over ``image``; checkpoints go to ``out`` (resumable)."""
-    out = Path(out)
     env = LocalisationEnv(image, target_box, t_max=config.t_max)
-    task = {"image_sha256": image_digest(env.image), "image_shape": list(env.image.shape), "target_box": list(env.target)}
+    task = {"kind": "localisation", "image_sha256": image_digest(env.image), "image_shape": list(env.image.shape),
+            "target_box": list(env.target)}
+    return run_dqn(env, task, config, out, resume=resume, progress=progress, extra_metadata=extra_metadata)
+
+
+def run_dqn(env, task: dict, config: DQNConfig, out, *, resume: bool = False, progress: bool = True,
+            extra_metadata: dict | None = None, random_steps: int = 0, reset_options=None) -> Agent:
+    """The DQN loop over any env with 84x84x3 uint8 observations and 7 actions.
+
+    ``random_steps``: uniformly random actions for the first steps (Scratch's exploration phase);
+    ``reset_options(rng) -> dict``: options for each episode's reset (e.g. a random start).
+    ``task`` identifies what is learnt: a resume on another task or config is refused.
+    """
+    out = Path(out)
     torch.manual_seed(config.seed)
     rng = np.random.default_rng(config.seed)
     q = QNetwork(config.arch)
     q_target = QNetwork(config.arch)
     q_target.load_state_dict(q.state_dict())
     optimiser = torch.optim.RMSprop(q.parameters(), lr=config.lr)
-    scheduler = torch.optim.lr_scheduler.ExponentialLR(optimiser, gamma=config.lr_decay)
     replay = Replay(config.replay_size)
     history: list[dict] = []
     episode, step = 0, 0
@@ -182,14 +196,13 @@ def train(image: np.ndarray, target_box, config: DQNConfig, out, resume: bool = 
     if resume and out.exists():
         ckpt = read_checkpoint(out)
         if ckpt["task"] != task or ckpt["config"] != asdict(config):
-            raise ValueError(f"cannot resume {out}: it was trained on another image, box or config")
+            raise ValueError(f"cannot resume {out}: it was trained on another task or config")
         if ckpt["progress"]["complete"]:
             return load_agent(out)
         r = ckpt["resume"]
         q.load_state_dict(ckpt["state_dict"])
         q_target.load_state_dict(r["target"])
         optimiser.load_state_dict(r["optimiser"])
-        scheduler.load_state_dict(r["scheduler"])
         replay.load_state_dict(r["replay"])
         rng.bit_generator.state = r["rng"]
         env.np_random.bit_generator.state = r["env_rng"]
@@ -198,7 +211,7 @@ def train(image: np.ndarray, target_box, config: DQNConfig, out, resume: bool = 
     elif out.exists() and not resume:
         raise ValueError(f"{out} exists: pass resume=True (--resume) to go on, or choose another path")
 
-    metadata = {**provenance(asdict(config)), **(extra_metadata or {})}
+    metadata = {**provenance(asdict(config), getattr(env, "renderer", None)), **(extra_metadata or {})}
 
     def save(complete: bool):
         ckpt = {"format": FORMAT, "config": asdict(config), "state_dict": q.state_dict(), "metadata": metadata,
@@ -206,7 +219,7 @@ def train(image: np.ndarray, target_box, config: DQNConfig, out, resume: bool = 
                 "progress": {"episode": episode, "step": step, "complete": complete}}
         if not complete:
             ckpt["resume"] = {"target": q_target.state_dict(), "optimiser": optimiser.state_dict(),
-                              "scheduler": scheduler.state_dict(), "replay": replay.state_dict(),
+                              "replay": replay.state_dict(),
                               "rng": rng.bit_generator.state, "env_rng": env.np_random.bit_generator.state,
                               "torch_rng": torch.get_rng_state()}
         atomic_write(out, lambda tmp: torch.save(ckpt, tmp))
@@ -215,11 +228,13 @@ def train(image: np.ndarray, target_box, config: DQNConfig, out, resume: bool = 
     bar = tqdm(total=config.episodes, initial=episode, desc=f"train {config.arch}", unit="ep", disable=not progress)
     start = time.perf_counter() - (history[-1]["wall_s"] if history else 0.0)
     while episode < config.episodes:
-        eps = config.epsilon(episode)
-        obs, info = env.reset()
-        ret, losses, done, t = 0.0, [], False, 0
+        eps, lr = config.epsilon(episode), config.learning_rate(episode)
+        for group in optimiser.param_groups:
+            group["lr"] = lr
+        obs, info = env.reset(options=reset_options(rng) if reset_options else None)
+        ret, losses, done, t, terminated = 0.0, [], False, 0, False
         while not done:
-            if rng.random() < eps:
+            if step < random_steps or rng.random() < eps:
                 action = int(rng.integers(N_ACTIONS))
             else:
                 with torch.no_grad():
@@ -232,10 +247,9 @@ def train(image: np.ndarray, target_box, config: DQNConfig, out, resume: bool = 
             if step % config.target_update == 0:
                 q_target.load_state_dict(q.state_dict())
         history.append({"episode": episode, "return": ret, "steps": t, "success": int(terminated),
-                        "final_jaccard": info["jaccard"], "eps": eps, "lr": scheduler.get_last_lr()[0],
-                        "loss": float(np.mean(losses)) if losses else float("nan"),
+                        "final_jaccard": info.get("jaccard", float("nan")), "eps": eps,
+                        "lr": lr, "loss": float(np.mean(losses)) if losses else float("nan"),
                         "wall_s": time.perf_counter() - start})
-        scheduler.step()
         episode += 1
         recent = history[-50:]
         bar.set_postfix(success=f"{np.mean([h['success'] for h in recent]):.2f}", eps=f"{eps:.2f}")

@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import os
 import sys
+
+_libc = ctypes.CDLL(None)
 
 
 @contextlib.contextmanager
@@ -19,6 +22,7 @@ def quiet(fds=(1,)):
                 os.dup2(devnull.fileno(), fd)
             yield
     finally:
+        _libc.fflush(None)  # C stdio buffers written inside the block go to /dev/null too
         for fd, s in zip(fds, saved):
             os.dup2(s, fd)
             os.close(s)

@@ -71,7 +71,7 @@ class LocalisationEnv(gym.Env):
     and contains the target. ``terminate_on_success=False`` runs full ``t_max`` rollouts (evaluation).
     """
 
-    metadata = {"render_modes": ["rgb_array"]}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
 
     def __init__(self, image, target_box, t_max: int = T_MAX, sigma_range=SIGMA_RANGE,
                  success_iou: float = SUCCESS_IOU, terminate_on_success: bool = True,

@@ -56,7 +56,7 @@ class Sim:
         loader = pkgutil.get_loader("eglRenderer")
         if loader is None or Sim._egl_client is not None:
             return False
-        with quiet():
+        with quiet((1, 2)):  # the plugin reports its device on stderr
             ok = p.loadPlugin(loader.get_filename(), "_eglRendererPlugin", physicsClientId=self.client) >= 0
         if ok:
             Sim._egl_client = self.client

@@ -1,0 +1,249 @@
+"""Tables and figures of the study: Table I (static) and Table II (moving) with the paper's numbers
+beside ours, learning-curve smoothing, and one figure-saving helper that stamps every figure.
+
+Success ratios are pooled over every run of a cell and reported with the standard error
+``sqrt(p (1 - p) / n)``, as in the paper: Table I pools 8 objects x 3 lights per start (n = 24),
+Table II pools 3 lights x 9 starts x 3 trials per object (n = 81).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ohpl.evaluate import standard_error
+
+STARTS = ("M", "ML", "MR", "T", "TL", "TR", "B", "BL", "BR")
+MODELS = (("Scratch", "base"), ("Scratch", "full"), ("OHPL", "base"), ("OHPL", "full"))
+METHOD_NAMES = {"scratch": "Scratch", "ohpl": "OHPL"}
+
+# Paper, Table I: success % (SE %) per start, static objects.
+PAPER_TABLE1 = {
+    ("Scratch", "base"): [(100.0, 0.0), (100.0, 0.0), (87.5, 6.8), (100.0, 0.0), (91.7, 5.6), (100.0, 0.0),
+                          (100.0, 0.0), (100.0, 0.0), (95.8, 4.1)],
+    ("Scratch", "full"): [(100.0, 0.0), (100.0, 0.0), (100.0, 0.0), (100.0, 0.0), (100.0, 0.0), (87.5, 6.8),
+                          (87.5, 6.8), (100.0, 0.0), (87.5, 6.8)],
+    ("OHPL", "base"): [(95.8, 4.1), (95.8, 4.1), (75.0, 8.8), (91.7, 5.6), (95.8, 4.1), (70.8, 9.3),
+                       (20.8, 8.3), (8.3, 5.6), (4.2, 4.1)],
+    ("OHPL", "full"): [(95.8, 4.1), (79.2, 8.3), (79.2, 8.3), (79.2, 8.3), (87.5, 6.8), (83.3, 7.6),
+                       (37.5, 9.9), (54.2, 10.2), (4.2, 4.1)],
+}
+PAPER_TABLE1 = {m: dict(zip(STARTS, v)) for m, v in PAPER_TABLE1.items()}
+
+# Paper, Table II: success % (SE %) per object, moving objects (keys: ohpl.objects.PAPER_OBJECTS).
+TABLE2_OBJECTS = ("baseball", "cup-H", "cup-J", "rubiks", "apple", "mug", "can", "cracker")
+PAPER_TABLE2 = {
+    ("Scratch", "base"): [(28.4, 5.0), (87.7, 3.7), (77.8, 4.6), (92.6, 2.9), (58.0, 5.5), (64.2, 5.3),
+                          (85.2, 3.9), (63.0, 5.4)],
+    ("Scratch", "full"): [(29.6, 5.1), (75.3, 4.8), (58.0, 5.5), (42.0, 5.5), (71.6, 5.0), (55.6, 5.5),
+                          (84.0, 4.1), (98.8, 1.2)],
+    ("OHPL", "base"): [(67.9, 5.2), (82.7, 4.2), (54.3, 5.5), (90.1, 3.3), (69.1, 5.1), (66.7, 5.2),
+                       (56.8, 5.5), (66.7, 5.2)],
+    ("OHPL", "full"): [(79.0, 4.5), (66.7, 5.2), (84.0, 4.1), (75.3, 4.8), (92.6, 2.9), (91.4, 3.1),
+                       (90.1, 3.3), (76.5, 4.7)],
+}
+PAPER_TABLE2 = {m: dict(zip(TABLE2_OBJECTS, v)) for m, v in PAPER_TABLE2.items()}
+
+
+# -- numbers -----------------------------------------------------------------------------------------
+
+def running_success(success, window: int = 30) -> np.ndarray:
+    """Success averaged over the past ``window`` episodes (fewer at the start), as in Fig. 3."""
+    s = np.asarray(success, dtype=float)
+    if s.size == 0:
+        return s
+    c = np.concatenate([[0.0], np.cumsum(s)])
+    idx = np.arange(1, s.size + 1)
+    lo = np.maximum(0, idx - window)
+    return (c[idx] - c[lo]) / (idx - lo)
+
+
+def pooled(df, by):
+    """Success ratio, SE and n per group of ``by`` over the rows (one row per run, ``success`` 0/1)."""
+    g = df.groupby(list(by), sort=False)["success"]
+    out = g.agg(["mean", "count"]).reset_index().rename(columns={"mean": "success", "count": "n"})
+    out["se"] = [standard_error(p, int(n)) for p, n in zip(out["success"], out["n"])]
+    return out
+
+
+def _model_key(method, arch):
+    return (METHOD_NAMES.get(str(method).lower(), str(method)), arch)
+
+
+def _cell(p, se):
+    return "—" if p is None or (isinstance(p, float) and np.isnan(p)) else f"{p:.1f} ({se:.1f})"
+
+
+def table(runs, column: str, columns, paper: dict):
+    """Long table (method, arch, ``column``, n, success %, SE %, paper success %, paper SE %) and its
+    Markdown with our row above the paper's for each model."""
+    import pandas as pd
+
+    stats = pooled(runs, ["method", "arch", column])
+    rows = []
+    for method, arch in MODELS:
+        for col in columns:
+            hit = stats[(stats["method"].map(lambda m: _model_key(m, arch)[0]) == method)
+                        & (stats["arch"] == arch) & (stats[column] == col)]
+            ours = (100 * hit["success"].iloc[0], 100 * hit["se"].iloc[0], int(hit["n"].iloc[0])) if len(hit) else (
+                np.nan, np.nan, 0)
+            ref = paper.get((method, arch), {}).get(col, (np.nan, np.nan))
+            rows.append({"method": method, "arch": arch, column: col, "n": ours[2], "success": ours[0], "se": ours[1],
+                         "paper_success": ref[0], "paper_se": ref[1]})
+    long = pd.DataFrame(rows)
+    long = long[long.groupby(["method", "arch"])["n"].transform("sum") > 0].reset_index(drop=True)
+    head = "| Method | Arch. | Source | " + " | ".join(map(str, columns)) + " |"
+    lines = [head, "|" + "---|" * (3 + len(columns))]
+    for (method, arch), grp in long.groupby(["method", "arch"], sort=False):
+        g = grp.set_index(column)
+        ours = [_cell(g.loc[c, "success"], g.loc[c, "se"]) + (f" n={g.loc[c, 'n']}" if g.loc[c, "n"] else "")
+                for c in columns]
+        ref = [_cell(g.loc[c, "paper_success"], g.loc[c, "paper_se"]) for c in columns]
+        lines.append(f"| {method} | {arch} | ours | " + " | ".join(ours) + " |")
+        lines.append(f"| | | paper | " + " | ".join(ref) + " |")
+    return long, "\n".join(lines) + "\n"
+
+
+def static_table(runs):
+    """Table I: success per start, pooled over objects, lights and trials."""
+    return table(runs, "start", STARTS, PAPER_TABLE1)
+
+
+def moving_table(runs):
+    """Table II: success per object, pooled over lights, starts and trials."""
+    objects = list(dict.fromkeys(runs["object"]))
+    order = [o for o in TABLE2_OBJECTS if o in objects] + [o for o in objects if o not in TABLE2_OBJECTS]
+    return table(runs, "object", order, PAPER_TABLE2)
+
+
+def write_table(long, markdown: str, out_dir, name: str, title: str = "", note: str = "") -> list[Path]:
+    """``<out_dir>/<name>.csv`` and ``<name>.md`` (atomic)."""
+    from ohpl.manifest import atomic_write, write_text
+
+    out_dir = Path(out_dir)
+    csv = atomic_write(out_dir / f"{name}.csv", lambda tmp: long.to_csv(tmp, index=False, float_format="%.2f"))
+    text = (f"# {title}\n\n" if title else "") + "Success % (SE %) per cell.\n\n" + markdown
+    md = write_text(out_dir / f"{name}.md", text + (f"\n{note}\n" if note else ""))
+    return [csv, md]
+
+
+# -- figures --------------------------------------------------------------------------------------------
+
+def stamp_text(preset: str, objects, object_set: str | None = None) -> tuple[str, str | None]:
+    """The figure's footer: the object set used and, for a smoke preset, a warning label."""
+    from ohpl.objects import object_set as current_set
+
+    names = ", ".join(Path(str(o)).stem if str(o).lower().endswith((".urdf", ".obj")) else str(o) for o in objects)
+    footer = f"object set: {object_set or current_set()} ({names}) | preset: {preset}"
+    warn = None if preset == "paper" else f"{str(preset).upper()} SMOKE RUN — not paper scale"
+    return footer, warn
+
+
+def save_figure(fig, run_dir, name: str, preset: str, objects, object_set: str | None = None) -> list[Path]:
+    """Stamp ``fig`` and write ``<run_dir>/figures/<name>.png`` and ``.pdf`` atomically."""
+    import matplotlib.pyplot as plt
+
+    from ohpl.manifest import atomic_write
+
+    footer, warn = stamp_text(preset, objects, object_set)
+    fig.text(0.01, 0.005, footer, fontsize=7, color="0.3", ha="left", va="bottom")
+    if warn:
+        fig.text(0.5, 0.995, warn, fontsize=11, color="red", weight="bold", ha="center", va="top",
+                 bbox={"facecolor": "white", "edgecolor": "red", "alpha": 0.85})
+    out = Path(run_dir) / "figures"
+    paths = []
+    for ext in ("png", "pdf"):
+        paths.append(atomic_write(out / f"{name}.{ext}",
+                                  lambda tmp, ext=ext: fig.savefig(tmp, format=ext, dpi=150, bbox_inches="tight")))
+    plt.close(fig)
+    return paths
+
+
+def montage_figure(capture_dirs, titles):
+    """Fig. 6: each object's goal view above, its ``I`` below."""
+    import matplotlib.pyplot as plt
+
+    from ohpl.images import load_image
+
+    fig, axes = plt.subplots(2, len(capture_dirs), figsize=(1.9 * len(capture_dirs) + 0.6, 4.2), squeeze=False)
+    for col, (d, title) in enumerate(zip(capture_dirs, titles)):
+        for row, name in enumerate(("object.png", "image.png")):
+            axes[row, col].imshow(load_image(Path(d) / name))
+            axes[row, col].set_xticks([]), axes[row, col].set_yticks([])
+        axes[0, col].set_title(title, fontsize=9)
+    axes[0, 0].set_ylabel("goal view")
+    axes[1, 0].set_ylabel(r"$\mathcal{I}$ (M, lit left)")
+    fig.tight_layout(rect=(0, 0.03, 1, 0.95))
+    return fig
+
+
+def views_figure(capture_dirs, titles, starts=("BL", "BR", "TL", "TR"), light="left"):
+    """Fig. 7: hand-eye views from the given starts, one row per object."""
+    import matplotlib.pyplot as plt
+
+    from ohpl.images import load_image
+
+    fig, axes = plt.subplots(len(capture_dirs), len(starts), figsize=(2.0 * len(starts), 2.1 * len(capture_dirs) + 0.5),
+                             squeeze=False)
+    for r, (d, title) in enumerate(zip(capture_dirs, titles)):
+        for c, s in enumerate(starts):
+            axes[r, c].imshow(load_image(Path(d) / "test" / f"{s}_{light}.png"))
+            axes[r, c].set_xticks([]), axes[r, c].set_yticks([])
+            if r == 0:
+                axes[r, c].set_title(s)
+        axes[r, 0].set_ylabel(title)
+    fig.tight_layout(rect=(0, 0.03, 1, 0.95))
+    return fig
+
+
+def curves_figure(histories: dict, window: int = 30, ylabel: str = "success rate", ncols: int = 4):
+    """One panel per object, a line per arch: success averaged over the past ``window`` episodes.
+
+    ``histories``: ``{object: {arch: DataFrame with a 'success' column}}``."""
+    import matplotlib.pyplot as plt
+
+    n = len(histories)
+    ncols = min(ncols, n)
+    nrows = int(np.ceil(n / ncols))
+    fig, axes = plt.subplots(nrows, ncols, figsize=(2.6 * ncols + 0.4, 2.2 * nrows + 0.7), squeeze=False, sharey=True)
+    for ax, (obj, per_arch) in zip(axes.flat, histories.items()):
+        for arch, hist in per_arch.items():
+            ax.plot(np.arange(len(hist)), running_success(hist["success"], window), label=arch)
+        ax.set_title(obj, fontsize=9)
+        ax.set_ylim(0, 1.02)
+        ax.set_xlabel("episode", fontsize=8)
+    for ax in axes.flat[n:]:
+        ax.set_axis_off()
+    for ax in axes[:, 0]:
+        ax.set_ylabel(f"{ylabel}\n(past {window} ep.)", fontsize=8)
+    axes.flat[0].legend(fontsize=7)
+    fig.tight_layout(rect=(0, 0.03, 1, 0.94))
+    return fig
+
+
+def corruption_figure(results, panels=None):
+    """Fig. 5: success against the overlap threshold, one panel per corruption kind, base dashed,
+    full solid, a colour per condition. ``results``: a frame from ``ohpl.corruption.study``."""
+    import matplotlib.pyplot as plt
+
+    panels = panels or {"Gaussian blur": ["original", "blur 7", "blur 15"],
+                        "Gaussian noise": ["original", "noise 10", "noise 20"],
+                        "Illumination": ["original", "light right", "light above"]}
+    pooled_r = pooled(results.rename(columns={"hit": "success"}), ["arch", "condition", "threshold"])
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.0 * len(panels), 3.4), squeeze=False, sharey=True)
+    for ax, (title, conds) in zip(axes[0], panels.items()):
+        for i, cond in enumerate(conds):
+            for arch, style in (("base", "--"), ("full", "-")):
+                d = pooled_r[(pooled_r["arch"] == arch) & (pooled_r["condition"] == cond)].sort_values("threshold")
+                if len(d):
+                    label = "light left (original)" if title == "Illumination" and cond == "original" else cond
+                    ax.errorbar(d["threshold"], d["success"], yerr=d["se"], ls=style, color=f"C{i}", marker="o",
+                                ms=3, capsize=2, label=f"OHPL-{arch}, {label}")
+        ax.set_title(title)
+        ax.set_xlabel("overlap threshold")
+        ax.set_ylim(0, 1.02)
+        ax.legend(fontsize=6)
+    axes[0, 0].set_ylabel("success ratio")
+    fig.tight_layout(rect=(0, 0.03, 1, 0.93))
+    return fig

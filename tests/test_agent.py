@@ -1,0 +1,102 @@
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from conftest import TARGET
+
+from ohpl.agent import DQNConfig, history_csv_path, load_agent, read_checkpoint, train
+from ohpl.evaluate import localise, standard_error
+from ohpl.images import save_image
+
+TINY = dict(episodes=4, learning_starts=32, checkpoint_every=2, t_max=20)
+
+
+def weights(path):
+    return read_checkpoint(path)["state_dict"]
+
+
+def test_checkpoint_round_trip(scene, tmp_path):
+    out = tmp_path / "agent.pt"
+    agent = train(scene, TARGET, DQNConfig(arch="full", **TINY), out, progress=False)
+    loaded = load_agent(out)
+    assert loaded.arch == "full" and loaded.config == agent.config
+    obs = np.random.default_rng(0).integers(0, 256, (84, 84, 3), dtype=np.uint8)
+    assert np.allclose(loaded.q_values(obs), agent.q_values(obs))
+    ckpt = torch.load(out, weights_only=True)
+    assert ckpt["progress"] == {"episode": 4, "step": ckpt["progress"]["step"], "complete": True}
+    assert "resume" not in ckpt and ckpt["metadata"]["git_commit"] and ckpt["metadata"]["versions"]["torch"]
+    history = history_csv_path(out).read_text().splitlines()
+    assert history[0] == "episode,return,steps,success,final_jaccard,eps,lr,loss,wall_s" and len(history) == 5
+
+
+def test_same_seed_same_numbers(scene, tmp_path):
+    a = train(scene, TARGET, DQNConfig(arch="base", seed=7, **TINY), tmp_path / "a.pt", progress=False)
+    b = train(scene, TARGET, DQNConfig(arch="base", seed=7, **TINY), tmp_path / "b.pt", progress=False)
+    for k, v in weights(tmp_path / "a.pt").items():
+        assert torch.equal(v, weights(tmp_path / "b.pt")[k]), k
+    hist = [history_csv_path(tmp_path / p).read_text().splitlines() for p in ("a.pt", "b.pt")]
+    strip = [[",".join(r.split(",")[:-1]) for r in h] for h in hist]  # all but wall time
+    assert strip[0] == strip[1]
+    assert a.config == b.config
+
+
+def test_refuses_to_overwrite_and_to_resume_another_task(scene, tmp_path):
+    out = tmp_path / "agent.pt"
+    train(scene, TARGET, DQNConfig(arch="base", **TINY), out, progress=False)
+    before = out.read_bytes()
+    with pytest.raises(ValueError, match="exists"):
+        train(scene, TARGET, DQNConfig(arch="base", **TINY), out, progress=False)
+    with pytest.raises(ValueError, match="another task or config"):
+        train(scene, (10, 10, 60), DQNConfig(arch="base", **TINY), out, resume=True, progress=False)
+    assert out.read_bytes() == before
+
+
+def test_resume_after_kill_9_gives_the_uninterrupted_result(scene, tmp_path):
+    image = tmp_path / "scene.png"
+    save_image(image, scene)
+    args = [sys.executable, "-m", "ohpl", "train", "--image", str(image), "--box", ",".join(map(str, TARGET)),
+            "--arch", "base", "--episodes", "12", "--checkpoint-every", "3", "--seed", "3"]
+    subprocess.run(args + ["--out", str(tmp_path / "whole.pt")], check=True, capture_output=True)
+
+    out = tmp_path / "killed.pt"
+    proc = subprocess.Popen(args + ["--out", str(out)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    while time.time() < deadline and not (out.exists() and read_checkpoint(out)["progress"]["episode"] >= 3):
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    progress = read_checkpoint(out)["progress"]
+    assert not progress["complete"], "training finished before it could be killed"
+    subprocess.run(args + ["--out", str(out), "--resume"], check=True, capture_output=True)
+    assert read_checkpoint(out)["progress"]["complete"]
+    for k, v in weights(tmp_path / "whole.pt").items():
+        assert torch.equal(v, weights(out)[k]), k
+    assert [",".join(r.split(",")[:-1]) for r in history_csv_path(out).read_text().splitlines()] == \
+        [",".join(r.split(",")[:-1]) for r in history_csv_path(tmp_path / "whole.pt").read_text().splitlines()]
+    assert not list(Path(tmp_path).glob(".*.tmp")), "a temporary checkpoint was left behind"
+
+
+def test_short_training_beats_random(scene, tmp_path):
+    config = DQNConfig(arch="base", episodes=80, learning_starts=200, target_update=200, eps_anneal=0.6)
+    agent = train(scene, TARGET, config, tmp_path / "agent.pt", progress=False)
+    trained = localise(agent, scene, TARGET, trials=30, seed=99)["success"]["0.8"]["success"]
+    random = localise("random", scene, TARGET, trials=30, seed=99)["success"]["0.8"]["success"]
+    assert trained >= random + 0.3, (trained, random)
+
+
+def test_oracle_and_standard_error(scene):
+    oracle = localise("oracle", scene, TARGET, trials=100, seed=0)
+    assert oracle["success"]["0.8"]["success"] >= 0.99
+    assert standard_error(0.5, 100) == pytest.approx(0.05)
+    assert standard_error(1.0, 24) == 0.0
+    assert standard_error(0.875, 24) == pytest.approx(0.0675, abs=1e-4)  # the paper's 87.5 (6.8)
+
+
+def test_config_rejects_unknown_keys():
+    with pytest.raises(ValueError, match="unknown DQN parameter.*gama"):
+        DQNConfig.from_dict({"gama": 0.9})
