@@ -29,7 +29,7 @@ HISTORY_COLUMNS = ("episode", "return", "steps", "success", "final_jaccard", "ep
 @dataclass
 class DQNConfig:
     arch: str = "full"
-    episodes: int = 1000
+    episodes: int = 500
     t_max: int = 50
     gamma: float = 0.85
     lr: float = 1e-3
