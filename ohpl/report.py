@@ -247,3 +247,66 @@ def corruption_figure(results, panels=None):
     axes[0, 0].set_ylabel("success ratio")
     fig.tight_layout(rect=(0, 0.03, 1, 0.93))
     return fig
+
+
+def localisation_figure(image, run: dict, n_states: int = 8):
+    """Fig. 4: (a) the boxes of one rollout on ``I``, dark blue to yellow, up to the first success
+    (plus one step); (b) the input states along it."""
+    import matplotlib.pyplot as plt
+
+    from ohpl.viz import plot_episode
+
+    end = len(run["boxes"]) if run.get("steps_to_success") is None else run["steps_to_success"] + 2
+    boxes, states = run["boxes"][:end], run["states"][:end]
+    n = min(n_states, len(states))
+    fig = plt.figure(figsize=(3.2 + 1.3 * n, 3.6))
+    gs = fig.add_gridspec(2, n + 3)
+    ax_image = fig.add_subplot(gs[:, :3])
+    axes = [fig.add_subplot(gs[1 if n > 4 and i >= (n + 1) // 2 else 0, 3 + (i % ((n + 1) // 2) if n > 4 else i)])
+            for i in range(n)]
+    plot_episode(ax_image, axes, image, boxes, states)
+    ax_image.set_title(f"(a) boxes over {len(boxes) - 1} steps", fontsize=9)
+    axes[0].set_title("(b) input states, " + axes[0].get_title(), fontsize=8, loc="left")
+    fig.tight_layout(rect=(0, 0.03, 1, 0.9))
+    return fig
+
+
+def attention_figure(agent, states, titles=None):
+    """What the dynamic filter keeps: each state, its attention map (mean over channels) and the
+    filtered state that the Q-network sees."""
+    import matplotlib.pyplot as plt
+    import torch
+
+    from ohpl.network import QNetwork
+
+    if agent.net.filter is None:
+        raise ValueError("the attention figure needs an agent with the dynamic filter (arch full)")
+    x = QNetwork.prepare(torch.from_numpy(np.stack(states)))
+    with torch.inference_mode():
+        att = agent.net.filter.attention(x)
+    kept = (x * att).permute(0, 2, 3, 1).numpy()
+    att = att.mean(1).numpy()
+    fig, axes = plt.subplots(3, len(states), figsize=(1.8 * len(states) + 1.0, 6.0), squeeze=False)
+    for i, s in enumerate(states):
+        axes[0, i].imshow(s)
+        im = axes[1, i].imshow(att[i], cmap="magma", vmin=0, vmax=1)
+        axes[2, i].imshow(np.clip(kept[i], 0, 1))
+        axes[0, i].set_title(titles[i] if titles else f"state {i}", fontsize=8)
+        for ax in axes[:, i]:
+            ax.set_xticks([]), ax.set_yticks([])
+    for ax, label in zip(axes[:, 0], ("state", "attention", "state x attention")):
+        ax.set_ylabel(label, fontsize=8)
+    fig.colorbar(im, ax=axes[1, :].tolist(), fraction=0.02)
+    fig.suptitle("dynamic filter: attention (mean over RGB maps)", y=0.95, fontsize=9)
+    return fig
+
+
+def markdown_table(df, floatfmt: str = "{:.4g}") -> str:
+    """A plain Markdown table of ``df`` (no extra dependency)."""
+    def fmt(v):
+        return floatfmt.format(v) if isinstance(v, float) else str(v)
+
+    cols = [str(c) for c in df.columns]
+    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    lines += ["| " + " | ".join(fmt(v) for v in row) + " |" for row in df.itertuples(index=False)]
+    return "\n".join(lines) + "\n"

@@ -352,6 +352,21 @@ def train_agent(image, box, config, out, progress=False, log=print):
     return train(image, box, config, out, resume=True, progress=progress)
 
 
+def set_aside_if_stale(out, config, log=print) -> bool:
+    """Move an agent file trained with another config to ``*.stale.pt`` (a resume would refuse it)."""
+    from ohpl.agent import history_csv_path, read_checkpoint
+
+    out = Path(out)
+    if not out.exists() or read_checkpoint(out)["config"] == asdict(config):
+        return False
+    stale = out.with_suffix(".stale.pt")
+    out.replace(stale)
+    if history_csv_path(out).exists():
+        history_csv_path(out).replace(history_csv_path(stale))
+    log(f"{out.name}: made for another config, moved to {stale.name}; training afresh")
+    return True
+
+
 def load_scratch_trainer(spec: str):
     """``"module:function"`` -> the function (default ``ohpl.scratch:train_scratch``)."""
     import importlib
@@ -434,3 +449,32 @@ def run_command(args) -> int:
     total = sum(r["wall_s"] for r in report.values())
     print(f"study finished: {len(report)} stages, {total:.0f} s")
     return 0
+
+
+def agent_path(run_dir, method: str, obj, arch: str) -> Path:
+    """Where a stage keeps an agent: ``train/`` (OHPL) or ``scratch/`` (Scratch)."""
+    if method not in ("ohpl", "scratch"):
+        raise ValueError(f"method must be ohpl or scratch, got {method!r}")
+    return Path(run_dir) / ("train" if method == "ohpl" else "scratch") / f"{object_label(obj)}_{arch}.pt"
+
+
+def reach_study(run_dir, stage: str, objects, archs, methods, moving: bool, trials: int, seed: int,
+                renderer="auto", robot_urdf=None, t_max=50, progress=False):
+    """Every model (method x arch x object) over the 9 starts x 3 lights x ``trials``; each model's
+    runs are cached in ``<stage>/runs/`` so an interrupted stage resumes model by model."""
+    import pandas as pd
+    from tqdm.auto import tqdm
+
+    from ohpl.agent import load_agent
+
+    chunks = []
+    models = [(m, a, o) for m in methods for a in archs for o in objects]
+    for method, arch, obj in tqdm(models, desc=stage, unit="model", disable=not progress):
+        path = require(agent_path(run_dir, method, obj, arch), "train" if method == "ohpl" else "scratch")
+        key = {"agent": file_digest(path), "moving": moving, "trials": trials, "seed": seed, "renderer": renderer,
+               "robot_urdf": robot_urdf, "t_max": t_max}
+        agent = load_agent(path)
+        df = cached_frame(stage_dir(run_dir, stage) / "runs" / f"{method}_{arch}_{object_label(obj)}.csv", key,
+                          lambda: reach_runs(agent.act, obj, moving, trials, seed, renderer, robot_urdf, t_max))
+        chunks.append(df.assign(method=method, arch=arch))
+    return pd.concat(chunks, ignore_index=True)

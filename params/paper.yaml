@@ -1,0 +1,35 @@
+# The paper's protocol (Sections IV-V, Tables I-II, Figs 3-7):
+#   ohpl study --params params/paper.yaml
+# 8 YCB objects (export OHPL_YCB_DIR), 16 OHPL agents (8 objects x base/full) and 16 Scratch agents
+# (about 1000 episodes each), corruption study with 10 trials per test image, 216 static runs
+# (8 objects x 3 lights x 9 starts) and 648 moving runs (x 3 trials) per model.
+# Resumable stage by stage and model by model: re-run the same command after an interruption.
+preset: paper
+publish: true  # copies the run's figures and tables into figures/ at the repo root
+run_dir: runs/paper
+
+objects: [baseball, cup-H, cup-J, rubiks, apple, mug, can, cracker]
+archs: [base, full]
+seed: 0
+renderer: auto
+
+stages:
+  capture:
+    fig7_objects: 2
+  train:
+    episodes: 1000
+    eval_trials: 100
+  corruption:
+    trials: 10
+    blur_kernels: [7, 15]
+    noise_variances: [10, 20]
+    lights: [right, above]
+  scratch:
+    episodes: 1000
+    random_steps: 1000  # 1000 random steps first, then eps-greedy
+  static_reach:
+    methods: [scratch, ohpl]
+    trials: 1
+  moving_reach:
+    methods: [scratch, ohpl]
+    trials: 3

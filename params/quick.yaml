@@ -1,0 +1,31 @@
+# Quick smoke run of every stage of the study on whatever assets are present:
+#   ohpl study --params params/quick.yaml
+# Every figure is labelled "QUICK SMOKE RUN — not paper scale". The tables keep the full grid
+# (9 starts x 3 lights) with 1 trial. Budget: at most 15 minutes on a 2-core machine.
+preset: quick
+publish: false  # never overwrites the committed figures/
+run_dir: runs/quick
+
+# shared by every stage that declares them
+objects: 1  # the first available object (YCB baseball with OHPL_YCB_DIR set, else pybullet_data's duck)
+archs: [base, full]
+seed: 0
+renderer: auto
+
+stages:
+  capture:
+    fig7_objects: 1
+  train:
+    episodes: 150
+    eval_trials: 20
+    train_config: {checkpoint_every: 25, learning_starts: 300, target_update: 250}
+  corruption:
+    trials: 1
+  scratch:
+    episodes: 4
+    random_steps: 100
+    scratch_config: {learning_starts: 100, checkpoint_every: 2}
+  static_reach:
+    trials: 1
+  moving_reach:
+    trials: 1
