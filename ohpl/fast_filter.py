@@ -24,10 +24,19 @@ from __future__ import annotations
 
 from typing import Sequence
 
+import os
+
+import numba
 import numpy as np
 import torch
 from numba import njit, prange
 from torch.nn import functional as F
+
+# numba's "omp" layer loads the system libgomp next to PyTorch's own, and the two thread pools
+# spin against each other on a small machine (measured 3-10x slowdowns of both); the workqueue
+# pool sleeps between launches. Only takes effect if no numba parallel code has run yet.
+if "NUMBA_THREADING_LAYER" not in os.environ:
+    numba.config.THREADING_LAYER = "workqueue"
 
 _FM = {"contract"}             # FMA only: no reordering of sums, NaN/inf semantics kept
 _FM_SUM = {"contract", "reassoc"}  # for the gradient dot products (vectorised reductions)
@@ -206,6 +215,14 @@ def _run_forward(x, w, b, dil, keep):
     return y, bufs
 
 
+def _like(y, x):
+    """y in x's memory format, as a PyTorch conv would return it: the convs after the stack (and
+    the rest of the Q-network) run far faster channels-last (mkldnn) than in the default layout."""
+    if x.dim() == 4 and not x.is_contiguous() and x.is_contiguous(memory_format=torch.channels_last):
+        return y.contiguous(memory_format=torch.channels_last)
+    return y
+
+
 class _DilatedStack(torch.autograd.Function):
     @staticmethod
     def forward(ctx, x, dil, *params):
@@ -214,7 +231,7 @@ class _DilatedStack(torch.autograd.Function):
         y, hs = _run_forward(x.detach().contiguous(), w, b, dil, keep=True)
         ctx.save_for_backward(w, hs)
         ctx.dil = dil
-        return y
+        return _like(y, x)
 
     @staticmethod
     def backward(ctx, gy):
@@ -271,4 +288,4 @@ def dilated_stack(x: torch.Tensor, weights: Sequence[torch.Tensor], biases: Sequ
     if torch.is_grad_enabled() and (x.requires_grad or any(t.requires_grad for t in params)):
         return _DilatedStack.apply(x, dil, *params)
     w, b = _stacked(weights, biases)
-    return _run_forward(x.detach().contiguous(), w, b, dil, keep=False)[0]
+    return _like(_run_forward(x.detach().contiguous(), w, b, dil, keep=False)[0], x)
