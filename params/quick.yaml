@@ -16,9 +16,9 @@ stages:
   capture:
     fig7_objects: 1
   train:
-    episodes: 150
+    episodes: 40
     eval_trials: 20
-    train_config: {checkpoint_every: 25, learning_starts: 300, target_update: 250}
+    train_config: {checkpoint_every: 20, learning_starts: 200, target_update: 250}
   corruption:
     trials: 1
   scratch:

@@ -1,0 +1,266 @@
+"""The study runner and the report: SE, smoothing, tables, parameter validation, skip, resume and
+failure paths. The runner tests drive small stand-in notebooks (one kernel start each), so they
+stay fast; the real notebooks run in test_notebooks.py."""
+
+import json
+import math
+from dataclasses import replace
+from pathlib import Path
+
+import nbformat
+import numpy as np
+import pandas as pd
+import pytest
+import yaml
+
+from ohpl import report, study
+from ohpl.agent import DQNConfig, history_csv_path, load_agent
+from ohpl.evaluate import standard_error
+
+
+# -- numbers -----------------------------------------------------------------------------------------
+
+def test_standard_error_formula_matches_the_papers_tables():
+    assert standard_error(0.5, 100) == pytest.approx(0.05)
+    assert standard_error(1.0, 24) == 0.0
+    assert standard_error(23 / 24, 24) == pytest.approx(math.sqrt(23 / 24 / 24 / 24))
+    # Table I: 95.8 (4.1) over 24 runs; Table II: 28.4 (5.0) over 81 runs
+    assert 100 * standard_error(23 / 24, 24) == pytest.approx(4.1, abs=0.05)
+    assert 100 * standard_error(23 / 81, 81) == pytest.approx(5.0, abs=0.05)
+    with pytest.raises(ValueError):
+        standard_error(0.5, 0)
+
+
+def test_running_success_averages_the_past_window():
+    s = [1, 0, 1, 1, 0, 0]
+    out = report.running_success(s, window=3)
+    assert out.tolist() == pytest.approx([1, 0.5, 2 / 3, 2 / 3, 2 / 3, 1 / 3])
+    assert report.running_success([], 30).size == 0
+
+
+def runs_frame(objects=("mug", "apple"), p_success=None):
+    rows = []
+    for method in ("scratch", "ohpl"):
+        for arch in ("base", "full"):
+            for obj in objects:
+                for light in ("left", "right", "above"):
+                    for start in report.STARTS:
+                        ok = int(start != "BR" or method == "scratch") if p_success is None else p_success
+                        rows.append({"method": method, "arch": arch, "object": obj, "light": light, "start": start,
+                                     "trial": 0, "success": ok})
+    return pd.DataFrame(rows)
+
+
+def test_static_table_pools_objects_and_lights_and_sits_beside_the_paper(tmp_path):
+    long, md = report.static_table(runs_frame())
+    assert len(long) == 4 * 9
+    br = long[(long["method"] == "OHPL") & (long["start"] == "BR")].iloc[0]
+    assert br["n"] == 6 and br["success"] == 0.0 and br["paper_success"] == 4.2 and br["paper_se"] == 4.1
+    m = long[(long["method"] == "Scratch") & (long["arch"] == "full") & (long["start"] == "TR")].iloc[0]
+    assert m["success"] == 100.0 and m["paper_success"] == 87.5
+    assert "| OHPL | full | ours |" in md and "54.2 (10.2)" in md
+    paths = report.write_table(long, md, tmp_path, "table1_static", "Table I")
+    assert [p.name for p in paths] == ["table1_static.csv", "table1_static.md"]
+    assert len(pd.read_csv(paths[0])) == 36
+
+
+def test_moving_table_is_per_object_with_paper_numbers():
+    long, md = report.moving_table(runs_frame(objects=("mug", "duck")))
+    mug = long[(long["method"] == "OHPL") & (long["arch"] == "full") & (long["object"] == "mug")].iloc[0]
+    assert mug["n"] == 27 and mug["paper_success"] == 91.4
+    duck = long[long["object"] == "duck"].iloc[0]
+    assert np.isnan(duck["paper_success"])  # not one of the paper's objects
+    assert "| Scratch | base | ours |" in md
+
+
+def test_paper_tables_are_transcribed_whole():
+    assert all(len(v) == 9 for v in report.PAPER_TABLE1.values()) and len(report.PAPER_TABLE1) == 4
+    assert all(len(v) == 8 for v in report.PAPER_TABLE2.values()) and len(report.PAPER_TABLE2) == 4
+    assert report.PAPER_TABLE1[("OHPL", "full")]["BL"] == (54.2, 10.2)
+    assert report.PAPER_TABLE2[("Scratch", "full")]["cracker"] == (98.8, 1.2)
+    from ohpl.objects import PAPER_OBJECTS
+
+    assert set(report.TABLE2_OBJECTS) == set(PAPER_OBJECTS)
+
+
+def test_figures_are_stamped_and_saved_as_png_and_pdf(tmp_path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots()
+    ax.plot([0, 1])
+    texts = []
+    orig = fig.text
+    fig.text = lambda *a, **k: texts.append(a[2]) or orig(*a, **k)
+    paths = report.save_figure(fig, tmp_path, "demo", "quick", ["mug"], object_set="ycb")
+    assert [p.name for p in paths] == ["demo.png", "demo.pdf"] and all(p.stat().st_size > 0 for p in paths)
+    assert any("QUICK SMOKE RUN — not paper scale" in t for t in texts)
+    assert any("object set: ycb (mug)" in t for t in texts)
+    assert report.stamp_text("paper", ["mug"], "ycb")[1] is None
+
+
+# -- the runner ----------------------------------------------------------------------------------------
+
+OK_CELL = '''
+from pathlib import Path
+from ohpl import study
+out = study.stage_dir(run_dir, "{stage}") / "out.txt"
+n = int(out.read_text()) + 1 if out.exists() else 1
+out.write_text(str(n))
+if fail:
+    raise RuntimeError("boom in {stage}")
+study.finish_stage(run_dir, "{stage}", {{"value": value}}, [out])
+'''
+
+
+@pytest.fixture
+def notebooks(tmp_path):
+    """Stand-in notebooks for the six stages: each counts its runs and can be told to fail."""
+    d = tmp_path / "nbs"
+    d.mkdir()
+    for stage, name in study.STAGES.items():
+        nb = nbformat.v4.new_notebook()
+        nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
+        params = nbformat.v4.new_code_cell('run_dir = "."\npreset = "dev"\nvalue = 1\nfail = False')
+        params.metadata["tags"] = ["parameters"]
+        nb.cells = [params, nbformat.v4.new_code_cell(OK_CELL.format(stage=stage).strip())]
+        nbformat.write(nb, d / f"{name}.ipynb")
+    return d
+
+
+def write_params(path, **params):
+    path.write_text(yaml.safe_dump(params))
+    return path
+
+
+def runs_of(run_dir, stage):
+    return int((run_dir / stage / "out.txt").read_text())
+
+
+def test_unknown_or_mistyped_parameters_are_named(notebooks, tmp_path):
+    p = write_params(tmp_path / "p.yaml", preset="t", valeu=2)
+    with pytest.raises(ValueError, match=r"unknown parameter 'valeu'.*did you mean 'value'"):
+        study.run_study(p, notebooks_dir=notebooks, out=tmp_path / "run", progress=False)
+    p = write_params(tmp_path / "p.yaml", preset="t", stages={"train": {"episods": 3}})
+    with pytest.raises(ValueError, match=r"unknown parameter 'episods' in stages\.train"):
+        study.run_study(p, notebooks_dir=notebooks, out=tmp_path / "run", progress=False)
+    p = write_params(tmp_path / "p.yaml", stages={"trian": {}})
+    with pytest.raises(ValueError, match=r"unknown stage 'trian'"):
+        study.run_study(p, notebooks_dir=notebooks, out=tmp_path / "run", progress=False)
+    with pytest.raises(ValueError, match="unknown stage 'nope'"):
+        study.run_study(write_params(tmp_path / "p.yaml"), stages=["nope"], notebooks_dir=notebooks,
+                        out=tmp_path / "run", progress=False)
+    assert not (tmp_path / "run").exists()  # nothing ran
+
+
+def test_the_real_presets_validate_against_the_notebooks():
+    for name in ("quick", "paper"):
+        params = study.load_params(study.REPO / "params" / f"{name}.yaml")
+        per_stage = study.stage_parameters(params)
+        assert set(per_stage) == set(study.STAGES)
+        assert all(v["preset"] == name for v in per_stage.values())
+    paper = study.load_params(study.REPO / "params" / "paper.yaml")
+    assert paper["publish"] is True and len(paper["objects"]) == 8
+    assert paper["stages"]["corruption"]["trials"] == 10 and paper["stages"]["moving_reach"]["trials"] == 3
+    assert study.load_params(study.REPO / "params" / "quick.yaml").get("publish") is False
+
+
+def test_skip_rerun_on_change_and_failure_report(notebooks, tmp_path):
+    run = tmp_path / "run"
+    p = write_params(tmp_path / "p.yaml", preset="t", value=1)
+    rep = study.run_study(p, notebooks_dir=notebooks, out=run, progress=False)
+    assert all(r["status"] == "ran" for r in rep.values())
+    assert (run / "notebooks" / "01_capture.ipynb").is_file() and (run / "timings.json").is_file()
+    # unchanged parameters: every stage skipped
+    rep = study.run_study(p, notebooks_dir=notebooks, out=run, progress=False)
+    assert all(r["status"] == "skipped" for r in rep.values())
+    assert runs_of(run, "capture") == 1
+    # a stage parameter changes: that stage and those that read it run again, the others are skipped
+    p = write_params(tmp_path / "p.yaml", preset="t", value=1, stages={"train": {"value": 2}})
+    rep = study.run_study(p, notebooks_dir=notebooks, out=run, progress=False)
+    status = {s: r["status"] for s, r in rep.items()}
+    assert status == {"capture": "skipped", "train": "ran", "corruption": "ran", "scratch": "skipped",
+                      "static_reach": "ran", "moving_reach": "ran"}
+    # a missing output makes a stage incomplete
+    (run / "scratch" / "out.txt").unlink()
+    rep = study.run_study(p, stages=["scratch"], notebooks_dir=notebooks, out=run, progress=False)
+    assert rep["scratch"]["status"] == "ran"
+    # a failing stage: named with its executed notebook and the failing cell; it is not marked done
+    p = write_params(tmp_path / "p.yaml", preset="t", value=1, stages={"train": {"value": 2, "fail": True}})
+    with pytest.raises(study.StageFailed) as err:
+        study.run_study(p, notebooks_dir=notebooks, out=run, progress=False)
+    msg = str(err.value)
+    assert "stage train (02_train) failed in cell" in msg and "RuntimeError: boom in train" in msg
+    assert f"executed notebook: {run / 'notebooks' / '02_train.ipynb'}" in msg
+    assert (run / "notebooks" / "02_train.ipynb").is_file()
+    assert not study.marker_path(run, "train").exists()
+    # a later stage cannot run alone on an incomplete upstream stage
+    with pytest.raises(ValueError, match="reads the outputs of train"):
+        study.run_study(p, stages=["corruption"], notebooks_dir=notebooks, out=run, progress=False)
+
+
+def test_publish_copies_figures_and_tables_only_when_asked(notebooks, tmp_path):
+    run = tmp_path / "run"
+    for sub, name in (("figures", "fig.png"), ("tables", "t.md")):
+        (run / sub).mkdir(parents=True)
+        (run / sub / name).write_text("x")
+    dest = tmp_path / "published"
+    p = write_params(tmp_path / "p.yaml", preset="t", publish=False, publish_dir=str(dest))
+    study.run_study(p, notebooks_dir=notebooks, out=run, progress=False)
+    assert not dest.exists()
+    p = write_params(tmp_path / "p.yaml", preset="t", publish=True, publish_dir=str(dest))
+    study.run_study(p, notebooks_dir=notebooks, out=run, progress=False)
+    assert (dest / "fig.png").is_file() and (dest / "tables" / "t.md").is_file()
+
+
+def test_objects_resolve_from_count_list_or_all(monkeypatch):
+    monkeypatch.setattr("ohpl.objects.default_objects", lambda: ["a", "b", "c"])
+    assert study.resolve_objects(None) == ["a", "b", "c"]
+    assert study.resolve_objects(2) == ["a", "b"]
+    assert study.resolve_objects(["mug"]) == ["mug"]
+    with pytest.raises(ValueError, match="first 4"):
+        study.resolve_objects(4)
+
+
+# -- resume ----------------------------------------------------------------------------------------------
+
+def synthetic():
+    rng = np.random.default_rng(0)
+    image = rng.integers(0, 255, (120, 120, 3), dtype=np.uint8)
+    image[40:80, 40:80] = (220, 30, 30)
+    return image, (40, 40, 40)
+
+
+def test_interrupted_training_resumes_from_its_checkpoint(tmp_path, monkeypatch):
+    import ohpl.agent as agent_mod
+
+    image, box = synthetic()
+    config = DQNConfig(arch="base", episodes=4, checkpoint_every=2, learning_starts=32, t_max=10)
+    out = tmp_path / "a.pt"
+    real = agent_mod._write_history
+
+    def interrupt(path, rows):  # the run dies right after its first checkpoint
+        real(path, rows)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(agent_mod, "_write_history", interrupt)
+    with pytest.raises(KeyboardInterrupt):
+        study.train_agent(image, box, config, out, log=lambda *_: None)
+    monkeypatch.setattr(agent_mod, "_write_history", real)
+    assert not load_agent(out).metadata["progress"]["complete"]
+    first = pd.read_csv(history_csv_path(out))
+    assert len(first) == 2
+    logs = []
+    study.train_agent(image, box, config, out, log=logs.append)
+    assert any("resuming at episode 2" in m for m in logs)
+    hist = pd.read_csv(history_csv_path(out))
+    assert len(hist) == 4 and hist["episode"].tolist() == [0, 1, 2, 3]
+    pd.testing.assert_frame_equal(hist.iloc[:2], first)
+    assert load_agent(out).metadata["progress"]["complete"]
+    # a changed config never silently reuses the old agent: it is set aside and trained afresh
+    logs = []
+    study.train_agent(image, box, replace(config, episodes=3), out, log=logs.append)
+    assert any("stale" in m for m in logs) and out.with_suffix(".stale.pt").is_file()
+    assert len(pd.read_csv(history_csv_path(out))) == 3
