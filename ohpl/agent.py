@@ -247,7 +247,7 @@ def run_dqn(env, task: dict, config: DQNConfig, out, *, resume: bool = False, pr
             if step % config.target_update == 0:
                 q_target.load_state_dict(q.state_dict())
         history.append({"episode": episode, "return": ret, "steps": t, "success": int(terminated),
-                        "final_jaccard": info.get("jaccard", float("nan")), "eps": eps,
+                        "final_jaccard": float(info.get("jaccard", float("nan"))), "eps": eps,
                         "lr": lr, "loss": float(np.mean(losses)) if losses else float("nan"),
                         "wall_s": time.perf_counter() - start})
         episode += 1

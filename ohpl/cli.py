@@ -20,6 +20,7 @@ def _fail(message: str) -> int:
 def build_parser() -> argparse.ArgumentParser:
     from ohpl.fetch_ycb import add_command as add_fetch_ycb
     from ohpl.robot.cli import add_commands as add_robot_commands
+    from ohpl.study import add_command as add_study
 
     parser = _Parser(prog="ohpl", description="OHPL: One-shot Hand-eye Policy Learner")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -54,6 +55,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_robot_commands(sub)
     add_fetch_ycb(sub)
+    add_study(sub)
     return parser
 
 
@@ -62,6 +64,7 @@ def run_train(args) -> int:
 
     from ohpl.agent import DQNConfig, load_agent, train
     from ohpl.images import check_box, load_image, parse_box
+    from ohpl.network import parameter_counts
 
     image = load_image(args.image)
     box = check_box(parse_box(args.box), image.shape)
@@ -71,11 +74,11 @@ def run_train(args) -> int:
     if args.checkpoint_every is not None:
         config = replace(config, checkpoint_every=args.checkpoint_every)
     DQNConfig(**vars(config))  # re-validate after replace
-    agent = train(image, box, config, args.out, resume=args.resume,
-                  extra_metadata={"image": str(args.image)})
+    train(image, box, config, args.out, resume=args.resume, extra_metadata={"image": str(args.image)})
     agent = load_agent(args.out)
-    hist = agent.metadata["progress"]
-    print(f"wrote {args.out}: {config.arch}, {hist['episode']} episodes, {hist['step']} steps")
+    done, share = agent.metadata["progress"], parameter_counts(agent.net)
+    print(f"wrote {args.out}: {config.arch}, {done['episode']} episodes, {done['step']} steps; "
+          f"{share['total']:,} parameters, dynamic filter {share['filter']} ({100 * share['filter_share']:.3f} %)")
     return 0
 
 

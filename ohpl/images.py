@@ -103,7 +103,7 @@ def jaccard(a, b) -> float:
     if ix <= 0 or iy <= 0:
         return 0.0
     inter = ix * iy
-    return inter / (a[2] * a[2] + b[2] * b[2] - inter)
+    return float(inter / (a[2] * a[2] + b[2] * b[2] - inter))
 
 
 def to_state(image: np.ndarray, box=None, image_f32: np.ndarray | None = None) -> np.ndarray:
