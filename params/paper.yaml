@@ -17,7 +17,7 @@ stages:
   capture:
     fig7_objects: 2
   train:
-    episodes: 1000
+    episodes: 500
     eval_trials: 100
   corruption:
     trials: 10
