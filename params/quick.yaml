@@ -16,9 +16,8 @@ stages:
   capture:
     fig7_objects: 1
   train:
-    episodes: 40
+    episodes: 150  # the agents learn the proxy task in about 100-150 episodes
     eval_trials: 20
-    train_config: {checkpoint_every: 20, learning_starts: 200, target_update: 250}
   corruption:
     trials: 1
   scratch:
