@@ -1,16 +1,9 @@
 """Every notebook of the study runs under papermill with tiny parameters (the runner drives them).
 
-The Scratch stage needs ``ohpl.scratch.train_scratch``; until it exists the test points the
-notebook's ``scratch_impl`` at a stand-in that writes an agent file and a history in the same
-format, so that the notebooks downstream of it are exercised too.
+The tiny preset trains real agents (proxy and Scratch) for a few episodes.
 """
 
-import importlib.util
 import json
-import os
-import sys
-import textwrap
-from pathlib import Path
 
 import pytest
 import yaml
@@ -18,28 +11,6 @@ import yaml
 from ohpl import study
 
 pytestmark = pytest.mark.slow
-
-STAND_IN = '''
-"""A stand-in for ohpl.scratch.train_scratch (tests only): trains a proxy DQN on a synthetic image."""
-import numpy as np
-from ohpl.agent import train
-
-def train_scratch(object, arch, config, out, renderer="auto", robot_urdf=None, progress=True, resume=False,
-                  random_steps=0):
-    rng = np.random.default_rng(0)
-    image = rng.integers(0, 255, (360, 360, 3), dtype=np.uint8)
-    image[120:240, 120:240] = (200, 40, 40)
-    agent = train(image, (120, 120, 120), config, out, resume=resume, progress=progress)
-    # ohpl.agent may store numpy floats in the history (final_jaccard), which weights_only loading
-    # refuses: cast them so this stand-in's files always load
-    import torch
-    ckpt = torch.load(out, weights_only=False)
-    ckpt["history"] = [{k: (float(v) if isinstance(v, np.floating) else v) for k, v in h.items()} for h in ckpt["history"]]
-    torch.save(ckpt, out)
-    return agent
-'''
-
-REAL_SCRATCH = importlib.util.find_spec("ohpl.scratch") is not None and not os.environ.get("OHPL_TEST_SCRATCH_STAND_IN")
 
 
 def tiny_params(run_dir) -> dict:
@@ -49,8 +20,7 @@ def tiny_params(run_dir) -> dict:
             "capture": {"fig7_objects": 1},
             "train": {"episodes": 3, "eval_trials": 2, "train_config": {"learning_starts": 40, "checkpoint_every": 2}},
             "corruption": {"trials": 1, "t_max": 4, "blur_kernels": [7], "noise_variances": [10], "lights": ["right"]},
-            "scratch": {"episodes": 2, "random_steps": 20, "scratch_config": {"learning_starts": 20, "t_max": 5},
-                        **({} if REAL_SCRATCH else {"scratch_impl": "scratch_stand_in:train_scratch"})},
+            "scratch": {"episodes": 2, "random_steps": 20, "scratch_config": {"learning_starts": 20, "t_max": 5}},
             "static_reach": {"trials": 1, "t_max": 2},
             "moving_reach": {"trials": 1, "t_max": 2},
         },
@@ -60,19 +30,17 @@ def tiny_params(run_dir) -> dict:
 @pytest.fixture(scope="module")
 def tiny_run(tmp_path_factory):
     root = tmp_path_factory.mktemp("study")
-    (root / "scratch_stand_in.py").write_text(textwrap.dedent(STAND_IN))
-    old = os.environ.get("PYTHONPATH")
-    os.environ["PYTHONPATH"] = os.pathsep.join([str(root)] + ([old] if old else []))
     params = root / "tiny.yaml"
     params.write_text(yaml.safe_dump(tiny_params(root / "run")))
-    try:
-        report = study.run_study(params, progress=False)
-    finally:
-        if old is None:
-            os.environ.pop("PYTHONPATH")
-        else:
-            os.environ["PYTHONPATH"] = old
+    published = _published()
+    report = study.run_study(params, progress=False)
+    assert _published() == published, "a run without publish: true changed figures/"
     return root / "run", report
+
+
+def _published() -> dict:
+    folder = study.REPO / "figures"
+    return {p.name: p.stat().st_mtime for p in folder.iterdir()} if folder.is_dir() else {}
 
 
 def test_every_notebook_has_one_parameters_cell_and_short_cells():
@@ -105,7 +73,6 @@ def test_the_study_runs_every_notebook(tiny_run):
     for stage in study.STAGES:
         man = json.loads((run_dir / stage / "manifest.json").read_text())
         assert man["outputs"] and "git_commit" in man and "versions" in man
-    assert not (study.REPO / "figures" / "table1_static.md").exists() or True  # tiny never publishes
 
 
 def test_a_rerun_skips_every_stage(tiny_run, tmp_path):
