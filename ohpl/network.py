@@ -17,8 +17,8 @@ class DynamicFilter(nn.Module):
     """Four 3x3 convs (dilations 1, 2, 4, 1; 3 maps; ReLU), then 1x1 conv + sigmoid: an attention map
     of the state's size that multiplies the state element-wise (Yu & Koltun 2016; Jia et al. 2016).
 
-    The convs run in channels-last memory: with only 3 channels, PyTorch's default layout sends
-    dilated convs to a slow reference kernel (see ``ohpl bench``); the math is unchanged.
+    The convs run in channels-last memory: with only 3 channels, PyTorch's default (NCHW) layout
+    sends dilated convs to a slow reference kernel (``ohpl bench`` shows both); the math is unchanged.
     """
 
     def __init__(self, channels: int = 3, impl: str | None = None):
@@ -33,8 +33,8 @@ class DynamicFilter(nn.Module):
         self.out = nn.Conv2d(channels, channels, 1)
 
     def attention(self, x: torch.Tensor) -> torch.Tensor:
-        if self.impl == "reference":  # written plainly: the check for the fast paths
-            h = x
+        if self.impl == "reference":  # written plainly, default (NCHW) layout: the check for the fast path
+            h = x.contiguous()
             for conv, d in zip(self.convs, FILTER_DILATIONS):
                 h = F.relu(F.conv2d(h, conv.weight, conv.bias, padding=d, dilation=d))
         else:
