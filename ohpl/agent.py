@@ -139,7 +139,8 @@ def read_checkpoint(path) -> dict:
     try:
         ckpt = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as err:  # torch raises many types for a bad file
-        raise ValueError(f"cannot read agent checkpoint {path}: {type(err).__name__}: {err}") from None
+        first = (str(err).strip().splitlines() or [""])[0]
+        raise ValueError(f"cannot read agent checkpoint {path}: {type(err).__name__}: {first}") from None
     if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT:
         raise ValueError(f"{path} is not an OHPL agent checkpoint (format {FORMAT})")
     return ckpt

@@ -49,7 +49,7 @@ BOX = ",".join(map(str, TARGET))
 ])
 def test_train_refuses_bad_input(files, image, box, fragments):
     out = files / "never.pt"
-    assert_one_line_error(ohpl("train", "--image", files / image, "--box", box, "--out", out), *fragments)
+    assert_one_line_error(ohpl("train", "--image", files / image, f"--box={box}", "--out", out), *fragments)
     assert not out.exists()
 
 

@@ -95,3 +95,19 @@ def test_a_missing_scratch_trainer_fails_clearly(tiny_run, tmp_path):
                                                  r"executed notebook: .*04_scratch\.ipynb"):
         study.run_study(params, stages=["scratch"], progress=False)
     assert not study.marker_path(run_dir, "scratch").exists()  # a failed stage is never marked done
+
+
+def test_train_notebook_on_your_own_image(tmp_path, scene):
+    import papermill
+
+    from ohpl.images import save_image
+
+    save_image(tmp_path / "mine.png", scene)
+    params = {"run_dir": str(tmp_path / "run"), "preset": "tiny", "image": str(tmp_path / "mine.png"),
+              "box": "150,130,80", "episodes": 2, "eval_trials": 2,
+              "train_config": {"learning_starts": 40, "t_max": 10}}
+    papermill.execute_notebook(str(study.NOTEBOOKS / "02_train.ipynb"), str(tmp_path / "02_train.ipynb"),
+                               parameters=params, kernel_name=study.KERNEL, progress_bar=False)
+    figures = {p.name for p in (tmp_path / "run" / "figures").iterdir()}
+    assert {"proxy_learning_curves.png", "fig4_localisation.png", "dynamic_filter_attention.png"} <= figures
+    assert (tmp_path / "run" / "train" / "manifest.json").is_file()
