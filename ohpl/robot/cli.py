@@ -62,7 +62,7 @@ def run_reach(args) -> int:
         raise ValueError(f"agent file not found: {args.agent}")
     agent = load_agent(args.agent)
     res = reach(agent.act, args.object, args.start, args.light, args.moving, args.trials, args.seed,
-                args.renderer, args.robot_urdf, args.gif)
+                args.renderer, args.robot_urdf, args.gif, progress=True)
     if args.json:
         print(json.dumps(res))
     else:

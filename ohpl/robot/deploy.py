@@ -38,13 +38,15 @@ def run_episode(env: ReachEnv, policy, seed=None, options=None, frames=None) -> 
 
 
 def reach(policy, object="mug", start="M", light="left", moving=False, trials=1, seed=0,
-          renderer="auto", robot_urdf=None, gif=None, env: ReachEnv | None = None) -> dict:
+          renderer="auto", robot_urdf=None, gif=None, env: ReachEnv | None = None, progress: bool = False) -> dict:
     """``trials`` episodes from one start and light; ``gif`` saves the first one."""
+    from tqdm.auto import tqdm
+
     own = env is None
     env = env or ReachEnv(object, "moving" if moving else "static", start, light, renderer, robot_urdf)
     try:
         episodes, frames = [], [] if gif else None
-        for k in range(int(trials)):
+        for k in tqdm(range(int(trials)), desc="reach", unit="episode", disable=not progress):
             episodes.append(run_episode(env, policy, seed + k, {"start": start, "light": light},
                                         frames if k == 0 else None))
         if gif:
@@ -60,12 +62,14 @@ def reach(policy, object="mug", start="M", light="left", moving=False, trials=1,
 
 
 def reach_grid(policy, objects, lights=tuple(LIGHTS), starts=tuple(sc.STARTS), trials=1, moving=False,
-               seed=0, renderer="auto", robot_urdf=None, progress=None):
+               seed=0, renderer="auto", robot_urdf=None, progress: bool = True):
     """The paper's study grid; one DataFrame row per (object, light, start).
 
     ``policy`` is a callable, or a dict mapping each object to its own policy (one agent per object)."""
     import pandas as pd
+    from tqdm.auto import tqdm
 
+    bar = tqdm(total=len(objects) * len(lights) * len(starts), desc="reach grid", unit="cell", disable=not progress)
     rows = []
     for obj in objects:
         pol = policy[obj] if isinstance(policy, dict) else policy
@@ -76,10 +80,10 @@ def reach_grid(policy, objects, lights=tuple(LIGHTS), starts=tuple(sc.STARTS), t
                     res = reach(pol, obj, start, light, moving, trials, seed, env=env)
                     res.pop("episodes")
                     rows.append(res)
-                    if progress:
-                        progress(res)
+                    bar.update()
         finally:
             env.close()
+    bar.close()
     return pd.DataFrame(rows)
 
 
