@@ -3,8 +3,10 @@
 World frame: the camera always looks along +x with its up along +z (orientation held), so the
 camera's right is -y. All numbers are in metres; one action moves the camera 0.02 m.
 
-- Object: on a grey box (0.2 x 0.2 x 0.30 m, top at z = 0.30) at x = 0.55, y = 0. Its centre is
-  the centre of its bounding box.
+- Object: on a grey box (0.2 x 0.2 m) at x = 0.55, y = 0, whose height puts the object's centre
+  (the centre of its bounding box) at z = 0.44 m: the same starts, goal and region for every
+  object, all within both robots' reach (a 0.21 m tall cracker box on a fixed 0.40 m box put
+  the region's top corners out of the UR5's accurate reach).
 - Goal pose: the camera 0.30 m in front of the object centre (``GOAL_DEPTH``), on its axis.
 - Robot: base at (-0.25, -0.35, 0), beside the start poses and out of the camera's view.
 - Start poses: 30 steps (0.60 m) behind the goal; M on the goal's axis, the others offset by
@@ -44,7 +46,8 @@ START_STEPS = 30
 START_OFFSET = 0.08
 SUCCESS_JACCARD = 0.8
 OBJECT_XY = (0.55, 0.0)
-PLATFORM_SIZE = (0.2, 0.2, 0.40)
+PLATFORM_SIZE = (0.2, 0.2)  # its height puts the object centre at OBJECT_CENTRE_Z
+OBJECT_CENTRE_Z = 0.44
 ROBOT_BASE = (-0.25, -0.35, 0.0)
 REGION_MARGIN = 0.04
 REGION_HALF_WIDTH = 0.14
@@ -114,19 +117,21 @@ class Scene:
         c = sim.client
         self.spec = resolve_object(str(object))
         self.floor = p.loadURDF("plane.urdf", physicsClientId=c)
+        with quiet():
+            self.object = load_object(c, self.spec, (*OBJECT_XY, 0.0), fixed=True)
+        self.object_orientation = p.getBasePositionAndOrientation(self.object, physicsClientId=c)[1]
+        self._centre = self._measure_centre()
+        # Every object's centre at OBJECT_CENTRE_Z: the same starts, goal and region for all.
+        top = OBJECT_CENTRE_Z - self._centre[2]
+        self._place_object(self._centre + (0.0, 0.0, top))
         self.platform = None
-        top = PLATFORM_SIZE[2]
         if mode == "static":
-            half = [s / 2 for s in PLATFORM_SIZE]
+            half = [PLATFORM_SIZE[0] / 2, PLATFORM_SIZE[1] / 2, top / 2]
             self.platform = p.createMultiBody(
                 0, p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=c),
                 p.createVisualShape(p.GEOM_BOX, halfExtents=half, rgbaColor=(0.5, 0.5, 0.5, 1), physicsClientId=c),
                 (*OBJECT_XY, top / 2), physicsClientId=c,
             )
-        with quiet():
-            self.object = load_object(c, self.spec, (*OBJECT_XY, top), fixed=True)
-        self.object_orientation = p.getBasePositionAndOrientation(self.object, physicsClientId=c)[1]
-        self._centre = self._measure_centre()
         self.arm = Arm(c, robot_urdf, gripper_link, ROBOT_BASE)
         self.home_centre = self.object_centre()
         self.home_goal = self.home_centre - GOAL_DEPTH * CAMERA_ROTATION[:, 2]
