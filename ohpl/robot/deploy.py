@@ -7,13 +7,13 @@ as in the paper's Tables I and II.
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 
 from ohpl.robot import scene as sc
 from ohpl.robot.env import ReachEnv
 from ohpl.robot.sim import LIGHTS
+from ohpl.viz import save_gif
 
 
 def success_stats(successes) -> tuple[float, float]:
@@ -50,7 +50,7 @@ def reach(policy, object="mug", start="M", light="left", moving=False, trials=1,
             episodes.append(run_episode(env, policy, seed + k, {"start": start, "light": light},
                                         frames if k == 0 else None))
         if gif:
-            save_gif(gif, frames)
+            save_gif(gif, frames, fps=5)
         ratio, se = success_stats([e["success"] for e in episodes])
         return {"object": env.scene.spec.name, "start": start, "light": light,
                 "mode": env.mode, "trials": len(episodes), "success_ratio": ratio, "se": se,
@@ -85,11 +85,3 @@ def reach_grid(policy, objects, lights=tuple(LIGHTS), starts=tuple(sc.STARTS), t
             env.close()
     bar.close()
     return pd.DataFrame(rows)
-
-
-def save_gif(path, frames, fps=5) -> Path:
-    import imageio.v2 as imageio
-
-    from ohpl.manifest import atomic_write
-
-    return atomic_write(path, lambda tmp: imageio.mimsave(tmp, frames, format="GIF", duration=1000 / fps, loop=0))
