@@ -6,7 +6,7 @@ import json
 from pathlib import Path
 
 from ohpl.robot.scene import STARTS, T_MAX
-from ohpl.robot.sim import LIGHTS, RENDERERS
+from ohpl.robot.sim import LIGHTS, RENDERERS, check_choice
 
 
 def add_commands(subparsers) -> None:
@@ -36,8 +36,7 @@ def add_commands(subparsers) -> None:
 def _check(args) -> None:
     for name, value, valid in (("light", args.light, LIGHTS), ("renderer", args.renderer, RENDERERS),
                                ("start", getattr(args, "start", "M"), STARTS)):
-        if value not in valid:
-            raise ValueError(f"unknown {name} {value!r}; valid: {', '.join(valid)}")
+        check_choice(name, value, tuple(valid))
 
 
 def run_capture(args) -> int:
