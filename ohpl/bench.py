@@ -7,6 +7,7 @@ import time
 import numpy as np
 import torch
 
+from ohpl import fused_filter
 from ohpl.agent import DQNConfig, _update
 from ohpl.network import FILTER_IMPLS, QNetwork
 
@@ -43,7 +44,7 @@ def env_steps_per_s(seconds: float = 2.0) -> float:
         cv2.setNumThreads(threads)
 
 
-def update_ms(arch: str, filter_impl: str | None = None, seconds: float = 2.0) -> float:
+def _update_fn(arch: str, filter_impl: str | None = None):
     """One DQN update (batch 32: online forward + backward, target forward, RMSprop step)."""
     torch.manual_seed(0)
     q, q_target = QNetwork(arch, filter_impl=filter_impl), QNetwork(arch, filter_impl=filter_impl)
@@ -52,7 +53,18 @@ def update_ms(arch: str, filter_impl: str | None = None, seconds: float = 2.0) -
     g = torch.Generator().manual_seed(0)
     obs = torch.randint(0, 256, (32, 84, 84, 3), dtype=torch.uint8, generator=g)
     batch = (obs, torch.randint(0, 7, (32,), generator=g), torch.rand(32, generator=g), obs.flip(0), torch.zeros(32))
-    return 1000 * _per_call_s(lambda: _update(q, q_target, optimiser, batch, config), seconds)
+    return lambda: _update(q, q_target, optimiser, batch, config)
+
+
+def update_ms(variants: dict[str, tuple[str, str | None]], rounds: int = 5, seconds: float = 0.4) -> dict[str, float]:
+    """Median ms per update of each (arch, filter_impl), measured in interleaved rounds so that
+    the machine's drift hits every variant alike."""
+    fns = {name: _update_fn(*variant) for name, variant in variants.items()}
+    times = {name: [] for name in fns}
+    for _ in range(rounds):
+        for name, fn in fns.items():
+            times[name].append(1000 * _per_call_s(fn, seconds))
+    return {name: float(np.median(t)) for name, t in times.items()}
 
 
 def act_ms(arch: str, seconds: float = 1.0) -> float:
@@ -68,9 +80,9 @@ def act_ms(arch: str, seconds: float = 1.0) -> float:
 
 def bench(robot: bool = True) -> dict:
     out = {"torch_threads": torch.get_num_threads(), "env_steps_per_s_1core": env_steps_per_s()}
-    out["update_ms_base"] = update_ms("base")
-    for impl in FILTER_IMPLS:
-        out[f"update_ms_full_{impl}"] = update_ms("full", impl)
+    impls = [i for i in FILTER_IMPLS if i != "fused" or fused_filter.available()[0]]
+    variants = {"update_ms_base": ("base", None)} | {f"update_ms_full_{i}": ("full", i) for i in impls}
+    out.update(update_ms(variants))
     default = QNetwork("full").filter.impl
     out["update_ms_full"] = out[f"update_ms_full_{default}"]
     out["full_over_base"] = out["update_ms_full"] / out["update_ms_base"]

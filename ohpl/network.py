@@ -2,30 +2,44 @@
 
 from __future__ import annotations
 
+import warnings
+
 import torch
 from torch import nn
 from torch.nn import functional as F
 
-from ohpl import N_ACTIONS, STATE_SIZE
+from ohpl import N_ACTIONS, STATE_SIZE, fused_filter
 
 ARCHS = ("base", "full")
 FILTER_DILATIONS = (1, 2, 4, 1)
-FILTER_IMPLS = ("reference", "channels_last")  # slowest first; see ``ohpl bench``
+FILTER_IMPLS = ("reference", "channels_last", "fused")  # slowest first; see ``ohpl bench``
+
+
+def default_filter_impl() -> str:
+    """"fused" (the C kernel) where it builds, else "channels_last", with a warning saying why."""
+    ok, reason = fused_filter.available()
+    if not ok:
+        warnings.warn(f"{reason}; the dynamic filter falls back to PyTorch's convs (slower, same math)", stacklevel=3)
+    return "fused" if ok else "channels_last"
 
 
 class DynamicFilter(nn.Module):
     """Four 3x3 convs (dilations 1, 2, 4, 1; 3 maps; ReLU), then 1x1 conv + sigmoid: an attention map
     of the state's size that multiplies the state element-wise (Yu & Koltun 2016; Jia et al. 2016).
 
-    The convs run in channels-last memory: with only 3 channels, PyTorch's default (NCHW) layout
-    sends dilated convs to a slow reference kernel (``ohpl bench`` shows both); the math is unchanged.
+    Three implementations of the same math (``ohpl bench`` times them): "reference", PyTorch's
+    convs in the default NCHW layout, where 3-channel dilated convs take a slow generic kernel;
+    "channels_last", the same convs in channels-last memory; "fused", a C kernel for all five convs
+    (``ohpl.fused_filter``), the default on CPU tensors. Other devices use "channels_last".
     """
 
     def __init__(self, channels: int = 3, impl: str | None = None):
         super().__init__()
-        impl = impl or FILTER_IMPLS[-1]
+        impl = impl or default_filter_impl()
         if impl not in FILTER_IMPLS:
             raise ValueError(f"filter_impl must be one of {', '.join(FILTER_IMPLS)}, got {impl!r}")
+        if impl == "fused" and not fused_filter.available()[0]:
+            raise ValueError(fused_filter.available()[1])
         self.impl = impl
         self.convs = nn.ModuleList(
             nn.Conv2d(channels, channels, 3, padding=d, dilation=d) for d in FILTER_DILATIONS
@@ -33,6 +47,7 @@ class DynamicFilter(nn.Module):
         self.out = nn.Conv2d(channels, channels, 1)
 
     def attention(self, x: torch.Tensor) -> torch.Tensor:
+        """The attention map alone (for figures; "fused" computes it with PyTorch's convs)."""
         if self.impl == "reference":  # written plainly, default (NCHW) layout: the check for the fast path
             h = x.contiguous()
             for conv, d in zip(self.convs, FILTER_DILATIONS):
@@ -44,7 +59,53 @@ class DynamicFilter(nn.Module):
         return torch.sigmoid(self.out(h))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if self._fused(x):
+            return fused_filter.dynamic_filter(x, torch.cat([p.reshape(-1) for p in self.parameters()]))
         return x * self.attention(x)
+
+    def _fused(self, x: torch.Tensor) -> bool:
+        return self.impl == "fused" and x.device.type == "cpu" and x.dtype == torch.float32
+
+
+class _StridedConv(torch.autograd.Function):
+    """conv2d (no padding, kernel k = r * stride s) with a faster input gradient.
+
+    The input gradient, cut into s x s blocks, is a stride-1 transposed conv with an r x r kernel
+    and c_in * s * s output maps, unshuffled (pixel_shuffle). oneDNN's backward-data for 3 input
+    channels takes about 3x longer. Used for conv1 behind the dynamic filter.
+    """
+
+    @staticmethod
+    def forward(ctx, x, weight, bias, stride):
+        ctx.save_for_backward(x, weight)
+        ctx.stride = stride
+        return F.conv2d(x, weight, bias, stride=stride)
+
+    @staticmethod
+    def backward(ctx, grad_y):
+        x, weight = ctx.saved_tensors
+        s = ctx.stride
+        _, grad_w, grad_b = torch.ops.aten.convolution_backward(
+            grad_y, x, weight, [weight.shape[0]], [s, s], [0, 0], [1, 1], False, [0, 0], 1,
+            [False, ctx.needs_input_grad[1], ctx.needs_input_grad[2]])
+        grad_x = None
+        if ctx.needs_input_grad[0]:
+            c_out, c_in, k, _ = weight.shape
+            r = k // s
+            blocks = weight.reshape(c_out, c_in, r, s, r, s).permute(0, 1, 3, 5, 2, 4).reshape(c_out, c_in * s * s, r, r)
+            covered = F.pixel_shuffle(F.conv_transpose2d(grad_y, blocks), s)  # rows and columns the kernel reached
+            h, w = x.shape[2:]
+            grad_x = covered if covered.shape[2:] == (h, w) else F.pad(covered, (0, w - covered.shape[3], 0, h - covered.shape[2]))
+        return grad_x, grad_w, grad_b, None
+
+
+class StridedConv2d(nn.Conv2d):
+    """nn.Conv2d(c_in, c_out, k, stride=s) with a faster input gradient (see _StridedConv)."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if x.requires_grad and torch.is_grad_enabled() and self.kernel_size[0] % self.stride[0] == 0:
+            return _StridedConv.apply(x, self.weight, self.bias, self.stride[0])
+        return super().forward(x)
 
 
 class QNetwork(nn.Module):
@@ -57,7 +118,7 @@ class QNetwork(nn.Module):
         self.arch = arch
         self.filter = DynamicFilter(impl=filter_impl) if arch == "full" else None
         self.features = nn.Sequential(
-            nn.Conv2d(3, 16, 8, stride=4), nn.ReLU(),
+            StridedConv2d(3, 16, 8, stride=4), nn.ReLU(),
             nn.Conv2d(16, 32, 4, stride=2), nn.ReLU(),
             nn.Flatten(),
         )

@@ -1,7 +1,9 @@
 import pytest
 import torch
+from torch.nn import functional as F
 
-from ohpl.network import FILTER_IMPLS, QNetwork, parameter_counts
+from ohpl import fused_filter
+from ohpl.network import FILTER_IMPLS, QNetwork, StridedConv2d, parameter_counts
 
 
 def test_shapes_and_parameter_counts():
@@ -45,3 +47,79 @@ def test_unknown_arch_and_bad_states():
         QNetwork("huge")
     with pytest.raises(ValueError, match="states must be"):
         QNetwork("base")(torch.zeros(1, 3, 84, 84, dtype=torch.uint8))
+
+
+def _filter_grads(net, x):
+    x = x.clone().requires_grad_(True)
+    y = net.filter(x)
+    weights = torch.linspace(-1, 1, y.numel()).reshape(y.shape)  # a loss with every pixel in play
+    (y * weights).sum().backward()
+    return y.detach(), x.grad, [p.grad.clone() for p in net.filter.parameters()]
+
+
+@pytest.mark.parametrize("shape", [(3, 3, 37, 53), (2, 3, 84, 84)])
+def test_fused_filter_input_gradient_and_odd_sizes_match_reference(shape):
+    """Sizes that are not multiples of the kernel's 4-row and 16-pixel blocks; channels-last input."""
+    torch.manual_seed(1)
+    ref, fused = QNetwork("full", filter_impl="reference"), QNetwork("full", filter_impl="fused")
+    fused.load_state_dict(ref.state_dict())
+    x = torch.rand(shape[0], shape[2], shape[3], 3).permute(0, 3, 1, 2)  # strides as from prepare()
+    y_ref, gx_ref, gp_ref = _filter_grads(ref, x)
+    y, gx, gp = _filter_grads(fused, x)
+    assert torch.allclose(y, y_ref, atol=1e-6)
+    assert torch.allclose(gx, gx_ref, atol=1e-5)
+    for a, b in zip(gp, gp_ref):
+        assert torch.allclose(a, b, atol=1e-4, rtol=1e-4)
+
+
+def test_fused_filter_gives_the_same_bits_for_any_thread_count():
+    torch.manual_seed(2)
+    net = QNetwork("full", filter_impl="fused")
+    x = torch.rand(5, 3, 84, 84)
+    threads = torch.get_num_threads()
+    try:
+        runs = []
+        for n in (1, 2, 3):
+            torch.set_num_threads(n)
+            for p in net.parameters():
+                p.grad = None
+            runs.append(_filter_grads(net, x))
+    finally:
+        torch.set_num_threads(threads)
+    for y, gx, gp in runs[1:]:
+        assert torch.equal(y, runs[0][0]) and torch.equal(gx, runs[0][1])
+        assert all(torch.equal(a, b) for a, b in zip(gp, runs[0][2]))
+
+
+def test_strided_conv_gradients_match_conv2d():
+    torch.manual_seed(3)
+    conv = StridedConv2d(3, 16, 8, stride=4)
+    for shape in [(4, 3, 84, 84), (2, 3, 86, 87)]:  # the second leaves rows and columns uncovered
+        x = torch.rand(*shape, requires_grad=True)
+        y = conv(x)
+        g = torch.randn_like(y)
+        ours = torch.autograd.grad(y, (x, conv.weight, conv.bias), g)
+        plain = torch.autograd.grad(F.conv2d(x, conv.weight, conv.bias, stride=4), (x, conv.weight, conv.bias), g)
+        for a, b in zip(ours, plain):
+            assert torch.allclose(a, b, atol=1e-5)
+
+
+def test_without_a_compiler_the_filter_falls_back_with_a_warning(monkeypatch, tmp_path):
+    monkeypatch.setenv("CC", str(tmp_path / "no-such-compiler"))
+    monkeypatch.setenv("OHPL_CACHE_DIR", str(tmp_path / "cache"))
+    fused_filter._library.cache_clear()
+    try:
+        ok, reason = fused_filter.available()
+        assert not ok and "no-such-compiler" in reason
+        with pytest.warns(UserWarning, match="falls back to PyTorch's convs"):
+            net = QNetwork("full")
+        assert net.filter.impl == "channels_last"
+    finally:
+        fused_filter._library.cache_clear()
+
+
+def test_fused_filter_rejects_what_it_cannot_compute():
+    with pytest.raises(ValueError, match="float32 \\(N, 3, H, W\\) CPU tensors"):
+        fused_filter.dynamic_filter(torch.zeros(1, 4, 8, 8), torch.zeros(348))
+    with pytest.raises(ValueError, match="takes 348 parameters, got 10"):
+        fused_filter.dynamic_filter(torch.zeros(1, 3, 8, 8), torch.zeros(10))
