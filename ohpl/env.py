@@ -54,11 +54,20 @@ def transition(box, action: int, sigma: float, image_shape, max_w: int = IMAGE_S
     return new
 
 
-def random_box_containing(target, image_shape, rng: np.random.Generator):
-    """A random square box (position and size) inside the image that contains ``target``."""
+def random_box_containing(target, image_shape, rng: np.random.Generator, success_iou: float = SUCCESS_IOU):
+    """A random square box (position and size) inside the image that contains ``target`` and is
+    not already a success (J = (tw / w)^2 <= ``success_iou``), where the image leaves room for one.
+
+    A start that is already a success teaches nothing about localising, and it teaches the no-op
+    a +1: an agent trained so stops wherever the view nearly matches, which on the robot is two
+    steps short of the target area.
+    """
     tx, ty, tw = target
     h_img, w_img = image_shape[:2]
-    w = int(rng.integers(tw, min(h_img, w_img) + 1))
+    side = min(h_img, w_img)
+    w_min = int(np.ceil(tw / np.sqrt(success_iou) - 1e-9))
+    w_min = w_min if w_min <= side else tw  # a target too large for an unsolved start
+    w = int(rng.integers(w_min, side + 1))
     x = int(rng.integers(max(0, tx + tw - w), min(tx, w_img - w) + 1))
     y = int(rng.integers(max(0, ty + tw - w), min(ty, h_img - w) + 1))
     return x, y, w
@@ -100,7 +109,7 @@ class LocalisationEnv(gym.Env):
         super().reset(seed=seed)
         box = (options or {}).get("box")
         self.box = check_box(box, self.image.shape) if box is not None else random_box_containing(
-            self.target, self.image.shape, self.np_random)
+            self.target, self.image.shape, self.np_random, self.success_iou)
         self.t = 0
         return to_state(self.image, self.box, self._image_f32), self._info(jaccard(self.box, self.target))
 

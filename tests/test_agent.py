@@ -82,7 +82,7 @@ def test_resume_after_kill_9_gives_the_uninterrupted_result(scene, tmp_path):
 
 
 def test_short_training_beats_random(scene, tmp_path):
-    config = DQNConfig(arch="base", episodes=80, learning_starts=200, target_update=200, eps_anneal=0.6)
+    config = DQNConfig(arch="base", episodes=120, learning_starts=200, target_update=200, eps_anneal=0.6)
     agent = train(scene, TARGET, config, tmp_path / "agent.pt", progress=False)
     trained = localise(agent, scene, TARGET, trials=30, seed=99)["success"]["0.8"]["success"]
     random = localise("random", scene, TARGET, trials=30, seed=99)["success"]["0.8"]["success"]

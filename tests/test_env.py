@@ -64,6 +64,8 @@ def test_initial_boxes_contain_target():
         x, y, w = random_box_containing(TARGET, SHAPE, rng)
         check_box((x, y, w))
         assert x <= TARGET[0] and y <= TARGET[1] and x + w >= TARGET[0] + TARGET[2] and y + w >= TARGET[1] + TARGET[2]
+        assert jaccard((x, y, w), TARGET) <= 0.8  # never a success already
+    assert random_box_containing((0, 0, 350), SHAPE, rng)[2] >= 350  # no unsolved start fits: any containing box
 
 
 def test_check_env(scene):

@@ -11,7 +11,7 @@ from ohpl.images import jaccard, to_state
 from ohpl.robot import ReachEnv
 from ohpl.robot import scene as sc
 from ohpl.robot.arm import REST_POSE
-from ohpl.robot.capture import capture, target_box
+from ohpl.robot.capture import capture, mask_jaccard, object_mask, silhouette_depth, target_box
 from ohpl.robot.deploy import reach, success_stats
 
 YCB = "/work/shared/assets/ycb"
@@ -28,11 +28,6 @@ def env():
     e = ReachEnv(OBJECT)
     yield e
     e.close()
-
-
-def object_mask(env, light=None):
-    _, seg = env.hand_eye_view(light, segmentation=True)
-    return seg == env.scene.object
 
 
 def centroid_and_area(mask):
@@ -137,15 +132,16 @@ def test_image_moves_as_under_the_matching_proxy_action(env):
 
 def test_goal_view_matches_the_crop_of_I_at_the_target_box(env):
     env.reset(seed=0, options={"start": "M"})
-    box = target_box(env)
-    x, y, w = box
-    crop = object_mask(env)[y:y + w, x:x + w].astype(np.uint8)
-    env.scene.arm.move_camera(env.scene.goal_position(), sc.CAMERA_ROTATION, refinements=30)
-    goal = object_mask(env)
-    crop = to_state(np.repeat(crop[..., None], 3, 2) * 255)[..., 0] > 127
-    goal = to_state(np.repeat(goal[..., None].astype(np.uint8), 3, 2) * 255)[..., 0] > 127
-    assert (crop & goal).sum() / (crop | goal).sum() >= 0.9
-    assert box == (120, 120, 120)  # centred, side 360 * 0.30 / 0.90
+    at_centre = target_box(env)
+    assert at_centre == (120, 120, 120)  # centred, side 360 * 0.30 / 0.90
+    image_mask = object_mask(env)
+    depth, match = silhouette_depth(env)  # leaves the camera at the goal pose
+    goal_mask = object_mask(env)
+    env.reset(seed=0, options={"start": "M"})
+    box = target_box(env, depth)
+    assert match == pytest.approx(mask_jaccard(image_mask, box, goal_mask)) and match >= 0.9
+    assert match >= mask_jaccard(image_mask, at_centre, goal_mask)
+    assert abs(depth - sc.GOAL_DEPTH) < 0.1  # within the object, whose outline is nearer than its centre
 
 
 def test_target_area_and_starts():
@@ -221,8 +217,11 @@ def test_forward_policy_reaches_from_M_and_stats(env, tmp_path):
 def test_capture_writes_I_box_tests_and_manifest(tmp_path):
     res = capture(OBJECT, tmp_path, test_images=False)
     box = json.loads((tmp_path / "target.json").read_text())
-    assert box == {"x": 120, "y": 120, "w": 120} and res["box"] == (120, 120, 120)
+    assert box == dict(zip("xyw", res["box"])) and res["silhouette_mask_jaccard"] >= 0.9
+    assert box["x"] == box["y"] and 100 <= box["w"] <= 120  # centred; the mug's outline is nearer than its centre
     manifest = json.loads((tmp_path / "manifest.json").read_text())
+    assert manifest["params"]["box_at_object_centre"] == [120, 120, 120]
+    assert manifest["params"]["silhouette_depth"] == pytest.approx(res["silhouette_depth"])
     assert manifest["renderer"] in ("egl", "tiny") and manifest["params"]["object"] == OBJECT
     from ohpl.images import load_image
 
