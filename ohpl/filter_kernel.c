@@ -3,12 +3,13 @@
    y = x * sigmoid(out(relu(conv4(relu(conv3(relu(conv2(relu(conv1(x))))))))))
    with conv1..4 3x3, 3 -> 3 maps, dilations 1, 2, 4, 1, and out a 1x1 conv: the math of
    DynamicFilter in ohpl/network.py. With 3 channels the work is too thin for a GEMM; here one pass
-   computes the 3 output maps of 4 rows x 16 pixels at once, in registers. Activations live in
-   zero-bordered planes (4 rows above and below, 16 columns left so runs start aligned, rows padded
-   to a multiple of 16 with at least 4 more), so the inner loops
-   have no edge cases, in a per-thread scratch that stays in cache. Images are split over threads;
-   weight gradients are written per image and summed by the caller, so results do not depend on
-   the number of threads. */
+   computes the 3 output maps of 4 rows x 16 pixels at once, in registers.
+
+   Each image's activations live in a per-thread scratch that stays in cache, as zero-bordered
+   planes (4 rows above and below; 16 columns on the left, so that runs start aligned; rows padded
+   to a multiple of 16 with at least 4 spare), so the inner loops have no edge cases. Backward
+   recomputes them. Images are split over threads; weight gradients are written per image and
+   summed by the caller, so results do not depend on the number of threads. */
 #include <string.h>
 
 enum { C = 3, K = 3, PAD = 4, LEFT = 16, BLOCK = 16, ROWS = 4, LAYERS = 4, SLOTS = LAYERS + 1, MAX_THREADS = 64 };
@@ -31,7 +32,7 @@ int ohpl_filter_max_threads(void) { return MAX_THREADS; }
 
 /* Pixel (i, j) of a padded plane. */
 static float *at(float *plane, Geometry g, int i, int j) { return plane + (i + PAD) * g.pw + j + LEFT; }
-static const float *cat(const float *plane, Geometry g, int i, int j) { return plane + (i + PAD) * g.pw + j + LEFT; }
+static const float *const_at(const float *plane, Geometry g, int i, int j) { return plane + (i + PAD) * g.pw + j + LEFT; }
 
 static void zero_border(float *plane, Geometry g) {
   memset(plane, 0, sizeof(float) * PAD * g.pw);
@@ -90,7 +91,7 @@ static inline __attribute__((always_inline)) void conv3x3_rows(
         for (int kx = 0; kx < K; kx++) {
           const int tap = (ci * K + ky) * K + kx;
           const float w0 = w[tap], w1 = w[TAPS + tap], w2 = w[2 * TAPS + tap];
-          const float *src = cat(in + ci * g.plane, g, i0 + (ky - 1) * d, j0 + (kx - 1) * d);
+          const float *src = const_at(in + ci * g.plane, g, i0 + (ky - 1) * d, j0 + (kx - 1) * d);
           for (int r = 0; r < rows; r++) {
             const vec v = load(src + r * g.pw);
             acc[r][0] += w0 * v;
@@ -103,7 +104,7 @@ static inline __attribute__((always_inline)) void conv3x3_rows(
       for (int co = 0; co < C; co++) {
         vec v = acc[r][co];
         if (mode == RELU) v = keep_where_positive(v, v);
-        if (mode == RELU_MASK) v = keep_where_positive(v, load(cat(mask + co * g.plane, g, i0 + r, j0)));
+        if (mode == RELU_MASK) v = keep_where_positive(v, load(const_at(mask + co * g.plane, g, i0 + r, j0)));
         float *dst = at(out + co * g.plane, g, i0 + r, j0);
         if (n == BLOCK) *(unaligned_vec *)dst = v;
         else for (int t = 0; t < n; t++) dst[t] = v[t];
@@ -126,7 +127,7 @@ static void conv3x3_grad(const float *in, const float *grad, float *gw, float *g
     for (int ky = 0; ky < K; ky++) {
       vec acc[C][K] = {{{0}}};
       for (int i = 0; i < g.h; i++) {
-        const float *src = cat(in + ci * g.plane, g, i + (ky - 1) * d, -d), *g0 = cat(grad, g, i, 0);
+        const float *src = const_at(in + ci * g.plane, g, i + (ky - 1) * d, -d), *g0 = const_at(grad, g, i, 0);
         for (int j0 = 0; j0 < g.w; j0 += BLOCK) {
           const vec grads[C] = {load(g0 + j0), load(g0 + g.plane + j0), load(g0 + 2 * g.plane + j0)};
           for (int kx = 0; kx < K; kx++) {
@@ -141,7 +142,7 @@ static void conv3x3_grad(const float *in, const float *grad, float *gw, float *g
   for (int co = 0; co < C; co++) {
     vec acc = {0};
     for (int i = 0; i < g.h; i++)
-      for (int j0 = 0; j0 < g.w; j0 += BLOCK) acc += load(cat(grad + co * g.plane, g, i, j0));
+      for (int j0 = 0; j0 < g.w; j0 += BLOCK) acc += load(const_at(grad + co * g.plane, g, i, j0));
     gb[co] = sum(acc);
   }
 }
@@ -185,7 +186,7 @@ static void convs(const Batch *b, float *slots, int n) {
 static inline __attribute__((always_inline)) vec attention(const Batch *b, const float *slots, int co, int i, int j0) {
   const Geometry g = b->g;
   const float *w = b->params + LAYERS * CONV_PARAMS + co * C, bias = b->params[LAYERS * CONV_PARAMS + C * C + co];
-  const float *h = cat(slots + LAYERS * C * g.plane, g, i, j0);
+  const float *h = const_at(slots + LAYERS * C * g.plane, g, i, j0);
   return sigmoid(bias + w[0] * load(h) + w[1] * load(h + g.plane) + w[2] * load(h + 2 * g.plane));
 }
 
@@ -197,7 +198,7 @@ static void forward_images(Batch *b, int thread, int begin, int end) {
     for (int i = 0; i < g.h; i++)
       for (int j0 = 0; j0 < g.w; j0 += BLOCK) {
         vec y[C];
-        for (int c = 0; c < C; c++) y[c] = load(cat(slots + c * g.plane, g, i, j0)) * attention(b, slots, c, i, j0);
+        for (int c = 0; c < C; c++) y[c] = load(const_at(slots + c * g.plane, g, i, j0)) * attention(b, slots, c, i, j0);
         float *dst = b->y + pixel(g, n, i, j0);
         for (int t = 0; t < BLOCK && j0 + t < g.w; t++)
           for (int c = 0; c < C; c++) dst[t * C + c] = y[c][t];
@@ -226,7 +227,7 @@ static void backward_images(Batch *b, int thread, int begin, int end) {
         const float *gy = b->grad_y + pixel(g, n, i, j0);
         float *gx = b->grad_x ? b->grad_x + pixel(g, n, i, j0) : NULL;
         for (int c = 0; c < C; c++) {
-          const vec a = attention(b, slots, c, i, j0), x = load(cat(slots + c * g.plane, g, i, j0));
+          const vec a = attention(b, slots, c, i, j0), x = load(const_at(slots + c * g.plane, g, i, j0));
           vec grad_y = {0};
           for (int t = 0; t < m; t++) grad_y[t] = gy[t * C + c];
           const vec v = grad_y * x * a * (1.0f - a);
@@ -241,17 +242,17 @@ static void backward_images(Batch *b, int thread, int begin, int end) {
         vec acc = {0};
         for (int i = 0; i < g.h; i++)
           for (int j0 = 0; j0 < g.w; j0 += BLOCK)
-            acc += load(cat(gz + co * g.plane, g, i, j0)) * load(cat(h + ci * g.plane, g, i, j0));
+            acc += load(const_at(gz + co * g.plane, g, i, j0)) * load(const_at(h + ci * g.plane, g, i, j0));
         gp_out[co * C + ci] = sum(acc);
       }
       vec acc = {0};
       for (int i = 0; i < g.h; i++)
-        for (int j0 = 0; j0 < g.w; j0 += BLOCK) acc += load(cat(gz + co * g.plane, g, i, j0));
+        for (int j0 = 0; j0 < g.w; j0 += BLOCK) acc += load(const_at(gz + co * g.plane, g, i, j0));
       gp_out[C * C + co] = sum(acc);
     }
     for (int ci = 0; ci < C; ci++)
       for (int i = 0; i < g.h; i++) {
-        const float *hi = cat(h + ci * g.plane, g, i, 0), *g0 = cat(gz, g, i, 0);
+        const float *hi = const_at(h + ci * g.plane, g, i, 0), *g0 = const_at(gz, g, i, 0);
         float *dst = at(grad + ci * g.plane, g, i, 0);
         for (int j = 0; j < g.w; j++) {
           const float v = out_w[ci] * g0[j] + out_w[C + ci] * g0[j + g.plane] + out_w[2 * C + ci] * g0[j + 2 * g.plane];
@@ -273,7 +274,7 @@ static void backward_images(Batch *b, int thread, int begin, int end) {
         for (int i = 0; i < g.h; i++) {
           float *gx = b->grad_x + pixel(g, n, i, 0);
           for (int c = 0; c < C; c++) {
-            const float *src = cat(other + c * g.plane, g, i, 0);
+            const float *src = const_at(other + c * g.plane, g, i, 0);
             for (int j = 0; j < g.w; j++) gx[j * C + c] += src[j];
           }
         }

@@ -16,7 +16,8 @@ stages:
   capture:
     fig7_objects: 1
   train:
-    episodes: 150  # the agents learn the proxy task in about 100-150 episodes
+    episodes: 150
+    train_config: {learning_starts: 200, target_update: 200}  # learn faster than the paper's 500/500: smoke scale
     eval_trials: 20
   corruption:
     trials: 1
