@@ -100,11 +100,15 @@ class _StridedConv(torch.autograd.Function):
 
 
 class StridedConv2d(nn.Conv2d):
-    """nn.Conv2d(c_in, c_out, k, stride=s) with a faster input gradient (see _StridedConv)."""
+    """nn.Conv2d(c_in, c_out, k, stride=s) with a faster input gradient (see _StridedConv); other
+    settings (padding, dilation, groups, no bias, k not a multiple of s) take nn.Conv2d's path."""
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        if x.requires_grad and torch.is_grad_enabled() and self.kernel_size[0] % self.stride[0] == 0:
-            return _StridedConv.apply(x, self.weight, self.bias, self.stride[0])
+        (k, k2), (s, s2) = self.kernel_size, self.stride
+        plain = (self.padding == (0, 0) and self.dilation == (1, 1) and self.groups == 1 and self.bias is not None
+                 and k == k2 and s == s2 and k % s == 0)
+        if plain and x.requires_grad and torch.is_grad_enabled():
+            return _StridedConv.apply(x, self.weight, self.bias, s)
         return super().forward(x)
 
 
