@@ -36,8 +36,8 @@ class DQNConfig:
     lr_decay: float = 0.999  # per episode (exponential)
     batch_size: int = 32
     replay_size: int = 5000
-    learning_starts: int = 500  # transitions stored before the first update
-    target_update: int = 500  # steps between target-network syncs
+    learning_starts: int = 200  # transitions stored before the first update (the paper gives none)
+    target_update: int = 200  # steps between target-network syncs (the paper gives none)
     eps_start: float = 0.95
     eps_end: float = 0.05
     eps_anneal: float = 0.5  # fraction of the episodes over which eps decays exponentially to eps_end

@@ -17,7 +17,6 @@ stages:
     fig7_objects: 1
   train:
     episodes: 150
-    train_config: {learning_starts: 200, target_update: 200}  # learn faster than the paper's 500/500: smoke scale
     eval_trials: 20
   corruption:
     trials: 1
