@@ -9,7 +9,7 @@ import torch
 
 from ohpl import fused_filter
 from ohpl.agent import DQNConfig, _update
-from ohpl.network import FILTER_IMPLS, QNetwork
+from ohpl.network import FILTER_IMPLS, QNetwork, default_filter_impl
 
 
 def _per_call_s(fn, seconds: float = 1.0, min_calls: int = 5) -> float:
@@ -83,7 +83,7 @@ def bench(robot: bool = True) -> dict:
     impls = [i for i in FILTER_IMPLS if i != "fused" or fused_filter.available()[0]]
     variants = {"update_ms_base": ("base", None)} | {f"update_ms_full_{i}": ("full", i) for i in impls}
     out.update(update_ms(variants))
-    default = QNetwork("full").filter.impl
+    default = default_filter_impl()
     out["update_ms_full"] = out[f"update_ms_full_{default}"]
     out["full_over_base"] = out["update_ms_full"] / out["update_ms_base"]
     out["filter_impl"] = default

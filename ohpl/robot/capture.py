@@ -75,12 +75,11 @@ def capture(object, out_dir, light="left", renderer="auto", robot_urdf=None, tes
         env.reset(seed=0)
         image, box_at_centre = env.render(), target_box(env)
         depth, match = silhouette_depth(env)
+        save_image(out / "object.png", env.hand_eye_view())  # silhouette_depth left the camera at the goal
         env.reset(seed=0)
         box = target_box(env, depth)
         save_image(out / "image.png", image)
         write_json(out / "target.json", dict(zip("xyw", box)))
-        env.scene.arm.move_camera(env.scene.goal_position(), sc.CAMERA_ROTATION, refinements=30)
-        save_image(out / "object.png", env.hand_eye_view())
         boxes = {}
         if test_images:
             for start in sc.STARTS:
