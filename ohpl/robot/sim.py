@@ -8,15 +8,21 @@ actually draws the images.
 Lights are directions towards the light in the world frame (the camera looks along +x, its left
 is +y). With pybullet's default coefficients the direction hardly changes the shading, so the
 ambient term is low and the diffuse term high: the lit side of the object is clearly brighter.
+
+Neither renderer casts shadows: TinyRenderer is asked for none (2.4x faster), and the EGL plugin,
+which ignores that request, has its shadow-map pass switched off (``egl_shadows``: 2x faster).
+The shadows were faint in the hand-eye view; the light direction still shades every surface.
 """
 
 from __future__ import annotations
 
 import pkgutil
+import warnings
 
 import numpy as np
 
 from ohpl.bullet import p, pybullet_data, quiet  # noqa: F401
+from ohpl.robot.egl_shadows import disable_shadow_map
 
 RENDERERS = ("auto", "egl", "tiny")
 
@@ -60,6 +66,9 @@ class Sim:
             ok = p.loadPlugin(loader.get_filename(), "_eglRendererPlugin", physicsClientId=self.client) >= 0
         if ok:
             Sim._egl_client = self.client
+            if not disable_shadow_map(loader.get_filename()):
+                warnings.warn("could not switch off the EGL plugin's shadow-map pass (unknown pybullet build): "
+                              "EGL images keep cast shadows and take about twice as long", stacklevel=3)
         return ok
 
     def render(self, width, height, view, projection, light="left", segmentation=False):
@@ -69,7 +78,7 @@ class Sim:
         with quiet():
             _, _, rgba, _, seg = p.getCameraImage(
                 width, height, view, projection,
-                lightDirection=LIGHTS[light], shadow=1, flags=flags,
+                lightDirection=LIGHTS[light], shadow=0, flags=flags,
                 renderer=p.ER_BULLET_HARDWARE_OPENGL if self.renderer == "egl" else p.ER_TINY_RENDERER,
                 physicsClientId=self.client, **LIGHT_COEFFS,
             )
