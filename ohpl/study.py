@@ -382,6 +382,55 @@ def load_scratch_trainer(spec: str):
     return getattr(mod, name or "train_scratch")
 
 
+def _scratch_worker_init(threads: int) -> None:
+    import os
+
+    import torch
+
+    os.environ["LP_NUM_THREADS"] = str(threads)  # llvmpipe reads it when the EGL plugin loads
+    torch.set_num_threads(threads)
+
+
+def _scratch_job(scratch_impl: str, job: dict) -> str:
+    load_scratch_trainer(scratch_impl)(**job)
+    return str(job["out"])
+
+
+def train_scratch_agents(jobs: list[dict], workers: int = 1, scratch_impl="ohpl.scratch:train_scratch",
+                         progress=False) -> None:
+    """Run the Scratch trainer once per job (its keyword arguments), ``workers`` processes at a time.
+
+    With ``workers > 1`` each agent trains in a process of its own with ``cpu_count // workers``
+    threads for PyTorch and llvmpipe: the robot step and the DQN update then overlap across
+    processes, where one process waits for one then the other. An agent's numbers depend on its
+    seed and its thread count, not on the other workers; ``workers`` is a stage parameter.
+    """
+    import multiprocessing
+    import os
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    from tqdm.auto import tqdm
+
+    if int(workers) < 1:
+        raise ValueError(f"workers must be at least 1, got {workers!r}")
+    bar = tqdm(total=len(jobs), desc="scratch agents", unit="agent", disable=not progress)
+    if int(workers) == 1:
+        for job in jobs:
+            _scratch_job(scratch_impl, job)
+            bar.update()
+    else:
+        threads = max(1, (os.cpu_count() or 1) // int(workers))
+        pool = ProcessPoolExecutor(int(workers), mp_context=multiprocessing.get_context("spawn"),
+                                   initializer=_scratch_worker_init, initargs=(threads,))
+        try:
+            for done in as_completed([pool.submit(_scratch_job, scratch_impl, job) for job in jobs]):
+                done.result()  # re-raises a worker's error here
+                bar.update()
+        finally:  # on an error, agents not yet started are not started
+            pool.shutdown(cancel_futures=True)
+    bar.close()
+
+
 def cached_frame(path, key: dict, compute):
     """A DataFrame cached at ``path`` (CSV) for parameters ``key``: long grids resume chunk by chunk."""
     import pandas as pd

@@ -27,6 +27,7 @@ stages:
   scratch:
     episodes: 1000
     random_steps: 1000  # 1000 random steps first, then eps-greedy
+    workers: 2  # two agents at once, one thread each: 1.43-1.49x the throughput of one (REPRODUCTION.md)
   static_reach:
     methods: [scratch, ohpl]
     trials: 1

@@ -24,6 +24,7 @@ stages:
     episodes: 4
     random_steps: 100
     scratch_config: {learning_starts: 100, checkpoint_every: 2}
+    workers: 2
   static_reach:
     trials: 1
   moving_reach:

@@ -264,3 +264,19 @@ def test_interrupted_training_resumes_from_its_checkpoint(tmp_path, monkeypatch)
     study.train_agent(image, box, replace(config, episodes=3), out, log=logs.append)
     assert any("stale" in m for m in logs) and out.with_suffix(".stale.pt").is_file()
     assert len(pd.read_csv(history_csv_path(out))) == 3
+
+
+def test_scratch_agents_train_in_worker_processes(tmp_path):
+    config = DQNConfig(episodes=2, t_max=4, learning_starts=4, batch_size=4, checkpoint_every=1)
+    jobs = [{"object": "mug", "arch": arch, "config": replace(config, arch=arch), "out": tmp_path / f"{arch}.pt",
+             "progress": False, "resume": True, "random_steps": 4} for arch in ("base", "full")]
+    study.train_scratch_agents(jobs, workers=2)
+    for job in jobs:
+        agent = load_agent(job["out"])
+        assert agent.metadata["progress"]["complete"] and agent.config.arch == job["arch"]
+        assert len(pd.read_csv(history_csv_path(job["out"]))) == 2
+    bad = [{**jobs[0], "object": "no_such_object", "out": tmp_path / "bad.pt"}]
+    with pytest.raises(ValueError, match="no_such_object"):
+        study.train_scratch_agents(bad, workers=2)
+    with pytest.raises(ValueError, match="workers must be at least 1"):
+        study.train_scratch_agents(jobs, workers=0)
