@@ -34,6 +34,8 @@ class DQNConfig:
     gamma: float = 0.85
     lr: float = 1e-3
     lr_decay: float = 0.999  # per episode (exponential)
+    rms_alpha: float = 0.95  # RMSprop's squared-gradient decay and floor: DQN's (Mnih et al. 2015);
+    rms_eps: float = 0.01  # PyTorch's defaults (0.99, 1e-8) left some agents stuck on one action
     batch_size: int = 32
     replay_size: int = 5000
     learning_starts: int = 200  # transitions stored before the first update (the paper gives none)
@@ -53,6 +55,8 @@ class DQNConfig:
                 raise ValueError(f"{name} must be a positive integer, got {getattr(self, name)!r}")
         if not 0 < self.gamma < 1 or not 0 < self.eps_anneal <= 1:
             raise ValueError("gamma must be in (0, 1) and eps_anneal in (0, 1]")
+        if not 0 < self.rms_alpha < 1 or not self.rms_eps > 0:
+            raise ValueError(f"rms_alpha must be in (0, 1) and rms_eps positive, got {self.rms_alpha!r}, {self.rms_eps!r}")
 
     @classmethod
     def from_dict(cls, values: dict) -> "DQNConfig":
@@ -188,7 +192,7 @@ def run_dqn(env, task: dict, config: DQNConfig, out, *, resume: bool = False, pr
     q = QNetwork(config.arch)
     q_target = QNetwork(config.arch)
     q_target.load_state_dict(q.state_dict())
-    optimiser = torch.optim.RMSprop(q.parameters(), lr=config.lr)
+    optimiser = torch.optim.RMSprop(q.parameters(), lr=config.lr, alpha=config.rms_alpha, eps=config.rms_eps)
     replay = Replay(config.replay_size)
     history: list[dict] = []
     episode, step = 0, 0
