@@ -34,8 +34,8 @@ class DQNConfig:
     gamma: float = 0.85
     lr: float = 1e-3
     lr_decay: float = 0.999  # per episode (exponential)
-    rms_alpha: float = 0.95  # RMSprop's squared-gradient decay and floor: DQN's (Mnih et al. 2015);
-    rms_eps: float = 0.01  # PyTorch's defaults (0.99, 1e-8) left some agents stuck on one action
+    rms_alpha: float = 0.95  # RMSprop's squared-gradient decay: DQN's (Mnih et al. 2015); PyTorch's 0.99
+    rms_eps: float = 1e-8  # left some agents stuck on one action. DQN's floor 0.01 froze the filter
     batch_size: int = 32
     replay_size: int = 5000
     learning_starts: int = 200  # transitions stored before the first update (the paper gives none)

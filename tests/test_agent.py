@@ -100,3 +100,7 @@ def test_oracle_and_standard_error(scene):
 def test_config_rejects_unknown_keys():
     with pytest.raises(ValueError, match="unknown DQN parameter.*gama"):
         DQNConfig.from_dict({"gama": 0.9})
+    with pytest.raises(ValueError, match="rms_alpha must be in"):
+        DQNConfig(rms_alpha=1.0)
+    with pytest.raises(ValueError, match="rms_eps positive"):
+        DQNConfig(rms_eps=0)
