@@ -180,12 +180,13 @@ def test_egl_shadow_map_pass_is_off(env, tmp_path):
     if env.renderer != "egl":
         pytest.skip("EGL unavailable")
     path = pkgutil.get_loader("eglRenderer").get_filename()
-    value, size = egl_shadows._symbol(path, egl_shadows.SYMBOL)
-    base = egl_shadows._load_address(path) - egl_shadows._first_segment_vaddr(path)
+    data = open(path, "rb").read()
+    value, size = egl_shadows._symbol(data, egl_shadows.SYMBOL)
+    base = egl_shadows._load_address(path) - egl_shadows._first_segment_vaddr(data)
     assert size == 1 and ctypes.c_uint8.from_address(base + value).value == 0
     not_elf = tmp_path / "plugin.so"
     not_elf.write_bytes(b"not an ELF file")
-    assert egl_shadows._symbol(str(not_elf), egl_shadows.SYMBOL) is None
+    assert egl_shadows._symbol(not_elf.read_bytes(), egl_shadows.SYMBOL) is None
     assert not egl_shadows.disable_shadow_map(str(not_elf))  # not loaded: left alone
 
 

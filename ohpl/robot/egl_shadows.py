@@ -13,6 +13,7 @@ it loses the (faint) cast shadows and the specular highlight. If the symbol is n
 from __future__ import annotations
 
 import ctypes
+import functools
 import os
 import struct
 from pathlib import Path
@@ -20,9 +21,8 @@ from pathlib import Path
 SYMBOL = b"useShadowMap"
 
 
-def _symbol(path: str, name: bytes) -> tuple[int, int] | None:
-    """``(value, size)`` of a symbol in a 64-bit little-endian ELF file's ``.symtab``, or None."""
-    data = Path(path).read_bytes()
+def _symbol(data: bytes, name: bytes) -> tuple[int, int] | None:
+    """``(value, size)`` of a symbol in a 64-bit little-endian ELF image's ``.symtab``, or None."""
     if data[:6] != b"\x7fELF\x02\x01":
         return None
     shoff, = struct.unpack_from("<Q", data, 0x28)
@@ -40,16 +40,26 @@ def _symbol(path: str, name: bytes) -> tuple[int, int] | None:
     return None
 
 
-def _first_segment_vaddr(path: str) -> int:
-    """Virtual address of the ELF's loadable segment at file offset 0 (its load bias origin)."""
-    data = Path(path).read_bytes()
+def _first_segment_vaddr(data: bytes) -> int:
+    """Virtual address of an ELF image's loadable segment at file offset 0 (its load bias origin)."""
     phoff, = struct.unpack_from("<Q", data, 0x20)
     phentsize, phnum = struct.unpack_from("<HH", data, 0x36)
     for i in range(phnum):
         kind, _, offset, vaddr = struct.unpack_from("<IIQQ", data, phoff + i * phentsize)
         if kind == 1 and offset == 0:  # PT_LOAD
             return vaddr
-    raise ValueError(f"{path}: no loadable segment at offset 0")
+    raise ValueError("no loadable segment at offset 0")
+
+
+@functools.lru_cache(maxsize=None)
+def _flag_offset(real_path: str) -> int | None:
+    """Offset of the one-byte ``useShadowMap`` from the library's load address, or None
+    (the 12 MB plugin is parsed once per process, not at every EGL client)."""
+    data = Path(real_path).read_bytes()
+    found = _symbol(data, SYMBOL)
+    if found is None or found[1] != 1:
+        return None
+    return found[0] - _first_segment_vaddr(data)
 
 
 def _load_address(path: str) -> int | None:
@@ -62,17 +72,22 @@ def _load_address(path: str) -> int | None:
     return None
 
 
+def _flag(plugin_path: str) -> ctypes.c_uint8 | None:
+    """The loaded plugin's ``useShadowMap`` byte, or None if it cannot be found safely."""
+    offset, base = _flag_offset(os.path.realpath(plugin_path)), _load_address(plugin_path)
+    if offset is None or base is None:
+        return None
+    flag = ctypes.c_uint8.from_address(base + offset)
+    return flag if flag.value in (0, 1) else None  # not a bool: the wrong address, leave it alone
+
+
 def disable_shadow_map(plugin_path: str) -> bool:
     """Clear the loaded EGL plugin's ``useShadowMap``; True if it is now off."""
     try:
-        found = _symbol(plugin_path, SYMBOL)
-        base = _load_address(plugin_path)
-        if found is None or base is None or found[1] != 1:
-            return False
-        flag = ctypes.c_uint8.from_address(base + found[0] - _first_segment_vaddr(plugin_path))
-        if flag.value not in (0, 1):  # not a bool: the wrong address, leave it alone
-            return False
-        flag.value = 0
-        return True
+        flag = _flag(plugin_path)
     except (OSError, ValueError, struct.error):
         return False
+    if flag is None:
+        return False
+    flag.value = 0
+    return True
