@@ -18,7 +18,7 @@ from torch.nn import functional as F
 from tqdm.auto import tqdm
 
 from ohpl import N_ACTIONS, STATE_SIZE
-from ohpl.env import LocalisationEnv
+from ohpl.env import TRAIN_MARGIN, LocalisationEnv
 from ohpl.manifest import atomic_write, provenance, write_text
 from ohpl.network import ARCHS, QNetwork
 
@@ -169,12 +169,18 @@ def _write_history(path: Path, rows: list[dict]):
     write_text(path, "\n".join(lines) + "\n")
 
 
+def localisation_task(image: np.ndarray, target_box, margin: int) -> dict:
+    """What a proxy agent learns: stored in its checkpoint, compared on resume."""
+    return {"kind": "localisation", "image_sha256": image_digest(image), "image_shape": list(image.shape),
+            "target_box": [int(v) for v in target_box], "margin": int(margin)}
+
+
 def train(image: np.ndarray, target_box, config: DQNConfig, out, resume: bool = False,
-          progress: bool = True, extra_metadata: dict | None = None) -> Agent:
-    """Train a DQN on the proxy task over ``image``; checkpoints go to ``out`` (resumable)."""
-    env = LocalisationEnv(image, target_box, t_max=config.t_max)
-    task = {"kind": "localisation", "image_sha256": image_digest(env.image), "image_shape": list(env.image.shape),
-            "target_box": list(env.target)}
+          progress: bool = True, extra_metadata: dict | None = None, margin: int = TRAIN_MARGIN) -> Agent:
+    """Train a DQN on the proxy task over ``image``; checkpoints go to ``out`` (resumable).
+    ``margin``: how far (px) the RoI may leave the image (``ohpl.env``); 0 is the paper's proxy."""
+    env = LocalisationEnv(image, target_box, t_max=config.t_max, margin=margin)
+    task = localisation_task(env.image, env.target, env.margin)
     return run_dqn(env, task, config, out, resume=resume, progress=progress, extra_metadata=extra_metadata)
 
 

@@ -31,6 +31,8 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--arch", default="full", help="base (plain DQN) or full (with the dynamic filter)")
     tr.add_argument("--episodes", type=int, default=None, help="training episodes (default: DQNConfig)")
     tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument("--margin", type=int, default=None,
+                    help="pixels the RoI may leave the image, mirrored there (default 60; 0: the paper's proxy)")
     tr.add_argument("--checkpoint-every", type=int, default=None, help="episodes between checkpoints")
     tr.add_argument("--out", required=True, help="agent file to write (agent.pt)")
     tr.add_argument("--resume", action="store_true", help="go on from the checkpoint at --out")
@@ -63,6 +65,7 @@ def run_train(args) -> int:
     from dataclasses import replace
 
     from ohpl.agent import DQNConfig, load_agent, train
+    from ohpl.env import TRAIN_MARGIN
     from ohpl.images import check_box, load_image, parse_box
     from ohpl.network import parameter_counts
 
@@ -74,7 +77,8 @@ def run_train(args) -> int:
     if args.checkpoint_every is not None:
         config = replace(config, checkpoint_every=args.checkpoint_every)
     DQNConfig(**vars(config))  # re-validate after replace
-    train(image, box, config, args.out, resume=args.resume, extra_metadata={"image": str(args.image)})
+    margin = TRAIN_MARGIN if args.margin is None else args.margin
+    train(image, box, config, args.out, resume=args.resume, extra_metadata={"image": str(args.image)}, margin=margin)
     agent = load_agent(args.out)
     done, share = agent.metadata["progress"], parameter_counts(agent.net)
     print(f"wrote {args.out}: {config.arch}, {done['episode']} episodes, {done['step']} steps; "

@@ -4,6 +4,9 @@ A square RoI ``b = (x, y, w)`` moves over the image ``I``; the state is the RoI 
 Actions (in ``ohpl.ACTIONS`` order): shift left, right, up, down by ``sigma*w``; zoom in
 (``w' = w(1 - 2 sigma)``, centred) and zoom out (its inverse); no-op. ``sigma ~ U[0.05, 0.15]`` is
 drawn every step. A move that would leave ``I`` or give ``w' < 20`` or ``w' > 360`` is refused.
+With ``margin`` m > 0 the RoI may leave ``I`` by up to m pixels on each side (and grow to
+360 + 2m); outside ``I`` the image is mirrored. The robot's off-axis and farther views are such
+RoIs: a start 0.08 m to the side shifts ``I`` by 34 px, the region's back wall zooms it out to 376.
 Reward: +1 if J > 0.8; 0.5 (J - 1) if 0 < J <= 0.8; -1 if J = 0. Terminated at J > 0.8,
 truncated at ``t_max`` steps.
 """
@@ -22,6 +25,7 @@ SUCCESS_IOU = 0.8
 ALPHA = 0.5
 SIGMA_RANGE = (0.05, 0.15)
 T_MAX = 50
+TRAIN_MARGIN = 60  # the trainer's margin (px): the robot's views beyond I, see the docstring
 
 
 def reward(iou: float, success_iou: float = SUCCESS_IOU, alpha: float = ALPHA) -> float:
@@ -32,8 +36,9 @@ def reward(iou: float, success_iou: float = SUCCESS_IOU, alpha: float = ALPHA) -
     return -1.0
 
 
-def transition(box, action: int, sigma: float, image_shape, max_w: int = IMAGE_SIZE):
-    """Next box after ``action`` with step ratio ``sigma``; the same box if the move is refused."""
+def transition(box, action: int, sigma: float, image_shape, max_w: int = IMAGE_SIZE, margin: int = 0):
+    """Next box after ``action`` with step ratio ``sigma``; the same box if the move is refused
+    (it would leave the image grown by ``margin`` on each side)."""
     x, y, w = box
     if action == 4:  # zoom in, centred
         d = max(1, round(sigma * w))
@@ -49,28 +54,32 @@ def transition(box, action: int, sigma: float, image_shape, max_w: int = IMAGE_S
         return box
     nx, ny, nw = new
     h_img, w_img = image_shape[:2]
-    if nx < 0 or ny < 0 or nx + nw > w_img or ny + nw > h_img or nw < MIN_BOX or nw > max_w:
+    m = margin
+    if nx < -m or ny < -m or nx + nw > w_img + m or ny + nw > h_img + m or nw < MIN_BOX or nw > max_w:
         return box
     return new
 
 
-def random_box_containing(target, image_shape, rng: np.random.Generator, success_iou: float = SUCCESS_IOU):
-    """A random square box (position and size) inside the image that contains ``target`` and is
+def random_box_containing(target, image_shape, rng: np.random.Generator, success_iou: float = SUCCESS_IOU,
+                          margin: int = 0):
+    """A random square box (position and size) inside the image (grown by ``margin`` on each
+    side) that contains ``target`` and is
     not already a success (J = (tw / w)^2 <= ``success_iou``), where the image leaves room for one.
 
     A start that is already a success teaches nothing about localising, and it teaches the no-op
     a +1: an agent trained so stops wherever the view nearly matches, which on the robot is two
     steps short of the target area.
     """
-    tx, ty, tw = target
-    h_img, w_img = image_shape[:2]
+    m = margin
+    tx, ty, tw = target[0] + m, target[1] + m, target[2]  # in the grown image
+    h_img, w_img = image_shape[0] + 2 * m, image_shape[1] + 2 * m
     side = min(h_img, w_img)
     w_min = int(np.ceil(tw / np.sqrt(success_iou) - 1e-9))
     w_min = w_min if w_min <= side else tw  # a target too large for an unsolved start
     w = int(rng.integers(w_min, side + 1))
     x = int(rng.integers(max(0, tx + tw - w), min(tx, w_img - w) + 1))
     y = int(rng.integers(max(0, ty + tw - w), min(ty, h_img - w) + 1))
-    return x, y, w
+    return x - m, y - m, w
 
 
 class LocalisationEnv(gym.Env):
@@ -78,16 +87,21 @@ class LocalisationEnv(gym.Env):
 
     ``reset(options={"box": (x, y, w)})`` starts from a given box; otherwise the start box is random
     and contains the target. ``terminate_on_success=False`` runs full ``t_max`` rollouts (evaluation).
+    ``margin``: how far (pixels) the RoI may leave the image, see the module's docstring.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
 
     def __init__(self, image, target_box, t_max: int = T_MAX, sigma_range=SIGMA_RANGE,
                  success_iou: float = SUCCESS_IOU, terminate_on_success: bool = True,
-                 render_mode: str | None = "rgb_array"):
+                 render_mode: str | None = "rgb_array", margin: int = 0):
         self.image = check_image(image)
-        self._image_f32 = self.image.astype(np.float32)
         self.target = check_box(target_box, self.image.shape)
+        if isinstance(margin, bool) or not float(margin).is_integer() or not 0 <= margin <= min(self.image.shape[:2]) - 1:
+            raise ValueError(f"margin must be an integer in [0, {min(self.image.shape[:2]) - 1}] pixels, got {margin!r}")
+        self.margin = m = int(margin)
+        self._grown = cv2.copyMakeBorder(self.image, m, m, m, m, cv2.BORDER_REFLECT_101) if m else self.image
+        self._grown_f32 = self._grown.astype(np.float32)
         if t_max < 1:
             raise ValueError(f"t_max must be at least 1, got {t_max}")
         lo, hi = sigma_range
@@ -96,7 +110,7 @@ class LocalisationEnv(gym.Env):
         self.t_max, self.sigma_range, self.success_iou = t_max, (lo, hi), success_iou
         self.terminate_on_success = terminate_on_success
         self.render_mode = render_mode
-        self.max_w = min(IMAGE_SIZE, *self.image.shape[:2])
+        self.max_w = min(IMAGE_SIZE, *self.image.shape[:2]) + 2 * m
         self.observation_space = spaces.Box(0, 255, (STATE_SIZE, STATE_SIZE, 3), np.uint8)
         self.action_space = spaces.Discrete(N_ACTIONS)
         self.box = self.target
@@ -105,24 +119,28 @@ class LocalisationEnv(gym.Env):
     def _info(self, iou: float) -> dict:
         return {"box": self.box, "jaccard": iou, "t": self.t}
 
+    def state(self) -> np.ndarray:
+        x, y, w = self.box
+        return to_state(self._grown, (x + self.margin, y + self.margin, w), self._grown_f32)
+
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)
-        box = (options or {}).get("box")
-        self.box = check_box(box, self.image.shape) if box is not None else random_box_containing(
-            self.target, self.image.shape, self.np_random, self.success_iou)
+        box, m = (options or {}).get("box"), self.margin
+        self.box = check_box(box, self.image.shape, m) if box is not None else random_box_containing(
+            self.target, self.image.shape, self.np_random, self.success_iou, m)
         self.t = 0
-        return to_state(self.image, self.box, self._image_f32), self._info(jaccard(self.box, self.target))
+        return self.state(), self._info(jaccard(self.box, self.target))
 
     def step(self, action):
         if not self.action_space.contains(action):
             raise ValueError(f"action must be an integer in [0, {N_ACTIONS}), got {action!r}")
         sigma = float(self.np_random.uniform(*self.sigma_range))
-        self.box = transition(self.box, int(action), sigma, self.image.shape, self.max_w)
+        self.box = transition(self.box, int(action), sigma, self.image.shape, self.max_w, self.margin)
         self.t += 1
         iou = jaccard(self.box, self.target)
         terminated = self.terminate_on_success and iou > self.success_iou
         truncated = not terminated and self.t >= self.t_max
-        return to_state(self.image, self.box, self._image_f32), reward(iou, self.success_iou), terminated, truncated, self._info(iou)
+        return self.state(), reward(iou, self.success_iou), terminated, truncated, self._info(iou)
 
     def render(self):
         return draw_boxes(self.image, [self.target, self.box], [(255, 220, 0), (255, 120, 0)])

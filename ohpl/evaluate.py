@@ -38,7 +38,7 @@ class OraclePolicy:
 
     def __call__(self, obs, info) -> int:
         box, env = info["box"], self.env
-        scores = [jaccard(transition(box, a, self.sigma, env.image.shape, env.max_w), env.target) for a in range(N_ACTIONS)]
+        scores = [jaccard(transition(box, a, self.sigma, env.image.shape, env.max_w, env.margin), env.target) for a in range(N_ACTIONS)]
         return int(np.argmax(scores))  # ties go to the lowest index; no-op (6) only when nothing helps
 
 

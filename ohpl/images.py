@@ -53,8 +53,9 @@ def save_image(path: str | os.PathLike, image: np.ndarray) -> Path:
     return atomic_write(path, lambda tmp: Path(tmp).write_bytes(buf.tobytes()))
 
 
-def check_box(box, image_shape=(IMAGE_SIZE, IMAGE_SIZE)) -> tuple[int, int, int]:
-    """Validate a square box ``(x, y, w)`` (top-left pixel and side) inside an image of ``image_shape``."""
+def check_box(box, image_shape=(IMAGE_SIZE, IMAGE_SIZE), margin: int = 0) -> tuple[int, int, int]:
+    """Validate a square box ``(x, y, w)`` (top-left pixel and side) inside an image of ``image_shape``
+    grown by ``margin`` pixels on each side."""
     try:
         values = list(box)
     except TypeError:
@@ -68,12 +69,14 @@ def check_box(box, image_shape=(IMAGE_SIZE, IMAGE_SIZE)) -> tuple[int, int, int]
         out.append(int(v))
     x, y, w = out
     h_img, w_img = image_shape[:2]
-    if x < 0 or y < 0:
-        raise ValueError(f"box x and y must be non-negative, got ({x}, {y}, {w})")
+    if x < -margin or y < -margin:
+        bound = f"at least {-margin}" if margin else "non-negative"
+        raise ValueError(f"box x and y must be {bound}, got ({x}, {y}, {w})")
     if w < MIN_BOX:
         raise ValueError(f"box side w must be at least {MIN_BOX}, got {w}")
-    if x + w > w_img or y + w > h_img:
-        raise ValueError(f"box ({x}, {y}, {w}) leaves the {w_img}x{h_img} image")
+    if x + w > w_img + margin or y + w > h_img + margin:
+        grown = f" grown by {margin} px" if margin else ""
+        raise ValueError(f"box ({x}, {y}, {w}) leaves the {w_img}x{h_img} image{grown}")
     return x, y, w
 
 

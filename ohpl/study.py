@@ -327,19 +327,20 @@ def load_capture(run_dir, obj) -> dict:
             "renderer": json.loads((d / "manifest.json").read_text()).get("renderer")}
 
 
-def train_agent(image, box, config, out, progress=False, log=print):
+def train_agent(image, box, config, out, progress=False, log=print, margin: int | None = None):
     """``ohpl.agent.train`` with ``resume=True``; an agent file made for other parameters (image,
-    box or config) is moved aside to ``*.stale.pt`` and trained afresh, never silently reused."""
-    from ohpl.agent import history_csv_path, read_checkpoint, train
-    from ohpl.agent import image_digest
+    box, margin or config) is moved aside to ``*.stale.pt`` and trained afresh, never silently reused."""
+    from ohpl.agent import history_csv_path, localisation_task, read_checkpoint, train
+    from ohpl.env import TRAIN_MARGIN
     from ohpl.images import check_box, check_image
 
+    margin = TRAIN_MARGIN if margin is None else margin
     out = Path(out)
     if out.exists():
         ckpt = read_checkpoint(out)
         image = check_image(image)
-        same = (ckpt["config"] == asdict(config) and ckpt["task"]["image_sha256"] == image_digest(image)
-                and list(ckpt["task"]["target_box"]) == list(check_box(box, image.shape)))
+        same = (ckpt["config"] == asdict(config)
+                and ckpt["task"] == localisation_task(image, check_box(box, image.shape), margin))
         if not same:
             stale = out.with_suffix(".stale.pt")
             out.replace(stale)
@@ -349,7 +350,7 @@ def train_agent(image, box, config, out, progress=False, log=print):
             log(f"{out.name}: made for other parameters, moved to {stale.name}; training afresh")
         elif not ckpt["progress"]["complete"]:
             log(f"{out.name}: resuming at episode {ckpt['progress']['episode']} of {config.episodes}")
-    return train(image, box, config, out, resume=True, progress=progress)
+    return train(image, box, config, out, resume=True, progress=progress, margin=margin)
 
 
 def set_aside_if_stale(out, config, log=print) -> bool:

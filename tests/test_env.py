@@ -45,6 +45,38 @@ def test_zoom_out_limited_to_360():
     assert transition((20, 20, 330), 5, 0.01, big) == (17, 17, 336)
 
 
+def test_margin_lets_the_roi_leave_the_image_by_that_much():
+    m = 60
+    assert transition((0, 100, 50), 0, 0.1, SHAPE, margin=m) == (-5, 100, 50)
+    assert transition((-60, 100, 50), 0, 0.1, SHAPE, margin=m) == (-60, 100, 50)  # at the grown edge
+    assert transition((370, 370, 50), 3, 0.1, SHAPE, margin=m) == (370, 370, 50)  # 425 > 360 + 60
+    assert transition((0, 0, 360), 5, 0.1, SHAPE, max_w=360 + 2 * m, margin=m) == (-45, -45, 450)
+    rng = np.random.default_rng(0)
+    boxes = [random_box_containing(TARGET, SHAPE, rng, margin=m) for _ in range(500)]
+    for x, y, w in boxes:
+        check_box((x, y, w), SHAPE, margin=m)
+        assert x <= TARGET[0] and y <= TARGET[1] and x + w >= TARGET[0] + TARGET[2] and y + w >= TARGET[1] + TARGET[2]
+    assert any(x < 0 or y < 0 or max(x, y) + w > 360 for x, y, w in boxes)  # some starts see beyond I
+
+
+def test_margin_states_mirror_the_image_beyond_its_edges(scene):
+    plain, grown = LocalisationEnv(scene, TARGET), LocalisationEnv(scene, TARGET, margin=40)
+    inside = (30, 40, 200)
+    assert np.array_equal(plain.reset(options={"box": inside})[0], grown.reset(options={"box": inside})[0])
+    state, info = grown.reset(options={"box": (-40, -40, 440)})
+    mirrored = np.concatenate([scene[40:0:-1], scene, scene[-2:-42:-1]], axis=0)
+    mirrored = np.concatenate([mirrored[:, 40:0:-1], mirrored, mirrored[:, -2:-42:-1]], axis=1)
+    assert np.array_equal(state, to_state(mirrored, (0, 0, 440)))
+    assert grown.max_w == 440 and info["box"] == (-40, -40, 440)
+    with pytest.raises(ValueError, match="at least -40"):
+        grown.reset(options={"box": (-41, 0, 100)})
+    with pytest.raises(ValueError, match="leaves the 360x360 image grown by 40 px"):
+        grown.reset(options={"box": (0, 0, 401)})
+    for bad in (-1, 1.5, 360, True):
+        with pytest.raises(ValueError, match="margin must be"):
+            LocalisationEnv(scene, TARGET, margin=bad)
+
+
 def test_reward_branches():
     assert reward(0.81) == 1.0
     assert reward(0.8) == pytest.approx(-0.1)

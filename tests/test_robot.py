@@ -30,6 +30,12 @@ def env():
     e.close()
 
 
+def robot_pixels(e) -> int:
+    """Pixels of the robot or its pedestal in the hand-eye view."""
+    _, seg = e.hand_eye_view(segmentation=True)
+    return int(np.isin(seg & 0xFFFFFF, [e.scene.arm.body, e.scene.pedestal]).sum())
+
+
 def centroid_and_area(mask):
     ys, xs = np.nonzero(mask)
     return np.array([xs.mean(), ys.mean()]), mask.mean()
@@ -60,6 +66,10 @@ def test_scene_builds_and_gripper_is_rigid(robot_urdf):
             n = int(np.ceil(np.abs(corner - here).max() / sc.STEP))
             err = max(arm.move_camera(here + (corner - here) * k / n, sc.CAMERA_ROTATION) for k in range(1, n + 1))
             assert err <= 2e-3, corner
+            assert robot_pixels(e) == 0, f"the robot is in the hand-eye view at {corner}"
+        for start in sc.STARTS:
+            e.reset(options={"start": start})
+            assert robot_pixels(e) == 0, f"the robot is in the hand-eye view from {start}"
         assert e.renderer in ("egl", "tiny")
     finally:
         e.close()

@@ -264,6 +264,9 @@ def test_interrupted_training_resumes_from_its_checkpoint(tmp_path, monkeypatch)
     study.train_agent(image, box, replace(config, episodes=3), out, log=logs.append)
     assert any("stale" in m for m in logs) and out.with_suffix(".stale.pt").is_file()
     assert len(pd.read_csv(history_csv_path(out))) == 3
+    logs = []  # and so does another margin (the task, not the config)
+    study.train_agent(image, box, replace(config, episodes=3), out, log=logs.append, margin=0)
+    assert any("stale" in m for m in logs) and load_agent(out).metadata["task"]["margin"] == 0
 
 
 def test_scratch_agents_train_in_worker_processes(tmp_path):

@@ -8,7 +8,9 @@ camera's right is -y. All numbers are in metres; one action moves the camera 0.0
   object, all within both robots' reach (a 0.21 m tall cracker box on a fixed 0.40 m box put
   the region's top corners out of the UR5's accurate reach).
 - Goal pose: the camera 0.30 m in front of the object centre (``GOAL_DEPTH``), on its axis.
-- Robot: base at (-0.25, -0.35, 0), beside the start poses and out of the camera's view.
+- Robot: base on a 0.20 m pedestal at (-0.35, -0.40), behind and to the right of the start
+  poses: no part of either robot is in the hand-eye view anywhere in the reachable region (from
+  (-0.25, -0.35) on the floor, the arm's base filled up to 13 % of the view from MR, TR and BR).
 - Start poses: 30 steps (0.60 m) behind the goal; M on the goal's axis, the others offset by
   0.08 m (4 steps) to the camera's left/right and up/down: ML, MR, T, TL, TR, B, BL, BR.
   From M the object is 0.90 m away and the goal view is the centred box of side
@@ -48,7 +50,8 @@ SUCCESS_JACCARD = 0.8
 OBJECT_XY = (0.55, 0.0)
 PLATFORM_SIZE = (0.2, 0.2)  # its height puts the object centre at OBJECT_CENTRE_Z
 OBJECT_CENTRE_Z = 0.44
-ROBOT_BASE = (-0.25, -0.35, 0.0)
+ROBOT_BASE = (-0.35, -0.40, 0.20)
+PEDESTAL_SIDE = 0.16
 REGION_MARGIN = 0.04
 REGION_HALF_WIDTH = 0.14
 MOVE_SPEED = 0.01
@@ -132,6 +135,12 @@ class Scene:
                 p.createVisualShape(p.GEOM_BOX, halfExtents=half, rgbaColor=(0.5, 0.5, 0.5, 1), physicsClientId=c),
                 (*OBJECT_XY, top / 2), physicsClientId=c,
             )
+        pedestal = [PEDESTAL_SIDE / 2, PEDESTAL_SIDE / 2, ROBOT_BASE[2] / 2]
+        self.pedestal = p.createMultiBody(
+            0, p.createCollisionShape(p.GEOM_BOX, halfExtents=pedestal, physicsClientId=c),
+            p.createVisualShape(p.GEOM_BOX, halfExtents=pedestal, rgbaColor=(0.3, 0.3, 0.3, 1), physicsClientId=c),
+            (*ROBOT_BASE[:2], ROBOT_BASE[2] / 2), physicsClientId=c,
+        )
         self.arm = Arm(c, robot_urdf, gripper_link, ROBOT_BASE)
         self.home_centre = self.object_centre()
         self.home_goal = self.home_centre - GOAL_DEPTH * CAMERA_ROTATION[:, 2]
