@@ -385,9 +385,15 @@ def load_scratch_trainer(spec: str):
 
 def _scratch_worker_init(threads: int) -> None:
     import os
+    import sys
 
     import torch
 
+    if sys.platform.startswith("linux"):  # die with the parent (a kernel killed on interrupt), not train on
+        import ctypes
+        import signal
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
     os.environ["LP_NUM_THREADS"] = str(threads)  # llvmpipe reads it when the EGL plugin loads
     torch.set_num_threads(threads)
 
@@ -405,10 +411,12 @@ def train_scratch_agents(jobs: list[dict], workers: int = 1, scratch_impl="ohpl.
     threads for PyTorch and llvmpipe: the robot step and the DQN update then overlap across
     processes, where one process waits for one then the other. An agent's numbers depend on its
     seed and its thread count, not on the other workers; ``workers`` is a stage parameter.
+    A worker's error or an interrupt stops every worker at once; each agent resumes from its
+    last checkpoint on the next run.
     """
     import multiprocessing
     import os
-    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from functools import partial
 
     from tqdm.auto import tqdm
 
@@ -421,14 +429,10 @@ def train_scratch_agents(jobs: list[dict], workers: int = 1, scratch_impl="ohpl.
             bar.update()
     else:
         threads = max(1, (os.cpu_count() or 1) // int(workers))
-        pool = ProcessPoolExecutor(int(workers), mp_context=multiprocessing.get_context("spawn"),
-                                   initializer=_scratch_worker_init, initargs=(threads,))
-        try:
-            for done in as_completed([pool.submit(_scratch_job, scratch_impl, job) for job in jobs]):
-                done.result()  # re-raises a worker's error here
+        context = multiprocessing.get_context("spawn")
+        with context.Pool(int(workers), _scratch_worker_init, (threads,)) as pool:  # exit terminates them
+            for _ in pool.imap_unordered(partial(_scratch_job, scratch_impl), jobs):  # re-raises an error
                 bar.update()
-        finally:  # on an error, agents not yet started are not started
-            pool.shutdown(cancel_futures=True)
     bar.close()
 
 

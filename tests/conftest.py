@@ -33,3 +33,19 @@ def ycb_dir():
     if not path:
         pytest.skip("OHPL_YCB_DIR is unset: YCB-based cases need the YCB objects (see `ohpl fetch-ycb`)")
     return Path(path)
+
+
+
+def stand_in_trainer(role, pid_file):
+    """A Scratch trainer for worker tests: "sleep" records its pid and sleeps for 5 minutes;
+    "fail" raises once the sleeper has started."""
+    import os
+    import time
+    from pathlib import Path
+
+    if role == "sleep":
+        Path(pid_file).write_text(str(os.getpid()))
+        time.sleep(300)
+    while not Path(pid_file).exists():
+        time.sleep(0.05)
+    raise ValueError("this trainer fails")

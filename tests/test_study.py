@@ -283,3 +283,24 @@ def test_scratch_agents_train_in_worker_processes(tmp_path):
         study.train_scratch_agents(bad, workers=2)
     with pytest.raises(ValueError, match="workers must be at least 1"):
         study.train_scratch_agents(jobs, workers=0)
+
+
+def test_an_error_stops_the_other_scratch_worker_at_once(tmp_path):
+    import os
+    import time
+
+    pid_file = tmp_path / "sleeper.pid"
+    jobs = [{"role": role, "pid_file": pid_file} for role in ("sleep", "fail")]
+    start = time.monotonic()
+    with pytest.raises(ValueError, match="this trainer fails"):
+        study.train_scratch_agents(jobs, workers=2, scratch_impl="conftest:stand_in_trainer")
+    assert time.monotonic() - start < 60  # not the sleeper's 300 s
+    pid = int(pid_file.read_text())
+    for _ in range(100):  # the sleeping worker was terminated, not left to finish
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            break
+        time.sleep(0.05)
+    else:
+        pytest.fail(f"worker {pid} still runs")
