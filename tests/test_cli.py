@@ -59,6 +59,8 @@ def test_bad_arguments_are_one_line(files):
     assert_one_line_error(ohpl("train", "--image", files / "scene.png"), "required")
     assert_one_line_error(ohpl("train", "--image", files / "scene.png", "--box", BOX, "--out", files / "x.pt",
                                "--episodes", "zero"), "invalid int")
+    assert_one_line_error(ohpl("train", "--image", files / "scene.png", "--box", BOX, "--out", files / "x.pt",
+                               "--margin", "-3"), "margin must be an integer in [0, 359] pixels")
 
 
 def test_missing_or_bad_checkpoint(files):
