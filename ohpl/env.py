@@ -54,8 +54,8 @@ def transition(box, action: int, sigma: float, image_shape, max_w: int = IMAGE_S
         return box
     nx, ny, nw = new
     h_img, w_img = image_shape[:2]
-    m = margin
-    if nx < -m or ny < -m or nx + nw > w_img + m or ny + nw > h_img + m or nw < MIN_BOX or nw > max_w:
+    outside = nx < -margin or ny < -margin or nx + nw > w_img + margin or ny + nw > h_img + margin
+    if outside or nw < MIN_BOX or nw > max_w:
         return box
     return new
 

@@ -35,7 +35,6 @@ def ycb_dir():
     return Path(path)
 
 
-
 def stand_in_trainer(role, pid_file):
     """A Scratch trainer for worker tests: "sleep" records its pid and sleeps for 5 minutes;
     "fail" raises once the sleeper has started."""

@@ -33,7 +33,7 @@ def env():
 def robot_pixels(e) -> int:
     """Pixels of the robot or its pedestal in the hand-eye view."""
     _, seg = e.hand_eye_view(segmentation=True)
-    return int(np.isin(seg & 0xFFFFFF, [e.scene.arm.body, e.scene.pedestal]).sum())
+    return int(np.isin(seg, [e.scene.arm.body, e.scene.pedestal]).sum())
 
 
 def centroid_and_area(mask):
@@ -190,10 +190,8 @@ def test_egl_shadow_map_pass_is_off(env, tmp_path):
     if env.renderer != "egl":
         pytest.skip("EGL unavailable")
     path = pkgutil.get_loader("eglRenderer").get_filename()
-    data = open(path, "rb").read()
-    value, size = egl_shadows._symbol(data, egl_shadows.SYMBOL)
-    base = egl_shadows._load_address(path) - egl_shadows._first_segment_vaddr(data)
-    assert size == 1 and ctypes.c_uint8.from_address(base + value).value == 0
+    offset = egl_shadows._flag_offset(os.path.realpath(path))  # None unless a one-byte symbol
+    assert offset is not None and ctypes.c_uint8.from_address(egl_shadows._load_address(path) + offset).value == 0
     not_elf = tmp_path / "plugin.so"
     not_elf.write_bytes(b"not an ELF file")
     assert egl_shadows._symbol(not_elf.read_bytes(), egl_shadows.SYMBOL) is None
