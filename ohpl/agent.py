@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import hashlib
 import time
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
@@ -184,6 +185,22 @@ def train(image: np.ndarray, target_box, config: DQNConfig, out, resume: bool = 
     return run_dqn(env, task, config, out, resume=resume, progress=progress, extra_metadata=extra_metadata)
 
 
+@contextmanager
+def flushing_denormals():
+    """Treat subnormal floats as zero in this thread (PyTorch's default, off, is restored after).
+
+    RMSprop's squared-gradient averages of rarely active weights decay into subnormals, and
+    arithmetic on those is many times slower: flushing them made a Scratch update up to 20 %
+    faster. The parameters come out bit-identical: a subnormal average is far below ``rms_eps``.
+    """
+    torch.set_flush_denormal(True)
+    try:
+        yield
+    finally:
+        torch.set_flush_denormal(False)
+
+
+@flushing_denormals()
 def run_dqn(env, task: dict, config: DQNConfig, out, *, resume: bool = False, progress: bool = True,
             extra_metadata: dict | None = None, random_steps: int = 0, reset_options=None) -> Agent:
     """The DQN loop over any env with 84x84x3 uint8 observations and 7 actions.

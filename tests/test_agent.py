@@ -4,12 +4,14 @@ import sys
 import time
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 import pytest
 import torch
 from conftest import TARGET
 
-from ohpl.agent import DQNConfig, history_csv_path, load_agent, read_checkpoint, train
+from ohpl.agent import DQNConfig, history_csv_path, load_agent, read_checkpoint, run_dqn, train
+from ohpl.env import LocalisationEnv
 from ohpl.evaluate import localise, standard_error
 from ohpl.images import save_image
 
@@ -43,6 +45,23 @@ def test_same_seed_same_numbers(scene, tmp_path):
     strip = [[",".join(r.split(",")[:-1]) for r in h] for h in hist]  # all but wall time
     assert strip[0] == strip[1]
     assert a.config == b.config
+
+
+def test_training_flushes_subnormals_and_restores_them_after(scene, tmp_path):
+    def doubled_subnormal():
+        return float(torch.tensor(1e-40) * 2)
+
+    seen = []
+
+    class Probe(gym.Wrapper):
+        def step(self, action):
+            seen.append(doubled_subnormal())
+            return self.env.step(action)
+
+    run_dqn(Probe(LocalisationEnv(scene, TARGET, t_max=20)), {"kind": "probe"}, DQNConfig(arch="base", **TINY),
+            tmp_path / "a.pt", progress=False)
+    assert seen and set(seen) == {0.0}
+    assert doubled_subnormal() == pytest.approx(2e-40)
 
 
 def test_refuses_to_overwrite_and_to_resume_another_task(scene, tmp_path):
