@@ -304,3 +304,59 @@ def test_an_error_stops_the_other_scratch_worker_at_once(tmp_path):
         time.sleep(0.05)
     else:
         pytest.fail(f"worker {pid} still runs")
+
+
+def _gone(pid: int, within_s: float) -> bool:
+    import os
+    import time
+
+    end = time.monotonic() + within_s
+    while time.monotonic() < end:
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return True
+        time.sleep(0.05)
+    return False
+
+
+def test_ctrl_c_stops_the_study_its_kernel_and_scratch_workers(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    cell = (f"import os, sys\nsys.path.insert(0, {str(Path(__file__).parent)!r})\nfrom pathlib import Path\n"
+            f"from ohpl import study\nPath({str(tmp_path / 'kernel.pid')!r}).write_text(str(os.getpid()))\n"
+            f"study.train_scratch_agents([{{'role': 'sleep', 'pid_file': {str(tmp_path / 'w0.pid')!r}}}, "
+            f"{{'role': 'sleep', 'pid_file': {str(tmp_path / 'w1.pid')!r}}}], workers=2, "
+            f"scratch_impl='conftest:stand_in_trainer')")
+    nbs = tmp_path / "nbs"
+    nbs.mkdir()
+    nb = nbformat.v4.new_notebook()
+    nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
+    params = nbformat.v4.new_code_cell('run_dir = "."')
+    params.metadata["tags"] = ["parameters"]
+    for stage, name in study.STAGES.items():  # the first stage sleeps in two Scratch workers
+        nb.cells = [params, nbformat.v4.new_code_cell(cell if stage == "capture" else "")]
+        nbformat.write(nb, nbs / f"{name}.ipynb")
+    p = write_params(tmp_path / "p.yaml", preset="t")
+    code = (f"from ohpl import study; study.run_study({str(p)!r}, stages=['capture'], notebooks_dir={str(nbs)!r}, "
+            f"out={str(tmp_path / 'run')!r}, progress=False)")
+    # a terminal's Ctrl-C: SIGINT to the foreground process group (the kernel has a session of its own)
+    proc = subprocess.Popen([sys.executable, "-c", code], start_new_session=True, stderr=subprocess.DEVNULL,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    try:
+        pid_files = [tmp_path / f for f in ("kernel.pid", "w0.pid", "w1.pid")]
+        end = time.monotonic() + 120
+        while not all(f.exists() for f in pid_files) and time.monotonic() < end and proc.poll() is None:
+            time.sleep(0.1)
+        assert all(f.exists() for f in pid_files), "the stand-in stage did not start its workers"
+        os.killpg(proc.pid, signal.SIGINT)
+        assert proc.wait(timeout=30) != 0
+        for f in pid_files:
+            assert _gone(int(f.read_text()), within_s=15), f"{f.stem} still runs"
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
