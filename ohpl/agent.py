@@ -23,7 +23,7 @@ from ohpl.env import TRAIN_MARGIN, LocalisationEnv
 from ohpl.manifest import atomic_write, provenance, write_text
 from ohpl.network import ARCHS, QNetwork
 
-FORMAT = "ohpl-agent/1"
+FORMAT = "ohpl-agent/2"  # 2: zero-centred inputs (QNetwork.prepare); a format-1 agent must be trained again
 HISTORY_COLUMNS = ("episode", "return", "steps", "success", "final_jaccard", "eps", "lr", "loss", "wall_s")
 
 
@@ -137,6 +137,10 @@ def image_digest(image: np.ndarray) -> str:
     return hashlib.sha256(np.ascontiguousarray(image).tobytes()).hexdigest()
 
 
+class OutdatedCheckpoint(ValueError):
+    """An agent file of an earlier checkpoint format: its weights do not fit today's network."""
+
+
 def read_checkpoint(path) -> dict:
     path = Path(path)
     if not path.is_file():
@@ -146,6 +150,9 @@ def read_checkpoint(path) -> dict:
     except Exception as err:  # torch raises many types for a bad file
         first = (str(err).strip().splitlines() or [""])[0]
         raise ValueError(f"cannot read agent checkpoint {path}: {type(err).__name__}: {first}") from None
+    if isinstance(ckpt, dict) and ckpt.get("format") == "ohpl-agent/1":
+        raise OutdatedCheckpoint(f"{path} was trained by an older ohpl (format ohpl-agent/1, inputs not "
+                                 f"zero-centred): train it again")
     if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT:
         raise ValueError(f"{path} is not an OHPL agent checkpoint (format {FORMAT})")
     return ckpt

@@ -13,6 +13,7 @@ from ohpl import N_ACTIONS, STATE_SIZE, fused_filter
 ARCHS = ("base", "full")
 FILTER_DILATIONS = (1, 2, 4, 1)
 FILTER_IMPLS = ("reference", "channels_last", "fused")  # slowest first; see ``ohpl bench``
+INPUT_CENTRE = 0.5  # subtracted from the [0, 1] pixels (QNetwork.prepare)
 
 
 def default_filter_impl() -> str:
@@ -131,10 +132,15 @@ class QNetwork(nn.Module):
 
     @staticmethod
     def prepare(states: torch.Tensor) -> torch.Tensor:
-        """(N, 84, 84, 3) uint8 -> (N, 3, 84, 84) float in [0, 1]."""
+        """(N, 84, 84, 3) uint8 -> (N, 3, 84, 84) float in [-0.5, 0.5], zero-centred.
+
+        With all-positive inputs every conv1 weight of a map gets a gradient of one sign, RMSprop
+        moves them together by about lr each update, and within a few hundred updates most of the
+        16 maps were dead for every input (all 16 in one proxy agent, which then never succeeded).
+        """
         if states.shape[1:] != (STATE_SIZE, STATE_SIZE, 3):
             raise ValueError(f"states must be (N, {STATE_SIZE}, {STATE_SIZE}, 3), got {tuple(states.shape)}")
-        return states.permute(0, 3, 1, 2).float().div_(255.0)
+        return states.permute(0, 3, 1, 2).float().div_(255.0).sub_(INPUT_CENTRE)
 
     def forward(self, states: torch.Tensor) -> torch.Tensor:
         x = self.prepare(states)

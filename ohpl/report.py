@@ -277,14 +277,14 @@ def attention_figure(agent, states, titles=None):
     import matplotlib.pyplot as plt
     import torch
 
-    from ohpl.network import QNetwork
+    from ohpl.network import INPUT_CENTRE, QNetwork
 
     if agent.net.filter is None:
         raise ValueError("the attention figure needs an agent with the dynamic filter (arch full)")
     x = QNetwork.prepare(torch.from_numpy(np.stack(states)))
     with torch.inference_mode():
         att = agent.net.filter.attention(x)
-    kept = (x * att).permute(0, 2, 3, 1).numpy()
+    kept = (x * att + INPUT_CENTRE).permute(0, 2, 3, 1).numpy()  # attenuated pixels turn mid-grey
     att = att.mean(1).numpy()
     fig, axes = plt.subplots(3, len(states), figsize=(1.8 * len(states) + 1.0, 6.0), squeeze=False)
     for i, s in enumerate(states):

@@ -126,12 +126,17 @@ def stage_parameters(params: dict, notebooks_dir=NOTEBOOKS, where: str = "params
 
 
 def stage_hashes(stage_params: dict[str, dict], notebooks_dir=NOTEBOOKS) -> dict[str, str]:
-    """Each stage's hash: its parameters, its notebook's bytes and the hashes of what it reads."""
+    """Each stage's hash: its parameters, its notebook's bytes, the hashes of what it reads and, for
+    the stages that train agents, the checkpoint format (a new format retrains them)."""
+    from ohpl.agent import FORMAT
+
     hashes: dict[str, str] = {}
     for stage, nb in STAGES.items():
         blob = json.dumps({"params": stage_params[stage],
                            "notebook": hashlib.sha256((Path(notebooks_dir) / f"{nb}.ipynb").read_bytes()).hexdigest(),
-                           "upstream": [hashes[d] for d in DEPENDS[stage]]}, sort_keys=True, default=str)
+                           "upstream": [hashes[d] for d in DEPENDS[stage]],
+                           "agent_format": FORMAT if stage in ("train", "scratch") else None},
+                          sort_keys=True, default=str)
         hashes[stage] = hashlib.sha256(blob.encode()).hexdigest()[:16]
     return hashes
 
@@ -330,41 +335,41 @@ def load_capture(run_dir, obj) -> dict:
 def train_agent(image, box, config, out, progress=False, log=print, margin: int | None = None):
     """``ohpl.agent.train`` with ``resume=True``; an agent file made for other parameters (image,
     box, margin or config) is moved aside to ``*.stale.pt`` and trained afresh, never silently reused."""
-    from ohpl.agent import history_csv_path, localisation_task, read_checkpoint, train
+    from ohpl.agent import localisation_task, read_checkpoint, train
     from ohpl.env import TRAIN_MARGIN
     from ohpl.images import check_box, check_image
 
     margin = TRAIN_MARGIN if margin is None else margin
     out = Path(out)
-    if out.exists():
-        ckpt = read_checkpoint(out)
-        image = check_image(image)
-        same = (ckpt["config"] == asdict(config)
-                and ckpt["task"] == localisation_task(image, check_box(box, image.shape), margin))
-        if not same:
-            stale = out.with_suffix(".stale.pt")
-            out.replace(stale)
-            hist = history_csv_path(out)
-            if hist.exists():
-                hist.replace(history_csv_path(stale))
-            log(f"{out.name}: made for other parameters, moved to {stale.name}; training afresh")
-        elif not ckpt["progress"]["complete"]:
-            log(f"{out.name}: resuming at episode {ckpt['progress']['episode']} of {config.episodes}")
+    image = check_image(image)
+    task = localisation_task(image, check_box(box, image.shape), margin)
+    if not set_aside_if_stale(out, config, log, task=task) and out.exists():
+        state = read_checkpoint(out)["progress"]
+        if not state["complete"]:
+            log(f"{out.name}: resuming at episode {state['episode']} of {config.episodes}")
     return train(image, box, config, out, resume=True, progress=progress, margin=margin)
 
 
-def set_aside_if_stale(out, config, log=print) -> bool:
-    """Move an agent file trained with another config to ``*.stale.pt`` (a resume would refuse it)."""
-    from ohpl.agent import history_csv_path, read_checkpoint
+def set_aside_if_stale(out, config, log=print, task: dict | None = None) -> bool:
+    """Move an agent file made for another config (or ``task``), or in an older checkpoint format,
+    to ``*.stale.pt``, so that it is trained afresh and never silently reused (a resume refuses it)."""
+    from ohpl.agent import OutdatedCheckpoint, history_csv_path, read_checkpoint
 
     out = Path(out)
-    if not out.exists() or read_checkpoint(out)["config"] == asdict(config):
+    if not out.exists():
+        return False
+    try:
+        ckpt = read_checkpoint(out)
+        why = None if ckpt["config"] == asdict(config) and task in (None, ckpt["task"]) else "for other parameters"
+    except OutdatedCheckpoint:
+        why = "by an older ohpl"
+    if why is None:
         return False
     stale = out.with_suffix(".stale.pt")
     out.replace(stale)
     if history_csv_path(out).exists():
         history_csv_path(out).replace(history_csv_path(stale))
-    log(f"{out.name}: made for another config, moved to {stale.name}; training afresh")
+    log(f"{out.name}: made {why}, moved to {stale.name}; training afresh")
     return True
 
 

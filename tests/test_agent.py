@@ -64,6 +64,17 @@ def test_training_flushes_subnormals_and_restores_them_after(scene, tmp_path):
     assert doubled_subnormal() == pytest.approx(2e-40)
 
 
+def test_conv1_maps_survive_training(scene, tmp_path):
+    """Zero-centred inputs: with [0, 1] inputs 12 of the 16 maps were dead after these 10 episodes."""
+    agent = train(scene, TARGET, DQNConfig(arch="base", episodes=10, t_max=20, learning_starts=32), tmp_path / "a.pt",
+                  progress=False)
+    env = LocalisationEnv(scene, TARGET)
+    states = torch.from_numpy(np.stack([env.reset(seed=s)[0] for s in range(64)]))
+    with torch.no_grad():
+        maps = torch.relu(agent.net.features[0](agent.net.prepare(states)))
+    assert int(maps.flatten(2).any(2).any(0).sum()) >= 12
+
+
 def test_refuses_to_overwrite_and_to_resume_another_task(scene, tmp_path):
     out = tmp_path / "agent.pt"
     train(scene, TARGET, DQNConfig(arch="base", **TINY), out, progress=False)

@@ -18,6 +18,11 @@ def test_shapes_and_parameter_counts():
     assert counts["filter_share"] == pytest.approx(348 / 677_267)
 
 
+def test_states_are_zero_centred():
+    x = QNetwork.prepare(torch.tensor([0, 128, 255], dtype=torch.uint8).reshape(1, 1, 1, 3).expand(1, 84, 84, 3))
+    assert x[0, :, 0, 0].tolist() == pytest.approx([-0.5, 128 / 255 - 0.5, 0.5], abs=1e-6)
+
+
 def test_attention_map_has_the_state_size_and_lies_in_0_1():
     net = QNetwork("full")
     x = QNetwork.prepare(torch.randint(0, 256, (2, 84, 84, 3), dtype=torch.uint8))

@@ -11,6 +11,7 @@ import nbformat
 import numpy as np
 import pandas as pd
 import pytest
+import torch
 import yaml
 
 from ohpl import report, study
@@ -267,6 +268,14 @@ def test_interrupted_training_resumes_from_its_checkpoint(tmp_path, monkeypatch)
     logs = []  # and so does another margin (the task, not the config)
     study.train_agent(image, box, replace(config, episodes=3), out, log=logs.append, margin=0)
     assert any("stale" in m for m in logs) and load_agent(out).metadata["task"]["margin"] == 0
+    # an agent of the first checkpoint format (inputs not zero-centred) is refused, then retrained
+    ckpt = torch.load(out, weights_only=True)
+    torch.save({**ckpt, "format": "ohpl-agent/1"}, out)
+    with pytest.raises(ValueError, match="older ohpl .*train it again"):
+        load_agent(out)
+    logs = []
+    study.train_agent(image, box, replace(config, episodes=3), out, log=logs.append, margin=0)
+    assert any("made by an older ohpl" in m for m in logs) and load_agent(out).metadata["progress"]["complete"]
 
 
 def test_scratch_agents_train_in_worker_processes(tmp_path):
