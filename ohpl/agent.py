@@ -197,8 +197,8 @@ def flushing_denormals():
     """Treat subnormal floats as zero in this thread (PyTorch's default, off, is restored after).
 
     RMSprop's squared-gradient averages of rarely active weights decay into subnormals, and
-    arithmetic on those is many times slower: flushing them made a Scratch update up to 20 %
-    faster. The parameters come out bit-identical: a subnormal average is far below ``rms_eps``.
+    arithmetic on those is many times slower: flushing them made a Scratch step 9-13 % faster.
+    The parameters came out bit-identical: the root of a subnormal average is far below ``rms_eps``.
     """
     torch.set_flush_denormal(True)
     try:
