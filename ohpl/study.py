@@ -335,42 +335,52 @@ def load_capture(run_dir, obj) -> dict:
 def train_agent(image, box, config, out, progress=False, log=print, margin: int | None = None):
     """``ohpl.agent.train`` with ``resume=True``; an agent file made for other parameters (image,
     box, margin or config) is moved aside to ``*.stale.pt`` and trained afresh, never silently reused."""
-    from ohpl.agent import localisation_task, read_checkpoint, train
+    from ohpl.agent import localisation_task, train
     from ohpl.env import TRAIN_MARGIN
     from ohpl.images import check_box, check_image
 
     margin = TRAIN_MARGIN if margin is None else margin
     out = Path(out)
     image = check_image(image)
-    task = localisation_task(image, check_box(box, image.shape), margin)
-    if not set_aside_if_stale(out, config, log, task=task) and out.exists():
-        state = read_checkpoint(out)["progress"]
-        if not state["complete"]:
-            log(f"{out.name}: resuming at episode {state['episode']} of {config.episodes}")
+    why, ckpt = _stale_reason(out, config, localisation_task(image, check_box(box, image.shape), margin))
+    if why:
+        _set_aside(out, why, log)
+    elif ckpt and not ckpt["progress"]["complete"]:
+        log(f"{out.name}: resuming at episode {ckpt['progress']['episode']} of {config.episodes}")
     return train(image, box, config, out, resume=True, progress=progress, margin=margin)
 
 
-def set_aside_if_stale(out, config, log=print, task: dict | None = None) -> bool:
-    """Move an agent file made for another config (or ``task``), or in an older checkpoint format,
-    to ``*.stale.pt``, so that it is trained afresh and never silently reused (a resume refuses it)."""
-    from ohpl.agent import OutdatedCheckpoint, history_csv_path, read_checkpoint
+def set_aside_if_stale(out, config, log=print) -> bool:
+    """Move an agent file made for another config, or in an older checkpoint format, to
+    ``*.stale.pt``, so that it is trained afresh and never silently reused (a resume refuses it)."""
+    why, _ = _stale_reason(Path(out), config)
+    if why:
+        _set_aside(Path(out), why, log)
+    return bool(why)
 
-    out = Path(out)
+
+def _stale_reason(out: Path, config, task: dict | None = None) -> tuple[str | None, dict | None]:
+    """(why ``out`` must not be reused or None, its checkpoint when it was read): one read."""
+    from ohpl.agent import OutdatedCheckpoint, read_checkpoint
+
     if not out.exists():
-        return False
+        return None, None
     try:
         ckpt = read_checkpoint(out)
-        why = None if ckpt["config"] == asdict(config) and task in (None, ckpt["task"]) else "for other parameters"
     except OutdatedCheckpoint:
-        why = "by an older ohpl"
-    if why is None:
-        return False
+        return "by an older ohpl", None
+    same = ckpt["config"] == asdict(config) and task in (None, ckpt["task"])
+    return (None if same else "for other parameters"), ckpt
+
+
+def _set_aside(out: Path, why: str, log) -> None:
+    from ohpl.agent import history_csv_path
+
     stale = out.with_suffix(".stale.pt")
     out.replace(stale)
     if history_csv_path(out).exists():
         history_csv_path(out).replace(history_csv_path(stale))
     log(f"{out.name}: made {why}, moved to {stale.name}; training afresh")
-    return True
 
 
 def load_scratch_trainer(spec: str):

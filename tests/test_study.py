@@ -119,14 +119,19 @@ study.finish_stage(run_dir, "{stage}", {{"value": value}}, [out])
 @pytest.fixture
 def notebooks(tmp_path):
     """Stand-in notebooks for the six stages: each counts its runs and can be told to fail."""
-    d = tmp_path / "nbs"
+    return write_notebooks(tmp_path / "nbs", 'run_dir = "."\npreset = "dev"\nvalue = 1\nfail = False',
+                           {stage: OK_CELL.format(stage=stage).strip() for stage in study.STAGES})
+
+
+def write_notebooks(d, parameters: str, cells: dict) -> Path:
+    """One notebook per stage in ``d``: a parameters cell, then ``cells[stage]`` (empty if absent)."""
     d.mkdir()
     for stage, name in study.STAGES.items():
         nb = nbformat.v4.new_notebook()
         nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
-        params = nbformat.v4.new_code_cell('run_dir = "."\npreset = "dev"\nvalue = 1\nfail = False')
+        params = nbformat.v4.new_code_cell(parameters)
         params.metadata["tags"] = ["parameters"]
-        nb.cells = [params, nbformat.v4.new_code_cell(OK_CELL.format(stage=stage).strip())]
+        nb.cells = [params, nbformat.v4.new_code_cell(cells.get(stage, ""))]
         nbformat.write(nb, d / f"{name}.ipynb")
     return d
 
@@ -295,7 +300,6 @@ def test_scratch_agents_train_in_worker_processes(tmp_path):
 
 
 def test_an_error_stops_the_other_scratch_worker_at_once(tmp_path):
-    import os
     import time
 
     pid_file = tmp_path / "sleeper.pid"
@@ -305,14 +309,7 @@ def test_an_error_stops_the_other_scratch_worker_at_once(tmp_path):
         study.train_scratch_agents(jobs, workers=2, scratch_impl="conftest:stand_in_trainer")
     assert time.monotonic() - start < 60  # not the sleeper's 300 s
     pid = int(pid_file.read_text())
-    for _ in range(100):  # the sleeping worker was terminated, not left to finish
-        try:
-            os.kill(pid, 0)
-        except ProcessLookupError:
-            break
-        time.sleep(0.05)
-    else:
-        pytest.fail(f"worker {pid} still runs")
+    assert _gone(pid, within_s=5), f"worker {pid} still runs"  # terminated, not left to finish
 
 
 def _gone(pid: int, within_s: float) -> bool:
@@ -341,15 +338,7 @@ def test_ctrl_c_stops_the_study_its_kernel_and_scratch_workers(tmp_path):
             f"study.train_scratch_agents([{{'role': 'sleep', 'pid_file': {str(tmp_path / 'w0.pid')!r}}}, "
             f"{{'role': 'sleep', 'pid_file': {str(tmp_path / 'w1.pid')!r}}}], workers=2, "
             f"scratch_impl='conftest:stand_in_trainer')")
-    nbs = tmp_path / "nbs"
-    nbs.mkdir()
-    nb = nbformat.v4.new_notebook()
-    nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
-    params = nbformat.v4.new_code_cell('run_dir = "."')
-    params.metadata["tags"] = ["parameters"]
-    for stage, name in study.STAGES.items():  # the first stage sleeps in two Scratch workers
-        nb.cells = [params, nbformat.v4.new_code_cell(cell if stage == "capture" else "")]
-        nbformat.write(nb, nbs / f"{name}.ipynb")
+    nbs = write_notebooks(tmp_path / "nbs", 'run_dir = "."', {"capture": cell})  # it sleeps in two workers
     p = write_params(tmp_path / "p.yaml", preset="t")
     code = (f"from ohpl import study; study.run_study({str(p)!r}, stages=['capture'], notebooks_dir={str(nbs)!r}, "
             f"out={str(tmp_path / 'run')!r}, progress=False)")
