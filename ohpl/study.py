@@ -28,6 +28,7 @@ import shutil
 import sys
 import time
 from dataclasses import asdict
+from functools import partial
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
@@ -398,19 +399,56 @@ def load_scratch_trainer(spec: str):
     return getattr(mod, name or "train_scratch")
 
 
-def _scratch_worker_init(threads: int) -> None:
+def _worker_init(threads: int) -> None:
     import os
     import sys
 
     import torch
 
-    if sys.platform.startswith("linux"):  # die with the parent (a kernel killed on interrupt), not train on
+    if sys.platform.startswith("linux"):  # die with the parent (a kernel killed on interrupt), not run on
         import ctypes
         import signal
 
         ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
     os.environ["LP_NUM_THREADS"] = str(threads)  # llvmpipe reads it when the EGL plugin loads
     torch.set_num_threads(threads)
+
+
+def _indexed(fn, item):
+    index, job = item
+    return index, fn(job)
+
+
+def in_workers(fn, jobs: list, workers: int = 1, desc="jobs", unit="job", progress=False) -> list:
+    """``fn(job)`` for every job, ``workers`` processes at a time; the results in the jobs' order.
+
+    With ``workers > 1`` each job runs in a process of its own with ``cpu_count // workers``
+    threads for PyTorch and llvmpipe: one job's render then overlaps another's network, where one
+    process waits for one then the other. A job's numbers depend on its inputs and its thread
+    count, not on the other workers. ``fn`` must pickle (a module-level function or a partial of
+    one). A job's error or an interrupt stops every worker at once.
+    """
+    import multiprocessing
+    import os
+
+    from tqdm.auto import tqdm
+
+    if int(workers) < 1:
+        raise ValueError(f"workers must be at least 1, got {workers!r}")
+    results = [None] * len(jobs)
+    with tqdm(total=len(jobs), desc=desc, unit=unit, disable=not progress) as bar:
+        if int(workers) == 1:
+            for index, job in enumerate(jobs):
+                results[index] = fn(job)
+                bar.update()
+        else:
+            threads = max(1, (os.cpu_count() or 1) // int(workers))
+            context = multiprocessing.get_context("spawn")
+            with context.Pool(int(workers), _worker_init, (threads,)) as pool:  # exit terminates them
+                for index, result in pool.imap_unordered(partial(_indexed, fn), enumerate(jobs)):  # re-raises
+                    results[index] = result
+                    bar.update()
+    return results
 
 
 def _scratch_job(scratch_impl: str, job: dict) -> str:
@@ -420,35 +458,9 @@ def _scratch_job(scratch_impl: str, job: dict) -> str:
 
 def train_scratch_agents(jobs: list[dict], workers: int = 1, scratch_impl="ohpl.scratch:train_scratch",
                          progress=False) -> None:
-    """Run the Scratch trainer once per job (its keyword arguments), ``workers`` processes at a time.
-
-    With ``workers > 1`` each agent trains in a process of its own with ``cpu_count // workers``
-    threads for PyTorch and llvmpipe: the robot step and the DQN update then overlap across
-    processes, where one process waits for one then the other. An agent's numbers depend on its
-    seed and its thread count, not on the other workers; ``workers`` is a stage parameter.
-    A worker's error or an interrupt stops every worker at once; each agent resumes from its
-    last checkpoint on the next run.
-    """
-    import multiprocessing
-    import os
-    from functools import partial
-
-    from tqdm.auto import tqdm
-
-    if int(workers) < 1:
-        raise ValueError(f"workers must be at least 1, got {workers!r}")
-    bar = tqdm(total=len(jobs), desc="scratch agents", unit="agent", disable=not progress)
-    if int(workers) == 1:
-        for job in jobs:
-            _scratch_job(scratch_impl, job)
-            bar.update()
-    else:
-        threads = max(1, (os.cpu_count() or 1) // int(workers))
-        context = multiprocessing.get_context("spawn")
-        with context.Pool(int(workers), _scratch_worker_init, (threads,)) as pool:  # exit terminates them
-            for _ in pool.imap_unordered(partial(_scratch_job, scratch_impl), jobs):  # re-raises an error
-                bar.update()
-    bar.close()
+    """Run the Scratch trainer once per job (its keyword arguments), ``workers`` agents at a time
+    (``in_workers``); each agent resumes from its last checkpoint on the next run."""
+    in_workers(partial(_scratch_job, scratch_impl), jobs, workers, "scratch agents", "agent", progress)
 
 
 def cached_frame(path, key: dict, compute):
@@ -528,22 +540,27 @@ def agent_path(run_dir, method: str, obj, arch: str) -> Path:
 
 
 def reach_study(run_dir, stage: str, objects, archs, methods, moving: bool, trials: int, seed: int,
-                renderer="auto", robot_urdf=None, t_max=50, progress=False):
-    """Every model (method x arch x object) over the 9 starts x 3 lights x ``trials``; each model's
-    runs are cached in ``<stage>/runs/`` so an interrupted stage resumes model by model."""
+                renderer="auto", robot_urdf=None, t_max=50, progress=False, workers: int = 1):
+    """Every model (method x arch x object) over the 9 starts x 3 lights x ``trials``, ``workers``
+    models at a time; each model's runs are cached in ``<stage>/runs/`` so an interrupted stage
+    resumes model by model."""
     import pandas as pd
-    from tqdm.auto import tqdm
 
+    models = [(m, a, o) for m in methods for a in archs for o in objects]
+    for method, arch, obj in models:  # every agent is there before any model runs
+        require(agent_path(run_dir, method, obj, arch), "train" if method == "ohpl" else "scratch")
+    run = partial(_reach_model, run_dir, stage, moving, trials, seed, renderer, robot_urdf, t_max)
+    frames = in_workers(run, models, workers, stage, "model", progress)
+    return pd.concat([df.assign(method=m, arch=a) for df, (m, a, _) in zip(frames, models)], ignore_index=True)
+
+
+def _reach_model(run_dir, stage, moving, trials, seed, renderer, robot_urdf, t_max, model):
     from ohpl.agent import load_agent
 
-    chunks = []
-    models = [(m, a, o) for m in methods for a in archs for o in objects]
-    for method, arch, obj in tqdm(models, desc=stage, unit="model", disable=not progress):
-        path = require(agent_path(run_dir, method, obj, arch), "train" if method == "ohpl" else "scratch")
-        key = {"agent": file_digest(path), "moving": moving, "trials": trials, "seed": seed, "renderer": renderer,
-               "robot_urdf": robot_urdf, "t_max": t_max}
-        agent = load_agent(path)
-        df = cached_frame(stage_dir(run_dir, stage) / "runs" / f"{method}_{arch}_{object_label(obj)}.csv", key,
-                          lambda: reach_runs(agent.act, obj, moving, trials, seed, renderer, robot_urdf, t_max))
-        chunks.append(df.assign(method=method, arch=arch))
-    return pd.concat(chunks, ignore_index=True)
+    method, arch, obj = model
+    path = agent_path(run_dir, method, obj, arch)
+    key = {"agent": file_digest(path), "moving": moving, "trials": trials, "seed": seed, "renderer": renderer,
+           "robot_urdf": robot_urdf, "t_max": t_max}
+    agent = load_agent(path)
+    return cached_frame(stage_dir(run_dir, stage) / "runs" / f"{method}_{arch}_{object_label(obj)}.csv", key,
+                        lambda: reach_runs(agent.act, obj, moving, trials, seed, renderer, robot_urdf, t_max))

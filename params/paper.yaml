@@ -31,6 +31,8 @@ stages:
   static_reach:
     methods: [scratch, ohpl]
     trials: 1
+    workers: 2  # two models at once, one thread each
   moving_reach:
     methods: [scratch, ohpl]
     trials: 3
+    workers: 2

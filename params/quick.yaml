@@ -27,5 +27,7 @@ stages:
     workers: 2
   static_reach:
     trials: 1
+    workers: 2  # two models at once, one thread each
   moving_reach:
     trials: 1
+    workers: 2

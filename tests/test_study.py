@@ -283,15 +283,25 @@ def test_interrupted_training_resumes_from_its_checkpoint(tmp_path, monkeypatch)
     assert any("made by an older ohpl" in m for m in logs) and load_agent(out).metadata["progress"]["complete"]
 
 
-def test_scratch_agents_train_in_worker_processes(tmp_path):
+def test_scratch_agents_train_and_reach_in_worker_processes(tmp_path):
     config = DQNConfig(episodes=2, t_max=4, learning_starts=4, batch_size=4, checkpoint_every=1)
-    jobs = [{"object": "mug", "arch": arch, "config": replace(config, arch=arch), "out": tmp_path / f"{arch}.pt",
-             "progress": False, "resume": True, "random_steps": 4} for arch in ("base", "full")]
+    jobs = [{"object": "mug", "arch": arch, "config": replace(config, arch=arch), "progress": False,
+             "out": study.agent_path(tmp_path, "scratch", "mug", arch), "resume": True, "random_steps": 4}
+            for arch in ("base", "full")]
     study.train_scratch_agents(jobs, workers=2)
     for job in jobs:
         agent = load_agent(job["out"])
         assert agent.metadata["progress"]["complete"] and agent.config.arch == job["arch"]
         assert len(pd.read_csv(history_csv_path(job["out"]))) == 2
+    # the reach grid: the same runs, in the same order, from two workers as from one
+    reach = lambda stage, workers: study.reach_study(tmp_path, stage, ["mug"], ["base", "full"], ["scratch"],
+                                                     moving=True, trials=1, seed=0, t_max=2, workers=workers)
+    one, two = reach("one", 1), reach("two", 2)
+    assert len(one) == 2 * 27 and list(one["arch"]) == ["base"] * 27 + ["full"] * 27
+    pd.testing.assert_frame_equal(one, two)
+    assert sorted(p.name for p in (tmp_path / "two" / "runs").glob("*.csv")) == ["scratch_base_mug.csv", "scratch_full_mug.csv"]
+    with pytest.raises(FileNotFoundError, match="run the train stage"):  # before any worker starts
+        study.reach_study(tmp_path, "two", ["mug"], ["base"], ["scratch", "ohpl"], moving=True, trials=1, seed=0, workers=2)
     bad = [{**jobs[0], "object": "no_such_object", "out": tmp_path / "bad.pt"}]
     with pytest.raises(ValueError, match="no_such_object"):
         study.train_scratch_agents(bad, workers=2)
