@@ -4,6 +4,7 @@ import json
 import os
 
 import numpy as np
+import pybullet as p
 import pytest
 
 from ohpl import ACTIONS
@@ -83,6 +84,12 @@ def test_scene_with_ycb_objects(name):
         e.reset(seed=0)
         assert e.scene.spec.source == "ycb"
         assert object_mask(e).sum() > 100  # the object is in view from M
+        # the platform: the object's footprint plus the margin, under it, its top at the object's bottom
+        lo, hi = (np.array(v) for v in p.getAABB(e.scene.platform, physicsClientId=e.sim.client))
+        obj_lo, obj_hi = e.scene._aabb()
+        np.testing.assert_allclose((hi - lo)[:2], obj_hi[:2] - obj_lo[:2] + 2 * sc.PLATFORM_MARGIN, atol=2e-3)
+        np.testing.assert_allclose((hi + lo)[:2] / 2, (obj_hi + obj_lo)[:2] / 2, atol=1e-3)
+        assert abs(hi[2] - obj_lo[2]) < 2e-3
     finally:
         e.close()
 

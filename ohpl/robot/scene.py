@@ -3,10 +3,13 @@
 World frame: the camera always looks along +x with its up along +z (orientation held), so the
 camera's right is -y. All numbers are in metres; one action moves the camera 0.02 m.
 
-- Object: on a grey box (0.2 x 0.2 m) at x = 0.55, y = 0, whose height puts the object's centre
-  (the centre of its bounding box) at z = 0.44 m: the same starts, goal and region for every
-  object, all within both robots' reach (a 0.21 m tall cracker box on a fixed 0.40 m box put
-  the region's top corners out of the UR5's accurate reach).
+- Object: on a grey box at x = 0.55, y = 0, whose height puts the object's centre (the centre
+  of its bounding box) at z = 0.44 m: the same starts, goal and region for every object, all
+  within both robots' reach (a 0.21 m tall cracker box on a fixed 0.40 m box put the region's
+  top corners out of the UR5's accurate reach). The box's top is the object's footprint plus
+  ``PLATFORM_MARGIN`` on each side: the proxy zooms one image, where nearer things do not grow
+  faster, and a 0.2 m box under a 7 cm ball filled 30 % of ``I``, and its parallax misled the
+  agents (REPRODUCTION.md, session 6).
 - Goal pose: the camera 0.30 m in front of the object centre (``GOAL_DEPTH``), on its axis.
 - Robot: base on a 0.20 m pedestal at (-0.35, -0.40), behind and to the right of the start
   poses: no part of either robot is in the hand-eye view anywhere in the reachable region (from
@@ -27,7 +30,8 @@ camera's right is -y. All numbers are in metres; one action moves the camera 0.0
   the goal along x, and +-0.14 m (7 steps) around the axis in y and z; an action that would
   leave it leaves the robot where it is. Both robots reach all of it with the orientation held
   (at its back top corners the UR5 is near full stretch), and it keeps the fingertips at least
-  0.16 m from the platform's front face, so the robot never touches platform or object.
+  0.16 m from the front face of an object up to 0.2 m deep, so the robot never touches platform
+  or object.
 - Moving mode: the object floats at the same height (no platform); every step it moves by a
   velocity drawn afresh in x, y and z, up to 0.01 m per step per axis, kept within 0.04 m
   (x) and 0.06 m (y, z) of where it started, so its goal pose stays inside the region.
@@ -48,7 +52,7 @@ START_STEPS = 30
 START_OFFSET = 0.08
 SUCCESS_JACCARD = 0.8
 OBJECT_XY = (0.55, 0.0)
-PLATFORM_SIZE = (0.2, 0.2)  # its height puts the object centre at OBJECT_CENTRE_Z
+PLATFORM_MARGIN = 0.005  # the platform's top: the object's footprint plus this on each side
 OBJECT_CENTRE_Z = 0.44
 ROBOT_BASE = (-0.35, -0.40, 0.20)
 PEDESTAL_SIDE = 0.16
@@ -129,11 +133,11 @@ class Scene:
         self._place_object(self._centre + (0.0, 0.0, top))
         self.platform = None
         if mode == "static":
-            half = [PLATFORM_SIZE[0] / 2, PLATFORM_SIZE[1] / 2, top / 2]
+            half = [*(self.footprint() / 2 + PLATFORM_MARGIN), top / 2]
             self.platform = p.createMultiBody(
                 0, p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=c),
                 p.createVisualShape(p.GEOM_BOX, halfExtents=half, rgbaColor=(0.5, 0.5, 0.5, 1), physicsClientId=c),
-                (*OBJECT_XY, top / 2), physicsClientId=c,
+                (*self._centre[:2], top / 2), physicsClientId=c,  # under the object's footprint
             )
         pedestal = [PEDESTAL_SIDE / 2, PEDESTAL_SIDE / 2, ROBOT_BASE[2] / 2]
         self.pedestal = p.createMultiBody(
@@ -153,11 +157,20 @@ class Scene:
         """Centre of the object's bounding box (all links)."""
         return self._centre.copy()
 
-    def _measure_centre(self) -> np.ndarray:
+    def _aabb(self) -> tuple[np.ndarray, np.ndarray]:
         c = self.sim.client
         links = range(-1, p.getNumJoints(self.object, physicsClientId=c))
         boxes = np.array([p.getAABB(self.object, link, physicsClientId=c) for link in links])
-        return (boxes[:, 0].min(0) + boxes[:, 1].max(0)) / 2
+        return boxes[:, 0].min(0), boxes[:, 1].max(0)
+
+    def _measure_centre(self) -> np.ndarray:
+        lo, hi = self._aabb()
+        return (lo + hi) / 2
+
+    def footprint(self) -> np.ndarray:
+        """The object's extent (m) along x and y."""
+        lo, hi = self._aabb()
+        return (hi - lo)[:2]
 
     def start_position(self, start) -> np.ndarray:
         """Camera position of a named start, or of ``(right, up)`` offsets in metres."""
