@@ -13,7 +13,7 @@ import gymnasium as gym
 
 from ohpl.agent import Agent, DQNConfig, run_dqn
 from ohpl.robot.env import ReachEnv
-from ohpl.robot.scene import STARTS, STEP
+from ohpl.robot.scene import SCENE, STARTS, STEP
 from ohpl.robot.sim import LIGHTS
 
 RANDOM_STEPS = 1000
@@ -39,6 +39,12 @@ def random_start(rng) -> dict:
     return {"start": list(STARTS)[rng.integers(len(STARTS))], "light": list(LIGHTS)[rng.integers(len(LIGHTS))]}
 
 
+def scratch_task(object, robot_urdf=None, random_steps: int = RANDOM_STEPS) -> dict:
+    """What a Scratch checkpoint was trained on; an agent of another task (or scene) is not resumed."""
+    return {"kind": "scratch", "object": str(object), "robot_urdf": str(robot_urdf), "random_steps": random_steps,
+            "scene": SCENE}
+
+
 def train_scratch(object: str, arch: str, config: DQNConfig, out, renderer: str = "auto", robot_urdf=None,
                   progress: bool = True, resume: bool = False, random_steps: int = RANDOM_STEPS) -> Agent:
     """Train a Scratch agent for ``object`` in ``ReachEnv`` (static mode); resumable like ``train``."""
@@ -46,8 +52,7 @@ def train_scratch(object: str, arch: str, config: DQNConfig, out, renderer: str 
         raise ValueError(f"config.arch {config.arch!r} differs from arch {arch!r}")
     env = ReachEnv(object, mode="static", renderer=renderer, robot_urdf=robot_urdf, max_steps=config.t_max)
     try:
-        task = {"kind": "scratch", "object": str(object), "robot_urdf": str(robot_urdf), "random_steps": random_steps}
-        return run_dqn(ScratchReward(env), task, config, out, resume=resume, progress=progress,
+        return run_dqn(ScratchReward(env), scratch_task(object, robot_urdf, random_steps), config, out, resume=resume, progress=progress,
                        random_steps=random_steps, reset_options=random_start,
                        extra_metadata={"renderer": env.renderer})
     finally:

@@ -127,16 +127,19 @@ def stage_parameters(params: dict, notebooks_dir=NOTEBOOKS, where: str = "params
 
 
 def stage_hashes(stage_params: dict[str, dict], notebooks_dir=NOTEBOOKS) -> dict[str, str]:
-    """Each stage's hash: its parameters, its notebook's bytes, the hashes of what it reads and, for
-    the stages that train agents, the checkpoint format (a new format retrains them)."""
+    """Each stage's hash: its parameters, its notebook's bytes, the hashes of what it reads, the
+    checkpoint format for the stages that train agents (a new format retrains them) and the scene
+    version for those that render the workspace first (a new scene captures and trains again)."""
     from ohpl.agent import FORMAT
+    from ohpl.robot.scene import SCENE
 
     hashes: dict[str, str] = {}
     for stage, nb in STAGES.items():
         blob = json.dumps({"params": stage_params[stage],
                            "notebook": hashlib.sha256((Path(notebooks_dir) / f"{nb}.ipynb").read_bytes()).hexdigest(),
                            "upstream": [hashes[d] for d in DEPENDS[stage]],
-                           "agent_format": FORMAT if stage in ("train", "scratch") else None},
+                           "agent_format": FORMAT if stage in ("train", "scratch") else None,
+                           "scene": SCENE if stage in ("capture", "scratch") else None},
                           sort_keys=True, default=str)
         hashes[stage] = hashlib.sha256(blob.encode()).hexdigest()[:16]
     return hashes
@@ -351,10 +354,10 @@ def train_agent(image, box, config, out, progress=False, log=print, margin: int 
     return train(image, box, config, out, resume=True, progress=progress, margin=margin)
 
 
-def set_aside_if_stale(out, config, log=print) -> bool:
-    """Move an agent file made for another config, or in an older checkpoint format, to
+def set_aside_if_stale(out, config, task: dict | None = None, log=print) -> bool:
+    """Move an agent file made for another config or ``task``, or in an older checkpoint format, to
     ``*.stale.pt``, so that it is trained afresh and never silently reused (a resume refuses it)."""
-    why, _ = _stale_reason(Path(out), config)
+    why, _ = _stale_reason(Path(out), config, task)
     if why:
         _set_aside(Path(out), why, log)
     return bool(why)

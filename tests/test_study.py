@@ -17,6 +17,7 @@ import yaml
 from ohpl import report, study
 from ohpl.agent import DQNConfig, history_csv_path, load_agent
 from ohpl.evaluate import standard_error
+from ohpl.scratch import scratch_task
 
 
 # -- numbers -----------------------------------------------------------------------------------------
@@ -302,6 +303,11 @@ def test_scratch_agents_train_and_reach_in_worker_processes(tmp_path):
     assert sorted(p.name for p in (tmp_path / "two" / "runs").glob("*.csv")) == ["scratch_base_mug.csv", "scratch_full_mug.csv"]
     with pytest.raises(FileNotFoundError, match="run the train stage"):  # before any worker starts
         study.reach_study(tmp_path, "two", ["mug"], ["base"], ["scratch", "ohpl"], moving=True, trials=1, seed=0, workers=2)
+    # an agent trained on another task (here: in the older scene) is set aside, never resumed
+    out, config, task = jobs[0]["out"], jobs[0]["config"], scratch_task("mug", None, 4)
+    assert not study.set_aside_if_stale(out, config, task)
+    assert study.set_aside_if_stale(out, config, {**task, "scene": "ohpl-scene/1"}, log=lambda m: None)
+    assert not out.exists() and out.with_suffix(".stale.pt").is_file()
     bad = [{**jobs[0], "object": "no_such_object", "out": tmp_path / "bad.pt"}]
     with pytest.raises(ValueError, match="no_such_object"):
         study.train_scratch_agents(bad, workers=2)

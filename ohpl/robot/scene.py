@@ -53,6 +53,7 @@ START_OFFSET = 0.08
 SUCCESS_JACCARD = 0.8
 OBJECT_XY = (0.55, 0.0)
 PLATFORM_MARGIN = 0.005  # the platform's top: the object's footprint plus this on each side
+SCENE = "ohpl-scene/2"  # 2: the platform fits the object (1: 0.2 x 0.2 m for every object)
 OBJECT_CENTRE_Z = 0.44
 ROBOT_BASE = (-0.35, -0.40, 0.20)
 PEDESTAL_SIDE = 0.16
