@@ -52,7 +52,8 @@ def train_scratch(object: str, arch: str, config: DQNConfig, out, renderer: str 
         raise ValueError(f"config.arch {config.arch!r} differs from arch {arch!r}")
     env = ReachEnv(object, mode="static", renderer=renderer, robot_urdf=robot_urdf, max_steps=config.t_max)
     try:
-        return run_dqn(ScratchReward(env), scratch_task(object, robot_urdf, random_steps), config, out, resume=resume, progress=progress,
+        task = scratch_task(object, robot_urdf, random_steps)
+        return run_dqn(ScratchReward(env), task, config, out, resume=resume, progress=progress,
                        random_steps=random_steps, reset_options=random_start,
                        extra_metadata={"renderer": env.renderer})
     finally:

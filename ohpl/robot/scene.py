@@ -30,8 +30,8 @@ camera's right is -y. All numbers are in metres; one action moves the camera 0.0
   the goal along x, and +-0.14 m (7 steps) around the axis in y and z; an action that would
   leave it leaves the robot where it is. Both robots reach all of it with the orientation held
   (at its back top corners the UR5 is near full stretch), and it keeps the fingertips at least
-  0.16 m from the front face of an object up to 0.2 m deep, so the robot never touches platform
-  or object.
+  0.16 m from the front face of a platform up to 0.2 m deep (an object up to 0.19 m), so the
+  robot never touches platform or object.
 - Moving mode: the object floats at the same height (no platform); every step it moves by a
   velocity drawn afresh in x, y and z, up to 0.01 m per step per axis, kept within 0.04 m
   (x) and 0.06 m (y, z) of where it started, so its goal pose stays inside the region.
