@@ -1,8 +1,10 @@
 """DQN (Mnih et al. 2013) for the proxy task: one readable training loop, one config dataclass.
 
-Checkpoints are one file (weights, config, metadata) written atomically every
-``checkpoint_every`` episodes with what a resume needs (optimiser, replay, RNG states, counters);
-the finished agent is written without the resume state. Loading uses ``weights_only=True``.
+Until training is complete, a checkpoint (weights, config, metadata and what a resume needs:
+optimiser, replay, RNG states, counters) and its history are written atomically every
+``checkpoint_every`` episodes to ``<name>.partial.pt`` and ``<name>.partial.history.csv``; the
+finished agent (a few MB, no resume state) then goes to ``<name>.pt`` and ``<name>.history.csv``
+and the partial files are removed. Loading uses ``weights_only=True``.
 """
 
 from __future__ import annotations
@@ -166,6 +168,17 @@ def load_agent(path) -> Agent:
     return Agent(net, config, {**ckpt["metadata"], "task": ckpt["task"], "progress": ckpt["progress"]})
 
 
+def partial_path(out) -> Path:
+    """Where training keeps its resume checkpoint (replay memory included) until it is complete."""
+    out = Path(out)
+    return out.with_name(out.stem + ".partial.pt")
+
+
+def _remove_partial(partial: Path) -> None:
+    partial.unlink(missing_ok=True)
+    history_csv_path(partial).unlink(missing_ok=True)
+
+
 def history_csv_path(out) -> Path:
     out = Path(out)
     return out.with_name(out.stem + ".history.csv")
@@ -228,12 +241,15 @@ def run_dqn(env, task: dict, config: DQNConfig, out, *, resume: bool = False, pr
     episode, step = 0, 0
     env.reset(seed=config.seed)
 
-    if resume and out.exists():
-        ckpt = read_checkpoint(out)
+    partial = partial_path(out)
+    source = out if out.exists() else partial
+    if resume and source.exists():
+        ckpt = read_checkpoint(source)
         if ckpt["task"] != task or ckpt["config"] != asdict(config):
-            raise ValueError(f"cannot resume {out}: it was trained on another task or config")
+            raise ValueError(f"cannot resume {source}: it was trained on another task or config")
         if ckpt["progress"]["complete"]:
-            return load_agent(out)
+            _remove_partial(partial)
+            return load_agent(source)
         r = ckpt["resume"]
         q.load_state_dict(ckpt["state_dict"])
         q_target.load_state_dict(r["target"])
@@ -243,8 +259,8 @@ def run_dqn(env, task: dict, config: DQNConfig, out, *, resume: bool = False, pr
         env.np_random.bit_generator.state = r["env_rng"]
         torch.set_rng_state(r["torch_rng"])
         history, episode, step = list(ckpt["history"]), ckpt["progress"]["episode"], ckpt["progress"]["step"]
-    elif out.exists() and not resume:
-        raise ValueError(f"{out} exists: pass resume=True (--resume) to go on, or choose another path")
+    elif source.exists() and not resume:
+        raise ValueError(f"{source} exists: pass resume=True (--resume) to go on, or choose another path")
 
     metadata = {**provenance(asdict(config), getattr(env, "renderer", None)), **(extra_metadata or {})}
 
@@ -257,8 +273,11 @@ def run_dqn(env, task: dict, config: DQNConfig, out, *, resume: bool = False, pr
                               "replay": replay.state_dict(),
                               "rng": rng.bit_generator.state, "env_rng": env.np_random.bit_generator.state,
                               "torch_rng": torch.get_rng_state()}
-        atomic_write(out, lambda tmp: torch.save(ckpt, tmp))
-        _write_history(history_csv_path(out), history)
+        path = out if complete else partial
+        atomic_write(path, lambda tmp: torch.save(ckpt, tmp))
+        _write_history(history_csv_path(path), history)
+        if complete:
+            _remove_partial(partial)
 
     bar = tqdm(total=config.episodes, initial=episode, desc=f"train {config.arch}", unit="ep", disable=not progress)
     start = time.perf_counter() - (history[-1]["wall_s"] if history else 0.0)

@@ -35,7 +35,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="pixels the RoI may leave the image, mirrored there (default 60; 0: the paper's proxy)")
     tr.add_argument("--checkpoint-every", type=int, default=None, help="episodes between checkpoints")
     tr.add_argument("--out", required=True, help="agent file to write (agent.pt)")
-    tr.add_argument("--resume", action="store_true", help="go on from the checkpoint at --out")
+    tr.add_argument("--resume", action="store_true", help="go on from the last checkpoint (--out's .partial.pt)")
     tr.set_defaults(func=run_train)
 
     lo = sub.add_parser("localise", help="evaluate a policy on the localisation task")

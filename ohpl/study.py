@@ -364,13 +364,14 @@ def set_aside_if_stale(out, config, task: dict | None = None, log=print) -> bool
 
 
 def _stale_reason(out: Path, config, task: dict | None = None) -> tuple[str | None, dict | None]:
-    """(why ``out`` must not be reused or None, its checkpoint when it was read): one read."""
-    from ohpl.agent import OutdatedCheckpoint, read_checkpoint
+    """(why ``out`` or its partial checkpoint must not be reused or None, the checkpoint read)."""
+    from ohpl.agent import OutdatedCheckpoint, partial_path, read_checkpoint
 
-    if not out.exists():
+    source = out if out.exists() else partial_path(out)
+    if not source.exists():
         return None, None
     try:
-        ckpt = read_checkpoint(out)
+        ckpt = read_checkpoint(source)
     except OutdatedCheckpoint:
         return "by an older ohpl", None
     same = ckpt["config"] == asdict(config) and task in (None, ckpt["task"])
@@ -378,12 +379,13 @@ def _stale_reason(out: Path, config, task: dict | None = None) -> tuple[str | No
 
 
 def _set_aside(out: Path, why: str, log) -> None:
-    from ohpl.agent import history_csv_path
+    from ohpl.agent import history_csv_path, partial_path
 
     stale = out.with_suffix(".stale.pt")
-    out.replace(stale)
-    if history_csv_path(out).exists():
-        history_csv_path(out).replace(history_csv_path(stale))
+    for src, dst in ((out, stale), (partial_path(out), partial_path(stale))):
+        for path, aside in ((src, dst), (history_csv_path(src), history_csv_path(dst))):
+            if path.exists():
+                path.replace(aside)
     log(f"{out.name}: made {why}, moved to {stale.name}; training afresh")
 
 

@@ -6,7 +6,7 @@
 # Resumable stage by stage and model by model: re-run the same command after an interruption.
 preset: paper
 publish: true  # copies the run's figures and tables into figures/ at the repo root
-run_dir: runs/paper
+run_dir: results/paper  # tracked by git: a run across sessions goes on from what was committed
 
 objects: [baseball, cup-H, cup-J, rubiks, apple, mug, can, cracker]
 archs: [base, full]

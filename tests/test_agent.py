@@ -10,7 +10,7 @@ import pytest
 import torch
 from conftest import TARGET
 
-from ohpl.agent import DQNConfig, history_csv_path, load_agent, read_checkpoint, run_dqn, train
+from ohpl.agent import DQNConfig, history_csv_path, load_agent, partial_path, read_checkpoint, run_dqn, train
 from ohpl.env import LocalisationEnv
 from ohpl.evaluate import localise, standard_error
 from ohpl.images import save_image
@@ -96,14 +96,15 @@ def test_resume_after_kill_9_gives_the_uninterrupted_result(scene, tmp_path):
     out = tmp_path / "killed.pt"
     proc = subprocess.Popen(args + ["--out", str(out)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.time() + 120
-    while time.time() < deadline and not (out.exists() and read_checkpoint(out)["progress"]["episode"] >= 3):
+    partial = partial_path(out)
+    while time.time() < deadline and not (partial.exists() and read_checkpoint(partial)["progress"]["episode"] >= 3):
         time.sleep(0.05)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
-    progress = read_checkpoint(out)["progress"]
-    assert not progress["complete"], "training finished before it could be killed"
+    assert not out.exists() and not read_checkpoint(partial)["progress"]["complete"], \
+        "training finished before it could be killed"
     subprocess.run(args + ["--out", str(out), "--resume"], check=True, capture_output=True)
-    assert read_checkpoint(out)["progress"]["complete"]
+    assert read_checkpoint(out)["progress"]["complete"] and not partial.exists()
     for k, v in weights(tmp_path / "whole.pt").items():
         assert torch.equal(v, weights(out)[k]), k
     assert [",".join(r.split(",")[:-1]) for r in history_csv_path(out).read_text().splitlines()] == \

@@ -4,6 +4,7 @@ stay fast; the real notebooks run in test_notebooks.py."""
 
 import json
 import math
+import shutil
 from dataclasses import replace
 from pathlib import Path
 
@@ -15,7 +16,7 @@ import torch
 import yaml
 
 from ohpl import report, study
-from ohpl.agent import DQNConfig, history_csv_path, load_agent
+from ohpl.agent import DQNConfig, history_csv_path, load_agent, partial_path
 from ohpl.evaluate import standard_error
 from ohpl.scratch import scratch_task
 
@@ -256,9 +257,15 @@ def test_interrupted_training_resumes_from_its_checkpoint(tmp_path, monkeypatch)
     with pytest.raises(KeyboardInterrupt):
         study.train_agent(image, box, config, out, log=lambda *_: None)
     monkeypatch.setattr(agent_mod, "_write_history", real)
-    assert not load_agent(out).metadata["progress"]["complete"]
-    first = pd.read_csv(history_csv_path(out))
+    assert not out.exists() and not load_agent(partial_path(out)).metadata["progress"]["complete"]
+    assert not history_csv_path(out).exists()
+    first = pd.read_csv(history_csv_path(partial_path(out)))
     assert len(first) == 2
+    # an unfinished checkpoint for another config is set aside too, never resumed
+    other = tmp_path / "b.pt"
+    shutil.copy(partial_path(out), partial_path(other))
+    assert study.set_aside_if_stale(other, replace(config, episodes=3), log=lambda m: None)
+    assert partial_path(other.with_suffix(".stale.pt")).is_file() and not partial_path(other).exists()
     logs = []
     study.train_agent(image, box, config, out, log=logs.append)
     assert any("resuming at episode 2" in m for m in logs)
@@ -266,6 +273,7 @@ def test_interrupted_training_resumes_from_its_checkpoint(tmp_path, monkeypatch)
     assert len(hist) == 4 and hist["episode"].tolist() == [0, 1, 2, 3]
     pd.testing.assert_frame_equal(hist.iloc[:2], first)
     assert load_agent(out).metadata["progress"]["complete"]
+    assert not partial_path(out).exists() and not history_csv_path(partial_path(out)).exists()
     # a changed config never silently reuses the old agent: it is set aside and trained afresh
     logs = []
     study.train_agent(image, box, replace(config, episodes=3), out, log=logs.append)
