@@ -5,6 +5,7 @@ stay fast; the real notebooks run in test_notebooks.py."""
 import json
 import math
 import shutil
+import subprocess
 from dataclasses import replace
 from pathlib import Path
 
@@ -173,6 +174,17 @@ def test_the_real_presets_validate_against_the_notebooks():
     assert paper["publish"] is True and len(paper["objects"]) == 8
     assert paper["stages"]["corruption"]["trials"] == 10 and paper["stages"]["moving_reach"]["trials"] == 3
     assert study.load_params(study.REPO / "params" / "quick.yaml").get("publish") is False
+
+
+def test_git_keeps_the_paper_run_folder_but_not_unfinished_checkpoints():
+    """A paper run spans sessions, each on a fresh checkout: its agents must be committable."""
+    if not (study.REPO / ".git").exists():
+        pytest.skip("not a git checkout")
+    agent = study.agent_path(study.load_params(study.REPO / "params" / "paper.yaml")["run_dir"], "scratch", "mug", "full")
+    paths = [agent, history_csv_path(agent), partial_path(agent), history_csv_path(partial_path(agent))]
+    check = subprocess.run(["git", "check-ignore", "--no-index", *map(str, paths)], cwd=study.REPO,
+                           capture_output=True, text=True)
+    assert check.stdout.split() == [str(p) for p in paths[2:]]  # only the partial files are ignored
 
 
 def test_skip_rerun_on_change_and_failure_report(notebooks, tmp_path):
