@@ -464,8 +464,11 @@ def _scratch_job(scratch_impl: str, job: dict) -> str:
 def train_scratch_agents(jobs: list[dict], workers: int = 1, scratch_impl="ohpl.scratch:train_scratch",
                          progress=False) -> None:
     """Run the Scratch trainer once per job (its keyword arguments), ``workers`` agents at a time
-    (``in_workers``); each agent resumes from its last checkpoint on the next run."""
-    in_workers(partial(_scratch_job, scratch_impl), jobs, workers, "scratch agents", "agent", progress)
+    (``in_workers``); each agent resumes from its last checkpoint on the next run. The full-arch
+    agents go first: each takes about 1.5x a base agent's time, and starting the longest first
+    lets the workers finish closer together."""
+    longest_first = sorted(jobs, key=lambda job: job.get("arch") != "full")
+    in_workers(partial(_scratch_job, scratch_impl), longest_first, workers, "scratch agents", "agent", progress)
 
 
 def cached_frame(path, key: dict, compute):
