@@ -174,6 +174,12 @@ def partial_path(out) -> Path:
     return out.with_name(out.stem + ".partial.pt")
 
 
+def checkpoint_source(out) -> Path:
+    """The file a resume reads: the agent file once it exists, else its partial checkpoint."""
+    out = Path(out)
+    return out if out.exists() else partial_path(out)
+
+
 def _remove_partial(partial: Path) -> None:
     partial.unlink(missing_ok=True)
     history_csv_path(partial).unlink(missing_ok=True)
@@ -241,8 +247,7 @@ def run_dqn(env, task: dict, config: DQNConfig, out, *, resume: bool = False, pr
     episode, step = 0, 0
     env.reset(seed=config.seed)
 
-    partial = partial_path(out)
-    source = out if out.exists() else partial
+    partial, source = partial_path(out), checkpoint_source(out)
     if resume and source.exists():
         ckpt = read_checkpoint(source)
         if ckpt["task"] != task or ckpt["config"] != asdict(config):

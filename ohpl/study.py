@@ -365,9 +365,9 @@ def set_aside_if_stale(out, config, task: dict | None = None, log=print) -> bool
 
 def _stale_reason(out: Path, config, task: dict | None = None) -> tuple[str | None, dict | None]:
     """(why ``out`` or its partial checkpoint must not be reused or None, the checkpoint read)."""
-    from ohpl.agent import OutdatedCheckpoint, partial_path, read_checkpoint
+    from ohpl.agent import OutdatedCheckpoint, checkpoint_source, read_checkpoint
 
-    source = out if out.exists() else partial_path(out)
+    source = checkpoint_source(out)
     if not source.exists():
         return None, None
     try:
