@@ -234,6 +234,26 @@ def test_bad_input_is_refused(kwargs, match):
         ReachEnv(OBJECT, **kwargs)
 
 
+def box_obj(path, x, y, z):
+    """A plain box mesh (m) as an OBJ file."""
+    corners = [(a * x / 2, b * y / 2, c * z) for a in (-1, 1) for b in (-1, 1) for c in (0, 1)]
+    faces = [(1, 3, 4, 2), (5, 6, 8, 7), (1, 2, 6, 5), (3, 7, 8, 4), (1, 5, 7, 3), (2, 4, 8, 6)]
+    path.write_text("".join(f"v {a} {b} {c}\n" for a, b, c in corners)
+                    + "".join("f " + " ".join(map(str, face)) + "\n" for face in faces))
+    return path
+
+
+@pytest.mark.parametrize("size,mode,match", [
+    ((0.45, 0.1, 0.1), "static", "0.45 m deep.*up to 0.41 m"),
+    ((0.37, 0.1, 0.1), "moving", "0.37 m deep.*moving mode.*up to 0.34 m"),
+    ((0.1, 0.1, 0.95), "static", "0.95 m tall"),
+])
+def test_objects_too_big_for_the_scene_are_refused(tmp_path, size, mode, match):
+    with pytest.raises(ValueError, match=match):
+        ReachEnv(str(box_obj(tmp_path / "box.obj", *size)), mode)
+    ReachEnv(str(box_obj(tmp_path / "fits.obj", 0.33, 0.1, 0.1)), "moving").close()
+
+
 def test_step_refuses_bad_action(env):
     env.reset(seed=0)
     with pytest.raises(ValueError):

@@ -31,7 +31,9 @@ camera's right is -y. All numbers are in metres; one action moves the camera 0.0
   leave it leaves the robot where it is. Both robots reach all of it with the orientation held
   (at its back top corners the UR5 is near full stretch), and it keeps the fingertips at least
   0.16 m from the front face of a platform up to 0.2 m deep (an object up to 0.19 m), so the
-  robot never touches platform or object.
+  robot never touches platform or object. The robot's foremost point is the camera (1 mm ahead
+  of it), so an object whose front face, moving mode included, would come within
+  ``MIN_CLEARANCE`` of the region's front is refused: deeper than 0.41 m static, 0.34 m moving.
 - Moving mode: the object floats at the same height (no platform); every step it moves by a
   velocity drawn afresh in x, y and z, up to 0.01 m per step per axis, kept within 0.04 m
   (x) and 0.06 m (y, z) of where it started, so its goal pose stays inside the region.
@@ -61,6 +63,7 @@ REGION_MARGIN = 0.04
 REGION_HALF_WIDTH = 0.14
 MOVE_SPEED = 0.01
 MOVE_RANGE = (0.04, 0.06, 0.06)
+MIN_CLEARANCE = 0.05  # m between the region's front and the object's (or platform's) front face
 
 # Camera rotation in the world: columns x right = -y, y down = -z, z forward = +x.
 CAMERA_ROTATION = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
@@ -131,6 +134,9 @@ class Scene:
         self._centre = self._measure_centre()
         # Every object's centre at OBJECT_CENTRE_Z: the same starts, goal and region for all.
         top = OBJECT_CENTRE_Z - self._centre[2]
+        if top < 0:
+            raise ValueError(f"object {self.spec.name!r} is {2 * self._centre[2]:.2f} m tall; the scene "
+                             f"holds objects up to {2 * OBJECT_CENTRE_Z:.2f} m (its centre at z = {OBJECT_CENTRE_Z} m)")
         self._place_object(self._centre + (0.0, 0.0, top))
         self.platform = None
         if mode == "static":
@@ -152,6 +158,7 @@ class Scene:
         lo = camera_offset(-REGION_HALF_WIDTH, -REGION_HALF_WIDTH, -START_STEPS * STEP - REGION_MARGIN)
         hi = camera_offset(REGION_HALF_WIDTH, REGION_HALF_WIDTH, REGION_MARGIN)
         self.region = (self.home_goal + np.minimum(lo, hi), self.home_goal + np.maximum(lo, hi))
+        self._check_clearance()
 
     # -- geometry --------------------------------------------------------------------------
     def object_centre(self) -> np.ndarray:
@@ -203,6 +210,17 @@ class Scene:
                 pts = p.getClosestPoints(self.arm.body, body, margin, physicsClientId=self.sim.client)
                 dists += [pt[8] for pt in pts]
         return min(dists)
+
+    def _check_clearance(self) -> None:
+        """Refuse an object so deep that the robot, at the region's front, could touch it."""
+        depth = self.footprint()[0]
+        nearest = PLATFORM_MARGIN if self.mode == "static" else MOVE_RANGE[0]  # platform's margin, or drift
+        gap = self.home_centre[0] - depth / 2 - nearest - self.region[1][0]
+        if gap < MIN_CLEARANCE:
+            deepest = 2 * (self.home_centre[0] - nearest - self.region[1][0] - MIN_CLEARANCE)
+            raise ValueError(f"object {self.spec.name!r} is {depth:.2f} m deep along the camera axis; in "
+                             f"{self.mode} mode the scene keeps the robot {MIN_CLEARANCE} m clear of objects "
+                             f"up to {deepest:.2f} m deep")
 
     # -- moving object ---------------------------------------------------------------------
     def reset_object(self) -> None:
