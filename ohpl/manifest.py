@@ -6,6 +6,7 @@ import json
 import os
 import platform
 import subprocess
+import sys
 import tempfile
 from datetime import datetime, timezone
 from importlib import metadata
@@ -41,12 +42,16 @@ def package_versions() -> dict[str, str]:
 
 
 def provenance(params: dict | None = None, renderer: str | None = None) -> dict:
-    """Parameters, git commit, package versions, renderer and time of a stage output."""
+    """Parameters, git commit, package versions, renderer, PyTorch's thread count and time of a
+    stage output. Training with another thread count sums in another order and, over hundreds
+    of episodes, gives another agent: the same seed gives the same numbers for the same count."""
+    torch = sys.modules.get("torch")  # not imported for torch-free outputs (captures)
     return {
         "params": params or {},
         "git_commit": git_commit(),
         "versions": package_versions(),
         "renderer": renderer,
+        "torch_threads": torch.get_num_threads() if torch else None,
         "host": platform.node(),
         "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
     }

@@ -32,6 +32,7 @@ def test_checkpoint_round_trip(scene, tmp_path):
     ckpt = torch.load(out, weights_only=True)
     assert ckpt["progress"] == {"episode": 4, "step": ckpt["progress"]["step"], "complete": True}
     assert "resume" not in ckpt and ckpt["metadata"]["git_commit"] and ckpt["metadata"]["versions"]["torch"]
+    assert ckpt["metadata"]["torch_threads"] == torch.get_num_threads()
     history = history_csv_path(out).read_text().splitlines()
     assert history[0] == "episode,return,steps,success,final_jaccard,eps,lr,loss,wall_s" and len(history) == 5
 
