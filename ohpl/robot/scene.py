@@ -215,9 +215,8 @@ class Scene:
         """Refuse an object so deep that the robot, at the region's front, could touch it."""
         depth = self.footprint()[0]
         nearest = PLATFORM_MARGIN if self.mode == "static" else MOVE_RANGE[0]  # platform's margin, or drift
-        gap = self.home_centre[0] - depth / 2 - nearest - self.region[1][0]
-        if gap < MIN_CLEARANCE:
-            deepest = 2 * (self.home_centre[0] - nearest - self.region[1][0] - MIN_CLEARANCE)
+        deepest = 2 * (self.home_centre[0] - nearest - self.region[1][0] - MIN_CLEARANCE)
+        if depth > deepest:
             raise ValueError(f"object {self.spec.name!r} is {depth:.2f} m deep along the camera axis; in "
                              f"{self.mode} mode the scene keeps the robot {MIN_CLEARANCE} m clear of objects "
                              f"up to {deepest:.2f} m deep")
