@@ -12,15 +12,10 @@ import numpy as np
 from ohpl import N_ACTIONS
 from ohpl.env import SIGMA_RANGE, LocalisationEnv, random_box_containing, transition
 from ohpl.images import jaccard
+from ohpl.task import standard_error
 
 THRESHOLDS = (0.5, 0.6, 0.7, 0.8, 0.9)
 POLICIES = ("oracle", "random")
-
-
-def standard_error(p: float, n: int) -> float:
-    if n < 1:
-        raise ValueError(f"standard error needs n >= 1, got {n}")
-    return float(np.sqrt(p * (1.0 - p) / n))
 
 
 def start_boxes(image_shape, target_box, n: int, seed: int) -> list[tuple[int, int, int]]:
