@@ -197,9 +197,12 @@ def _write_history(path: Path, rows: list[dict]):
 
 
 def localisation_task(image: np.ndarray, target_box, margin: int) -> dict:
-    """What a proxy agent learns: stored in its checkpoint, compared on resume."""
+    """What a proxy agent learns, and the digest of the code that trains it: stored in its
+    checkpoint, compared on resume."""
+    from ohpl.code_digest import module_digest
+
     return {"kind": "localisation", "image_sha256": image_digest(image), "image_shape": list(image.shape),
-            "target_box": [int(v) for v in target_box], "margin": int(margin)}
+            "target_box": [int(v) for v in target_box], "margin": int(margin), "code": module_digest("ohpl.agent")}
 
 
 def train(image: np.ndarray, target_box, config: DQNConfig, out, resume: bool = False,

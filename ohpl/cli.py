@@ -20,7 +20,6 @@ def _fail(message: str) -> int:
 def build_parser() -> argparse.ArgumentParser:
     from ohpl.fetch_ycb import add_command as add_fetch_ycb
     from ohpl.robot.cli import add_commands as add_robot_commands
-    from ohpl.study import add_command as add_study
 
     parser = _Parser(prog="ohpl", description="OHPL: One-shot Hand-eye Policy Learner")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -57,7 +56,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_robot_commands(sub)
     add_fetch_ycb(sub)
-    add_study(sub)
+    add_study_command(sub)
     return parser
 
 
@@ -126,6 +125,32 @@ def run_bench(args) -> int:
     else:
         for k, v in result.items():
             print(f"{k}: {v}")
+    return 0
+
+
+def add_study_command(sub) -> None:
+    from ohpl.runner import STAGES
+
+    st = sub.add_parser("study", help="run the study's notebooks in order with papermill")
+    st.add_argument("--params", required=True, help="YAML parameters (params/quick.yaml, params/paper.yaml)")
+    st.add_argument("--stages", nargs="+", default=None, help=f"stages to run (default all): {', '.join(STAGES)}")
+    st.add_argument("--out", default=None, help="run folder (default: the params' run_dir, else runs/<preset>)")
+    st.add_argument("--address", default=None, help="join the Ray cluster at HOST:PORT (default: the params' "
+                                                     "ray.address, else Ray starts here with `workers` slots)")
+    st.add_argument("--force", action="store_true", help="run the stages even when their outputs are complete")
+    st.set_defaults(func=run_study_command)
+
+
+def run_study_command(args) -> int:
+    from ohpl.runner import StageFailed, run_study
+
+    try:
+        report = run_study(args.params, args.stages, args.out, force=args.force, address=args.address)
+    except StageFailed as err:
+        print(f"ohpl: error: {err}", file=sys.stderr)
+        return 1
+    total = sum(r["wall_s"] for r in report.values())
+    print(f"study finished: {len(report)} stages, {total:.0f} s")
     return 0
 
 

@@ -40,9 +40,12 @@ def random_start(rng) -> dict:
 
 
 def scratch_task(object, robot_urdf=None, random_steps: int = RANDOM_STEPS) -> dict:
-    """What a Scratch checkpoint was trained on; an agent of another task (or scene) is not resumed."""
+    """What a Scratch checkpoint was trained on, and the digest of the code that trains it; an agent
+    of another task, scene or code is not resumed."""
+    from ohpl.code_digest import module_digest
+
     return {"kind": "scratch", "object": str(object), "robot_urdf": str(robot_urdf), "random_steps": random_steps,
-            "scene": SCENE}
+            "scene": SCENE, "code": module_digest("ohpl.scratch")}
 
 
 def train_scratch(object: str, arch: str, config: DQNConfig, out, renderer: str = "auto", robot_urdf=None,

@@ -1,274 +1,32 @@
-"""The study runner: the six notebooks, in order, under papermill (``ohpl study --params FILE``).
+"""What the study's notebooks call, so that the notebooks only orchestrate and plot.
 
-A params file (YAML, read with ``yaml.safe_load``) holds
-
-- reserved keys: ``preset`` (a label stamped on every figure), ``publish`` (copy the run's figures
-  and tables into ``figures/`` at the repo root; only the paper preset does), ``publish_dir``,
-  ``run_dir`` (default ``runs/<preset>``), ``description``;
-- shared parameters, given to every notebook whose ``parameters`` cell declares them;
-- ``stages: {<stage>: {...}}``: parameters for one stage, overriding the shared ones.
-
-Every key must be declared by a notebook's ``parameters`` cell: a mistyped one is an error naming
-it. Each stage gets a hash of its parameters, its notebook and the hashes of the stages it reads;
-when it finishes, ``<run_dir>/.study/<stage>.json`` records the hash and the outputs listed in the
-stage's manifest. A re-run skips a stage whose marker matches and whose outputs all exist; an
-interrupted stage has no marker and runs again, and its training resumes from the checkpoints
-(``train(..., resume=True)``). Executed notebooks are kept in ``<run_dir>/notebooks/``.
-
-The helpers below (objects, stage folders, manifests, resumable training, robot grids) are what
-the notebooks call, so that the notebooks only orchestrate and plot.
+Objects, stage folders and manifests; every agent of a stage (object x arch x seed) as a job
+(``ohpl.jobs``: in the notebook's process, or on Ray), resumable, and set aside when it was made
+for other parameters or by other code; each reach model's runs cached so that a stage resumes model
+by model and a new seed computes only its own agents and rows. The runner is ``ohpl.runner``.
 """
 
 from __future__ import annotations
 
-import difflib
 import hashlib
 import json
-import shutil
-import sys
-import time
 from dataclasses import asdict
 from functools import partial
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parent.parent
-NOTEBOOKS = REPO / "notebooks"
-KERNEL = "python3"
-STAGES = {  # stage name -> notebook stem, in running order
-    "capture": "01_capture",
-    "train": "02_train",
-    "corruption": "03_corruption",
-    "scratch": "04_scratch",
-    "static_reach": "05_static_reach",
-    "moving_reach": "06_moving_reach",
-}
-DEPENDS = {  # the stages whose outputs each stage reads
-    "capture": (),
-    "train": ("capture",),
-    "corruption": ("capture", "train"),
-    "scratch": (),
-    "static_reach": ("train", "scratch"),
-    "moving_reach": ("train", "scratch"),
-}
-RESERVED = ("preset", "publish", "publish_dir", "run_dir", "description", "stages")
-INJECTED = ("run_dir", "preset")  # the runner always passes these (when a notebook declares them)
-MARKERS = ".study"
+from ohpl.runner import REPO, STAGES
+
+SCRATCH_IMPL = "ohpl.scratch:train_scratch"
 
 
-class StageFailed(RuntimeError):
-    """A stage's notebook raised; the message names the executed notebook and the failing cell."""
+# -- objects, folders, manifests -------------------------------------------------------------------
 
+def resolve_run_dir(run_dir) -> Path:
+    """``run_dir`` as given when absolute, else against the repository root (not the notebook's
+    folder), so a notebook opened by hand writes where the study would."""
+    path = Path(run_dir)
+    return path if path.is_absolute() else REPO / path
 
-# -- parameters -------------------------------------------------------------------------------------
-
-def notebook_parameters(notebook) -> dict:
-    """The names and defaults declared by ``notebook``'s one ``parameters`` cell."""
-    import papermill
-
-    nb = Path(notebook)
-    if not nb.is_file():
-        raise ValueError(f"notebook not found: {nb}")
-    tagged = [c for c in json.loads(nb.read_text())["cells"] if "parameters" in c.get("metadata", {}).get("tags", [])]
-    if len(tagged) != 1:
-        raise ValueError(f"{nb} must have exactly one cell tagged 'parameters', it has {len(tagged)}")
-    return {name: info["default"] for name, info in papermill.inspect_notebook(str(nb)).items()}
-
-
-def _unknown(key: str, known, where: str) -> ValueError:
-    close = difflib.get_close_matches(key, list(known), n=1)
-    hint = f" (did you mean {close[0]!r}?)" if close else ""
-    return ValueError(f"unknown parameter {key!r} in {where}{hint}; known: {', '.join(sorted(known))}")
-
-
-def load_params(path) -> dict:
-    import yaml
-
-    path = Path(path)
-    if not path.is_file():
-        raise ValueError(f"params file not found: {path}")
-    try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as err:
-        raise ValueError(f"cannot parse {path}: {err}".replace("\n", " ")) from None
-    if data is None:
-        data = {}
-    if not isinstance(data, dict):
-        raise ValueError(f"{path} must hold a mapping of parameters, got {type(data).__name__}")
-    return data
-
-
-def stage_parameters(params: dict, notebooks_dir=NOTEBOOKS, where: str = "params") -> dict[str, dict]:
-    """Validate ``params`` against every notebook's parameters cell; returns each stage's parameters
-    (shared ones it declares, then its own section), without ``run_dir``."""
-    declared = {s: notebook_parameters(Path(notebooks_dir) / f"{nb}.ipynb") for s, nb in STAGES.items()}
-    anywhere = set().union(*declared.values()) - set(INJECTED)
-    for key in params:
-        if key not in RESERVED and key not in anywhere:
-            raise _unknown(key, anywhere | set(RESERVED), where)
-    sections = params.get("stages") or {}
-    if not isinstance(sections, dict):
-        raise ValueError(f"'stages' in {where} must map stage names to parameters")
-    for stage, section in sections.items():
-        if stage not in STAGES:
-            raise ValueError(f"unknown stage {stage!r} under 'stages' in {where}; stages: {', '.join(STAGES)}")
-        if not isinstance(section, dict):
-            raise ValueError(f"stages.{stage} in {where} must be a mapping of parameters")
-        for key in section:
-            if key not in declared[stage] or key in INJECTED:
-                raise _unknown(key, set(declared[stage]) - set(INJECTED), f"stages.{stage} of {where}")
-    out = {}
-    for stage, names in declared.items():
-        values = {k: v for k, v in params.items() if k in names and k not in RESERVED}
-        values.update(sections.get(stage) or {})
-        if "preset" in names:
-            values["preset"] = params.get("preset", "custom")
-        out[stage] = values
-    return out
-
-
-def stage_hashes(stage_params: dict[str, dict], notebooks_dir=NOTEBOOKS) -> dict[str, str]:
-    """Each stage's hash: its parameters, its notebook's bytes, the hashes of what it reads, the
-    checkpoint format for the stages that train agents (a new format retrains them) and the scene
-    version for those that render the workspace first (a new scene captures and trains again)."""
-    from ohpl.agent import FORMAT
-    from ohpl.robot.scene import SCENE
-
-    hashes: dict[str, str] = {}
-    for stage, nb in STAGES.items():
-        blob = json.dumps({"params": stage_params[stage],
-                           "notebook": hashlib.sha256((Path(notebooks_dir) / f"{nb}.ipynb").read_bytes()).hexdigest(),
-                           "upstream": [hashes[d] for d in DEPENDS[stage]],
-                           "agent_format": FORMAT if stage in ("train", "scratch") else None,
-                           "scene": SCENE if stage in ("capture", "scratch") else None},
-                          sort_keys=True, default=str)
-        hashes[stage] = hashlib.sha256(blob.encode()).hexdigest()[:16]
-    return hashes
-
-
-# -- running ------------------------------------------------------------------------------------------
-
-def marker_path(run_dir, stage) -> Path:
-    return Path(run_dir) / MARKERS / f"{stage}.json"
-
-
-def stage_complete(run_dir, stage, digest) -> bool:
-    """True when ``stage`` finished for parameters of hash ``digest`` and all its outputs exist."""
-    path = marker_path(run_dir, stage)
-    if not path.is_file():
-        return False
-    try:
-        mark = json.loads(path.read_text())
-    except json.JSONDecodeError:
-        return False
-    return mark.get("hash") == digest and all((Path(run_dir) / o).exists() for o in mark.get("outputs", []))
-
-
-def _failure(err, stage: str, executed: Path) -> StageFailed:
-    cell = getattr(err, "cell_index", None)
-    count = getattr(err, "exec_count", None)
-    source = (getattr(err, "source", "") or "").strip().splitlines()
-    first = f" starting `{source[0][:80]}`" if source else ""
-    what = f"{getattr(err, 'ename', type(err).__name__)}: {getattr(err, 'evalue', err)}"
-    where = f"cell {cell} (In [{count}]){first}" if cell is not None else "before any cell ran"
-    return StageFailed(f"stage {stage} ({STAGES[stage]}) failed in {where}: {what}\n"
-                       f"  executed notebook: {executed}")
-
-
-def run_study(params_file, stages=None, out=None, notebooks_dir=NOTEBOOKS, force=False,
-              progress=True, log=print) -> dict:
-    """Run the selected stages (all by default) of the study described by ``params_file``.
-
-    Returns ``{stage: {"status": "ran"|"skipped", "wall_s", "notebook"}}``; raises ValueError for bad
-    parameters and StageFailed when a notebook fails."""
-    import papermill
-    from tqdm.auto import tqdm
-
-    params = load_params(params_file)
-    per_stage = stage_parameters(params, notebooks_dir, where=str(params_file))
-    hashes = stage_hashes(per_stage, notebooks_dir)
-    selected = list(STAGES) if not stages else list(stages)
-    for s in selected:
-        if s not in STAGES:
-            raise ValueError(f"unknown stage {s!r}; stages: {', '.join(STAGES)}")
-    selected = [s for s in STAGES if s in selected]  # always in order
-    run_dir = Path(out or params.get("run_dir") or f"runs/{params.get('preset', 'custom')}").resolve()
-    for s in selected:
-        for dep in DEPENDS[s]:
-            if dep not in selected and not stage_complete(run_dir, dep, hashes[dep]):
-                raise ValueError(f"stage {s} reads the outputs of {dep}, which are not complete in {run_dir} "
-                                 f"for these parameters: add {dep} to --stages")
-    (run_dir / "notebooks").mkdir(parents=True, exist_ok=True)
-    report = {}
-    bar = tqdm(selected, desc="study", unit="stage", disable=not progress, file=sys.stderr)
-    for stage in bar:
-        bar.set_postfix_str(stage)
-        executed = run_dir / "notebooks" / f"{STAGES[stage]}.ipynb"
-        if not force and stage_complete(run_dir, stage, hashes[stage]):
-            report[stage] = {"status": "skipped", "wall_s": 0.0, "notebook": str(executed)}
-            log(f"{stage}: outputs complete for these parameters, skipped")
-            continue
-        marker_path(run_dir, stage).unlink(missing_ok=True)
-        parameters = {**per_stage[stage], "run_dir": str(run_dir)}
-        declared = notebook_parameters(Path(notebooks_dir) / f"{STAGES[stage]}.ipynb")
-        parameters = {k: v for k, v in parameters.items() if k in declared}
-        t0 = time.perf_counter()
-        try:
-            papermill.execute_notebook(str(Path(notebooks_dir) / f"{STAGES[stage]}.ipynb"), str(executed),
-                                       parameters=parameters, kernel_name=KERNEL, progress_bar=False,
-                                       cwd=str(run_dir))
-        except Exception as err:  # papermill raises PapermillExecutionError, or kernel errors
-            raise _failure(err, stage, executed) from None
-        wall = time.perf_counter() - t0
-        outputs = _manifest_outputs(run_dir, stage)
-        from ohpl.manifest import write_json
-
-        write_json(marker_path(run_dir, stage), {"hash": hashes[stage], "params": parameters, "outputs": outputs,
-                                                 "wall_s": round(wall, 1), "notebook": str(executed),
-                                                 "finished": time.strftime("%Y-%m-%dT%H:%M:%S")})
-        report[stage] = {"status": "ran", "wall_s": wall, "notebook": str(executed)}
-        log(f"{stage}: done in {wall:.0f} s ({executed})")
-    if params.get("publish"):
-        dest = Path(params.get("publish_dir") or REPO / "figures")
-        n = publish(run_dir, dest)
-        log(f"published {n} files to {dest}")
-    _write_timings(run_dir)
-    return report
-
-
-def _manifest_outputs(run_dir: Path, stage: str) -> list[str]:
-    path = Path(run_dir) / stage / "manifest.json"
-    if not path.is_file():
-        raise StageFailed(f"stage {stage} finished without writing {path} (its notebook must call "
-                          f"ohpl.study.finish_stage)")
-    return list(json.loads(path.read_text()).get("outputs", []))
-
-
-def _write_timings(run_dir: Path):
-    from ohpl.manifest import write_json
-
-    rows = {}
-    for stage in STAGES:
-        p = marker_path(run_dir, stage)
-        if p.is_file():
-            rows[stage] = json.loads(p.read_text()).get("wall_s")
-    write_json(run_dir / "timings.json", rows)
-
-
-def publish(run_dir, dest) -> int:
-    """Copy the run's figures and tables into ``dest`` (the paper preset's ``figures/``)."""
-    dest = Path(dest)
-    n = 0
-    for sub in ("figures", "tables"):
-        for f in sorted((Path(run_dir) / sub).glob("*")):
-            if f.is_file():
-                target = dest / f.name if sub == "figures" else dest / "tables" / f.name
-                target.parent.mkdir(parents=True, exist_ok=True)
-                shutil.copy2(f, target)
-                n += 1
-    return n
-
-
-# -- helpers the notebooks call ----------------------------------------------------------------------------
 
 def resolve_objects(objects=None) -> list[str]:
     """``None``: every available object; an integer N: the first N; else the list as given."""
@@ -336,139 +94,21 @@ def load_capture(run_dir, obj) -> dict:
             "renderer": json.loads((d / "manifest.json").read_text()).get("renderer")}
 
 
-def train_agent(image, box, config, out, progress=False, log=print, margin: int | None = None):
-    """``ohpl.agent.train`` with ``resume=True``; an agent file made for other parameters (image,
-    box, margin or config) is moved aside to ``*.stale.pt`` and trained afresh, never silently reused."""
-    from ohpl.agent import localisation_task, train
-    from ohpl.env import TRAIN_MARGIN
-    from ohpl.images import check_box, check_image
-
-    margin = TRAIN_MARGIN if margin is None else margin
-    out = Path(out)
-    image = check_image(image)
-    why, ckpt = _stale_reason(out, config, localisation_task(image, check_box(box, image.shape), margin))
-    if why:
-        _set_aside(out, why, log)
-    elif ckpt and not ckpt["progress"]["complete"]:
-        log(f"{out.name}: resuming at episode {ckpt['progress']['episode']} of {config.episodes}")
-    return train(image, box, config, out, resume=True, progress=progress, margin=margin)
+def agent_path(run_dir, method: str, obj, arch: str, seed: int) -> Path:
+    """Where a stage keeps an agent: ``train/`` (OHPL) or ``scratch/`` (Scratch), one file a seed."""
+    if method not in ("ohpl", "scratch"):
+        raise ValueError(f"method must be ohpl or scratch, got {method!r}")
+    return Path(run_dir) / ("train" if method == "ohpl" else "scratch") / f"{object_label(obj)}_{arch}_s{int(seed)}.pt"
 
 
-def set_aside_if_stale(out, config, task: dict | None = None, log=print) -> bool:
-    """Move an agent file made for another config or ``task``, or in an older checkpoint format, to
-    ``*.stale.pt``, so that it is trained afresh and never silently reused (a resume refuses it)."""
-    why, _ = _stale_reason(Path(out), config, task)
-    if why:
-        _set_aside(Path(out), why, log)
-    return bool(why)
+def agents_of(methods, archs, objects, seeds, scratch_seeds=None) -> list[tuple[str, str, str, int]]:
+    """Every (method, arch, object, seed) of a reach stage; Scratch has its own seeds when given."""
+    return [(m, a, o, s) for m in methods for a in archs for o in objects
+            for s in (scratch_seeds if m == "scratch" and scratch_seeds is not None else seeds)]
 
 
-def _stale_reason(out: Path, config, task: dict | None = None) -> tuple[str | None, dict | None]:
-    """(why ``out`` or its partial checkpoint must not be reused or None, the checkpoint read)."""
-    from ohpl.agent import OutdatedCheckpoint, checkpoint_source, read_checkpoint
-
-    source = checkpoint_source(out)
-    if not source.exists():
-        return None, None
-    try:
-        ckpt = read_checkpoint(source)
-    except OutdatedCheckpoint:
-        return "by an older ohpl", None
-    same = ckpt["config"] == asdict(config) and task in (None, ckpt["task"])
-    return (None if same else "for other parameters"), ckpt
-
-
-def _set_aside(out: Path, why: str, log) -> None:
-    from ohpl.agent import history_csv_path, partial_path
-
-    stale = out.with_suffix(".stale.pt")
-    for src, dst in ((out, stale), (partial_path(out), partial_path(stale))):
-        for path, aside in ((src, dst), (history_csv_path(src), history_csv_path(dst))):
-            if path.exists():
-                path.replace(aside)
-    log(f"{out.name}: made {why}, moved to {stale.name}; training afresh")
-
-
-def load_scratch_trainer(spec: str):
-    """``"module:function"`` -> the function (default ``ohpl.scratch:train_scratch``)."""
-    import importlib
-
-    module, _, name = spec.partition(":")
-    try:
-        mod = importlib.import_module(module)
-    except ModuleNotFoundError as err:
-        raise RuntimeError(f"the Scratch trainer {spec!r} is not available ({err}); the scratch stage needs "
-                           f"ohpl.scratch.train_scratch (the robot-workspace DQN)") from None
-    if not hasattr(mod, name or "train_scratch"):
-        raise RuntimeError(f"{module} has no {name or 'train_scratch'}")
-    return getattr(mod, name or "train_scratch")
-
-
-def _worker_init(threads: int) -> None:
-    import os
-    import sys
-
-    import torch
-
-    if sys.platform.startswith("linux"):  # die with the parent (a kernel killed on interrupt), not run on
-        import ctypes
-        import signal
-
-        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-    os.environ["LP_NUM_THREADS"] = str(threads)  # llvmpipe reads it when the EGL plugin loads
-    torch.set_num_threads(threads)
-
-
-def _indexed(fn, item):
-    index, job = item
-    return index, fn(job)
-
-
-def in_workers(fn, jobs: list, workers: int = 1, desc="jobs", unit="job", progress=False) -> list:
-    """``fn(job)`` for every job, ``workers`` processes at a time; the results in the jobs' order.
-
-    With ``workers > 1`` each job runs in a process of its own with ``cpu_count // workers``
-    threads for PyTorch and llvmpipe: one job's render then overlaps another's network, where one
-    process waits for one then the other. A job's numbers depend on its inputs and its thread
-    count, not on the other workers. ``fn`` must pickle (a module-level function or a partial of
-    one). A job's error or an interrupt stops every worker at once.
-    """
-    import multiprocessing
-    import os
-
-    from tqdm.auto import tqdm
-
-    if int(workers) < 1:
-        raise ValueError(f"workers must be at least 1, got {workers!r}")
-    results = [None] * len(jobs)
-    with tqdm(total=len(jobs), desc=desc, unit=unit, disable=not progress) as bar:
-        if int(workers) == 1:
-            for index, job in enumerate(jobs):
-                results[index] = fn(job)
-                bar.update()
-        else:
-            threads = max(1, (os.cpu_count() or 1) // int(workers))
-            context = multiprocessing.get_context("spawn")
-            with context.Pool(int(workers), _worker_init, (threads,)) as pool:  # exit terminates them
-                for index, result in pool.imap_unordered(partial(_indexed, fn), enumerate(jobs)):  # re-raises
-                    results[index] = result
-                    bar.update()
-    return results
-
-
-def _scratch_job(scratch_impl: str, job: dict) -> str:
-    load_scratch_trainer(scratch_impl)(**job)
-    return str(job["out"])
-
-
-def train_scratch_agents(jobs: list[dict], workers: int = 1, scratch_impl="ohpl.scratch:train_scratch",
-                         progress=False) -> None:
-    """Run the Scratch trainer once per job (its keyword arguments), ``workers`` agents at a time
-    (``in_workers``); each agent resumes from its last checkpoint on the next run. The full-arch
-    agents go first: each takes about 1.5x a base agent's time, and starting the longest first
-    lets the workers finish closer together."""
-    longest_first = sorted(jobs, key=lambda job: job.get("arch") != "full")
-    in_workers(partial(_scratch_job, scratch_impl), longest_first, workers, "scratch agents", "agent", progress)
+def file_digest(path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
 
 
 def cached_frame(path, key: dict, compute):
@@ -486,12 +126,174 @@ def cached_frame(path, key: dict, compute):
     return df
 
 
-def file_digest(path) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
+# -- agents: stale ones set aside, never reused ----------------------------------------------------------
+
+def set_aside_if_stale(out, config, task: dict | None = None, log=print) -> bool:
+    """Move an agent file made for another config or ``task`` (which names the code that trains
+    it), or in an older checkpoint format, to ``*.stale.pt``, so that it is trained afresh."""
+    why, _ = _stale_reason(Path(out), config, task)
+    if why:
+        _set_aside(Path(out), why, log)
+    return bool(why)
+
+
+def _stale_reason(out: Path, config, task: dict | None = None) -> tuple[str | None, dict | None]:
+    """(why ``out`` or its partial checkpoint must not be reused or None, the checkpoint read)."""
+    from ohpl.agent import OutdatedCheckpoint, checkpoint_source, read_checkpoint
+
+    source = checkpoint_source(out)
+    if not source.exists():
+        return None, None
+    try:
+        ckpt = read_checkpoint(source)
+    except OutdatedCheckpoint:
+        return "by an older ohpl", None
+    if task is not None and ckpt["task"].get("code") != task.get("code"):
+        return "by other code", ckpt
+    same = ckpt["config"] == asdict(config) and task in (None, ckpt["task"])
+    return (None if same else "for other parameters"), ckpt
+
+
+def _set_aside(out: Path, why: str, log) -> None:
+    from ohpl.agent import history_csv_path, partial_path
+
+    stale = out.with_suffix(".stale.pt")
+    for src, dst in ((out, stale), (partial_path(out), partial_path(stale))):
+        for path, aside in ((src, dst), (history_csv_path(src), history_csv_path(dst))):
+            if path.exists():
+                path.replace(aside)
+    log(f"{out.name}: made {why}, moved to {stale.name}; training afresh")
+
+
+def train_agent(image, box, config, out, progress=False, log=print, margin: int | None = None, device="cpu"):
+    """``ohpl.agent.train`` with ``resume=True``; an agent file made for other parameters (image,
+    box, margin, config or code) is moved aside to ``*.stale.pt`` and trained afresh."""
+    from ohpl.agent import localisation_task, train
+    from ohpl.env import TRAIN_MARGIN
+    from ohpl.images import check_box, check_image
+
+    margin = TRAIN_MARGIN if margin is None else margin
+    out = Path(out)
+    image = check_image(image)
+    why, ckpt = _stale_reason(out, config, localisation_task(image, check_box(box, image.shape), margin))
+    if why:
+        _set_aside(out, why, log)
+    elif ckpt and not ckpt["progress"]["complete"]:
+        log(f"{out.name}: resuming at episode {ckpt['progress']['episode']} of {config.episodes}")
+    return train(image, box, config, out, resume=True, progress=progress, margin=margin)
+
+
+def _proxy_job(job: dict) -> dict:
+    """Train (or resume) one OHPL agent, then its proxy success on ``I``: one table row."""
+    import pandas as pd
+
+    from ohpl.agent import history_csv_path
+    from ohpl.evaluate import localise
+
+    agent = train_agent(job["image"], job["box"], job["config"], job["out"], progress=job["progress"],
+                        margin=job["margin"])
+    hist = pd.read_csv(history_csv_path(job["out"]))
+    res = localise(agent, job["image"], job["box"], trials=job["eval_trials"], seed=job["eval_seed"] + 12345)
+    return {"object": job["label"], "arch": job["config"].arch, "seed": job["config"].seed, "episodes": len(hist),
+            "train_steps": int(hist["steps"].sum()), "train_wall_s": round(float(hist["wall_s"].iloc[-1]), 1),
+            **{f"success J>={t}": round(100 * v["success"], 1) for t, v in res["success"].items()},
+            "mean_steps_to_J>0.8": res["mean_steps_to_success"]}
+
+
+def train_agents(run_dir, captures: dict, archs, seeds, episodes: int, margin: int, train_config: dict,
+                 eval_trials: int, eval_seed: int = 0, workers: int = 1, progress=False):
+    """Every OHPL agent (object x arch x seed) trained and evaluated on the proxy, ``workers`` at a
+    time; returns the proxy table (one row an agent) and the agents' files."""
+    import pandas as pd
+
+    from ohpl.agent import DQNConfig, history_csv_path
+
+    jobs = []
+    for obj, cap in captures.items():
+        for arch in archs:
+            for seed in seeds:
+                config = DQNConfig.from_dict({**train_config, "arch": arch, "episodes": episodes, "seed": seed})
+                jobs.append({"image": cap["image"], "box": cap["box"], "config": config, "margin": margin,
+                             "out": agent_path(run_dir, "ohpl", obj, arch, seed), "label": object_label(obj),
+                             "eval_trials": eval_trials, "eval_seed": eval_seed, "progress": progress and workers == 1})
+    from ohpl.jobs import run_jobs
+
+    rows = run_jobs(_proxy_job, _longest_first(jobs), workers, "OHPL agents", "agent", progress)
+    files = [p for job in jobs for p in (job["out"], history_csv_path(job["out"]))]
+    return pd.DataFrame(rows).sort_values(["object", "arch", "seed"], ignore_index=True), files
+
+
+def _longest_first(jobs: list[dict]) -> list[dict]:
+    """Full-arch agents take about 1.5x a base agent's time: starting them first lets the workers
+    finish closer together."""
+    return sorted(jobs, key=lambda job: job["config"].arch != "full")
+
+
+def load_scratch_trainer(spec: str):
+    """``"module:function"`` -> the function (default ``ohpl.scratch:train_scratch``). This imports
+    and runs the named code: a params file that sets ``scratch_impl`` is code, trust it as such."""
+    import importlib
+
+    module, _, name = spec.partition(":")
+    try:
+        mod = importlib.import_module(module)
+    except ModuleNotFoundError as err:
+        raise ValueError(f"the Scratch trainer {spec!r} is not available ({err}); the scratch stage needs "
+                         f"ohpl.scratch.train_scratch (the robot-workspace DQN)") from None
+    if not hasattr(mod, name or "train_scratch"):
+        raise ValueError(f"{module} has no {name or 'train_scratch'}")
+    return getattr(mod, name or "train_scratch")
+
+
+def _scratch_job(scratch_impl: str, job: dict) -> str:
+    load_scratch_trainer(scratch_impl)(**job)
+    return str(job["out"])
+
+
+def train_scratch_agents(jobs: list[dict], workers: int = 1, scratch_impl=SCRATCH_IMPL, progress=False) -> None:
+    """Run the Scratch trainer once per job (its keyword arguments), ``workers`` agents at a time;
+    each agent resumes from its last checkpoint on the next run. Full-arch agents first."""
+    from ohpl.jobs import run_jobs
+
+    ordered = sorted(jobs, key=lambda job: job.get("arch") != "full")
+    run_jobs(partial(_scratch_job, scratch_impl), ordered, workers, "scratch agents", "agent", progress)
+
+
+# -- reaching -----------------------------------------------------------------------------------------------
+
+def reach_study(run_dir, stage: str, objects, archs, methods, moving: bool, trials: int, seeds, eval_seed: int = 0,
+                scratch_seeds=None, renderer="auto", robot_urdf=None, t_max=None, progress=False, workers: int = 1):
+    """Every model (method x arch x object x seed) over the 9 starts x 3 lights x ``trials``,
+    ``workers`` models at a time; each model's runs are cached in ``<stage>/runs/`` under a key of
+    its agent file and the code that runs it, so an interrupted stage resumes model by model."""
+    import pandas as pd
+
+    from ohpl.jobs import run_jobs
+
+    models = agents_of(methods, archs, objects, seeds, scratch_seeds)
+    for method, arch, obj, seed in models:  # every agent is there before any model runs
+        require(agent_path(run_dir, method, obj, arch, seed), "train" if method == "ohpl" else "scratch")
+    run = partial(_reach_model, run_dir, stage, moving, trials, eval_seed, renderer, robot_urdf, t_max)
+    frames = run_jobs(run, models, workers, stage, "model", progress)
+    return pd.concat([df.assign(method=m, arch=a, seed=s) for df, (m, a, _, s) in zip(frames, models)],
+                     ignore_index=True)
+
+
+def _reach_model(run_dir, stage, moving, trials, eval_seed, renderer, robot_urdf, t_max, model):
+    from ohpl.agent import load_agent
+    from ohpl.code_digest import module_digest
+
+    method, arch, obj, seed = model
+    path = agent_path(run_dir, method, obj, arch, seed)
+    key = {"agent": file_digest(path), "moving": moving, "trials": trials, "seed": eval_seed, "renderer": renderer,
+           "robot_urdf": robot_urdf, "t_max": t_max, "code": module_digest("ohpl.robot.deploy", "ohpl.agent")}
+    agent = load_agent(path)
+    return cached_frame(stage_dir(run_dir, stage) / "runs" / f"{path.stem}.csv", key,
+                        lambda: reach_runs(agent.act, obj, moving, trials, eval_seed, renderer, robot_urdf, t_max))
 
 
 def reach_runs(policy, obj, moving=False, trials=1, seed=0, renderer="auto", robot_urdf=None,
-               t_max=50, lights=None, starts=None, progress=None):
+               t_max=None, lights=None, starts=None, progress=None):
     """Every (light, start, trial) episode of ``policy`` reaching ``obj``: one DataFrame row each."""
     import pandas as pd
 
@@ -500,7 +302,8 @@ def reach_runs(policy, obj, moving=False, trials=1, seed=0, renderer="auto", rob
     from ohpl.robot.env import ReachEnv
     from ohpl.robot.sim import LIGHTS
 
-    env = ReachEnv(obj, "moving" if moving else "static", renderer=renderer, robot_urdf=robot_urdf, max_steps=t_max)
+    env = ReachEnv(obj, "moving" if moving else "static", renderer=renderer, robot_urdf=robot_urdf,
+                   max_steps=t_max or sc.T_MAX)
     rows = []
     try:
         for light in lights or tuple(LIGHTS):
@@ -517,58 +320,61 @@ def reach_runs(policy, obj, moving=False, trials=1, seed=0, renderer="auto", rob
     return pd.DataFrame(rows)
 
 
-# -- command line ---------------------------------------------------------------------------------------------
+def reach_stage(run_dir, stage: str, objects, archs, methods, seeds, scratch_seeds, trials: int, eval_seed: int,
+                renderer, robot_urdf, t_max, workers: int, preset: str, progress=False):
+    """What notebooks 05 (static) and 06 (moving) compute: every model's runs (``runs.csv``) and the
+    paper-style table beside the paper's numbers; returns (runs, table, its Markdown, outputs)."""
+    from ohpl import report
+    from ohpl.manifest import atomic_write
 
-def add_command(subparsers) -> None:
-    """Register ``ohpl study`` (called by ``ohpl.cli.build_parser``)."""
-    st = subparsers.add_parser("study", help="run the study's notebooks in order with papermill")
-    st.add_argument("--params", required=True, help="YAML parameters (params/quick.yaml, params/paper.yaml)")
-    st.add_argument("--stages", nargs="+", default=None, help=f"stages to run (default all): {', '.join(STAGES)}")
-    st.add_argument("--out", default=None, help="run folder (default: the params' run_dir, else runs/<preset>)")
-    st.add_argument("--force", action="store_true", help="run the stages even when their outputs are complete")
-    st.set_defaults(func=run_command)
-
-
-def run_command(args) -> int:
-    try:
-        report = run_study(args.params, args.stages, args.out, force=args.force)
-    except StageFailed as err:
-        print(f"ohpl: error: {err}", file=sys.stderr)
-        return 1
-    total = sum(r["wall_s"] for r in report.values())
-    print(f"study finished: {len(report)} stages, {total:.0f} s")
-    return 0
-
-
-def agent_path(run_dir, method: str, obj, arch: str) -> Path:
-    """Where a stage keeps an agent: ``train/`` (OHPL) or ``scratch/`` (Scratch)."""
-    if method not in ("ohpl", "scratch"):
-        raise ValueError(f"method must be ohpl or scratch, got {method!r}")
-    return Path(run_dir) / ("train" if method == "ohpl" else "scratch") / f"{object_label(obj)}_{arch}.pt"
+    moving = stage == "moving_reach"
+    runs = reach_study(run_dir, stage, objects, archs, methods, moving, trials, seeds, eval_seed, scratch_seeds,
+                       renderer, robot_urdf, t_max, progress, workers)
+    runs_csv = stage_dir(run_dir, stage) / "runs.csv"
+    atomic_write(runs_csv, lambda tmp: runs.to_csv(tmp, index=False))
+    long, markdown = (report.moving_table if moving else report.static_table)(runs)
+    labels = ", ".join(object_label(o) for o in objects)
+    per_cell = 3 * 9 * trials if moving else len(objects) * 3 * trials
+    n_seeds = f"{len(seeds)} OHPL seed(s), {len(scratch_seeds if scratch_seeds is not None else seeds)} Scratch seed(s)"
+    note = (f"Ours: {len(objects)} object(s) ({labels}), {n_seeds}, {per_cell} runs per agent and cell, preset {preset}. "
+            f"Paper: 8 YCB objects, one agent, n = {81 if moving else 24}. Cells: success % (binomial SE % over runs, "
+            f"which treats runs of one agent as independent: see the intervals over agents).")
+    title = ("Table II: moving object reaching, success per object (pooled over lights, starts, trials, seeds)" if moving
+             else "Table I: static object reaching, success per start (pooled over objects, lights, trials, seeds)")
+    tables = report.write_table(long, markdown, Path(run_dir) / "tables", "table2_moving" if moving else "table1_static",
+                                title, note)
+    return runs, long, markdown, tables + [runs_csv]
 
 
-def reach_study(run_dir, stage: str, objects, archs, methods, moving: bool, trials: int, seed: int,
-                renderer="auto", robot_urdf=None, t_max=50, progress=False, workers: int = 1):
-    """Every model (method x arch x object) over the 9 starts x 3 lights x ``trials``, ``workers``
-    models at a time; each model's runs are cached in ``<stage>/runs/`` so an interrupted stage
-    resumes model by model."""
+def _corruption_job(run_dir, conds, trials, eval_seed, t_max, archs, job):
+    from ohpl import corruption
+    from ohpl.agent import load_agent
+    from ohpl.code_digest import module_digest
+
+    obj, seed = job
+    cap = load_capture(run_dir, obj)
+    paths = {a: require(agent_path(run_dir, "ohpl", obj, a, seed), "train") for a in archs}
+    key = {"agents": {a: file_digest(p) for a, p in paths.items()}, "conditions": conds, "trials": trials,
+           "seed": eval_seed, "t_max": t_max, "code": module_digest("ohpl.corruption", "ohpl.agent")}
+    path = stage_dir(run_dir, "corruption") / f"{object_label(obj)}_s{seed}.csv"
+    agents = {a: load_agent(p) for a, p in paths.items()}
+    frame = cached_frame(path, key, lambda: corruption.run(agents, cap["test"], object_label(obj), conds, trials,
+                                                           eval_seed, t_max=t_max))
+    return frame.assign(seed=seed), path
+
+
+def corruption_study(run_dir, objects, archs, seeds, conds, trials: int, eval_seed: int, t_max: int,
+                     workers: int = 1, progress=False):
+    """Fig. 5's runs for every agent (object x seed, both archs), cached per agent pair; returns the
+    runs (with a ``seed`` column) and their files."""
     import pandas as pd
 
-    models = [(m, a, o) for m in methods for a in archs for o in objects]
-    for method, arch, obj in models:  # every agent is there before any model runs
-        require(agent_path(run_dir, method, obj, arch), "train" if method == "ohpl" else "scratch")
-    run = partial(_reach_model, run_dir, stage, moving, trials, seed, renderer, robot_urdf, t_max)
-    frames = in_workers(run, models, workers, stage, "model", progress)
-    return pd.concat([df.assign(method=m, arch=a) for df, (m, a, _) in zip(frames, models)], ignore_index=True)
+    from ohpl.jobs import run_jobs
 
-
-def _reach_model(run_dir, stage, moving, trials, seed, renderer, robot_urdf, t_max, model):
-    from ohpl.agent import load_agent
-
-    method, arch, obj = model
-    path = agent_path(run_dir, method, obj, arch)
-    key = {"agent": file_digest(path), "moving": moving, "trials": trials, "seed": seed, "renderer": renderer,
-           "robot_urdf": robot_urdf, "t_max": t_max}
-    agent = load_agent(path)
-    return cached_frame(stage_dir(run_dir, stage) / "runs" / f"{method}_{arch}_{object_label(obj)}.csv", key,
-                        lambda: reach_runs(agent.act, obj, moving, trials, seed, renderer, robot_urdf, t_max))
+    for obj in objects:
+        for seed in seeds:
+            for arch in archs:
+                require(agent_path(run_dir, "ohpl", obj, arch, seed), "train")
+    run = partial(_corruption_job, run_dir, conds, trials, eval_seed, t_max, tuple(archs))
+    out = run_jobs(run, [(o, s) for o in objects for s in seeds], workers, "corruption", "agent", progress)
+    return pd.concat([f for f, _ in out], ignore_index=True), [p for _, p in out]

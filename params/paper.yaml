@@ -10,7 +10,8 @@ run_dir: results/paper  # tracked by git: a run across sessions goes on from wha
 
 objects: [baseball, cup-H, cup-J, rubiks, apple, mug, can, cracker]
 archs: [base, full]
-seed: 0
+seeds: [0, 1, 2, 3, 4]  # five OHPL agents per object and arch
+scratch_seeds: [0, 1, 2]  # three Scratch agents per object and arch
 renderer: auto
 
 stages:
@@ -19,11 +20,13 @@ stages:
   train:
     episodes: 500
     eval_trials: 100
+    workers: 2  # two agents at once, one thread each
   corruption:
     trials: 10
     blur_kernels: [7, 15]
     noise_variances: [10, 20]
     lights: [right, above]
+    workers: 2
   scratch:
     episodes: 1000
     random_steps: 1000  # 1000 random steps first, then eps-greedy

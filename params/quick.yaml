@@ -9,7 +9,7 @@ run_dir: runs/quick
 # shared by every stage that declares them
 objects: 1  # the first available object (YCB baseball with OHPL_YCB_DIR set, else pybullet_data's duck)
 archs: [base, full]
-seed: 0
+seeds: [0, 1]  # two agents per object and arch: intervals over agents need more than one
 renderer: auto
 
 stages:
@@ -18,8 +18,10 @@ stages:
   train:
     episodes: 150
     eval_trials: 20
+    workers: 2  # two agents at once, one thread each
   corruption:
     trials: 1
+    workers: 2
   scratch:
     episodes: 4
     random_steps: 100

@@ -1,0 +1,236 @@
+"""The study's jobs on Ray: one task per agent to train or model to evaluate.
+
+Every task asks for ``num_cpus`` slots and runs with a fixed thread count (``ohpl.threads``), so
+the same seed gives the same agent on any node with the same count. ``connect(address)`` joins a
+running cluster; with no address (and none in ``$OHPL_RAY_ADDRESS``) Ray starts on this machine
+with ``workers`` slots, listening on 127.0.0.1 only. The cluster's address is exported in
+``$OHPL_RAY_ADDRESS``, so the notebooks' kernels that the study starts join the same cluster.
+
+Tasks write their outputs themselves, atomically, into the run folder: on several nodes that folder
+must be shared (the same path on every node, e.g. NFS). A task whose worker or node dies is retried
+(``RETRIES`` times) and resumes from its checkpoint; a task that raises is not retried, and its
+error stops the run.
+"""
+
+from __future__ import annotations
+
+import atexit
+import os
+import secrets
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ADDRESS_ENV = "OHPL_RAY_ADDRESS"
+RETRIES = 3
+CONNECT_TIMEOUT_S = 20
+_LOCAL = None  # (the `ray start` process, its temp folder) of a cluster started here
+
+
+def _check_reachable(address: str) -> None:
+    host, sep, port = address.rpartition(":")
+    if not sep or not port.isdigit():
+        raise ValueError(f"Ray address must be HOST:PORT, got {address!r}")
+    try:
+        socket.create_connection((host, int(port)), timeout=CONNECT_TIMEOUT_S).close()
+    except OSError as err:
+        raise ValueError(f"cannot reach a Ray cluster at {address}: {err.strerror or err}") from None
+
+
+def _free_ports(n: int) -> list[int]:
+    socks = [socket.socket() for _ in range(n)]
+    try:
+        for sock in socks:
+            sock.bind(("127.0.0.1", 0))
+        return [sock.getsockname()[1] for sock in socks]
+    finally:
+        for sock in socks:
+            sock.close()
+
+
+def start_local(workers: int, temp_dir: str | None = None, timeout_s: float = 180) -> str:
+    """Start a one-node Ray cluster on 127.0.0.1 with ``workers`` CPU slots (``ray start --head
+    --block`` in a process of its own, every port fixed: Ray's agents then need no port files, whose
+    15 s wait fails on a busy machine); returns its address. ``stop_local`` stops it."""
+    global _LOCAL
+    if int(workers) < 1:
+        raise ValueError(f"workers must be at least 1, got {workers!r}")
+    temp = temp_dir or tempfile.mkdtemp(prefix="ohpl-ray-")
+    gcs, *ports = _free_ports(7)
+    names = ("--dashboard-agent-listen-port", "--dashboard-agent-grpc-port", "--runtime-env-agent-port",
+             "--metrics-export-port", "--node-manager-port", "--object-manager-port")
+    cmd = [str(Path(sys.executable).with_name("ray")), "start", "--head", "--block", "--disable-usage-stats",
+           "--node-ip-address", "127.0.0.1", "--port", str(gcs), "--num-cpus", str(int(workers)),
+           "--include-dashboard", "false", "--temp-dir", temp]
+    for name, port in zip(names, ports):
+        cmd += [name, str(port)]
+    # a token of its own: only processes given it (the study's driver and kernels) may join
+    os.environ.update({"RAY_AUTH_MODE": "token", "RAY_AUTH_TOKEN": secrets.token_hex(32)})
+    log = open(Path(temp) / "ray-start.log", "wb")
+    proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True)
+    _LOCAL = (proc, temp)
+    atexit.register(stop_local)  # a notebook's kernel that started it stops it when it exits
+    address = f"127.0.0.1:{gcs}"
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if proc.poll() is not None:
+            stop_local()
+            tail = (Path(temp) / "ray-start.log").read_text(errors="replace").strip().splitlines()[-1:]
+            raise ValueError(f"Ray did not start on this machine: {tail[0] if tail else 'no output'}")
+        try:
+            socket.create_connection(("127.0.0.1", gcs), timeout=1).close()
+            return address
+        except OSError:
+            time.sleep(0.5)
+    stop_local()
+    raise ValueError(f"Ray did not start on this machine within {timeout_s:.0f} s")
+
+
+def stop_local() -> None:
+    """Stop the cluster ``start_local`` started: its ``ray start`` process, then whatever of its
+    processes (found by its temp folder) outlives it."""
+    global _LOCAL
+    if _LOCAL is None:
+        return
+    proc, temp = _LOCAL
+    _LOCAL = None
+    for name in ("RAY_AUTH_MODE", "RAY_AUTH_TOKEN"):
+        os.environ.pop(name, None)
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            pass
+    for pid in _pids_with(temp):
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+    shutil.rmtree(temp, ignore_errors=True)
+
+
+def _pids_with(text: str) -> list[int]:
+    """Processes whose command line contains ``text`` (Linux /proc)."""
+    found = []
+    for entry in Path("/proc").glob("[0-9]*"):
+        try:
+            if text.encode() in (entry / "cmdline").read_bytes() and int(entry.name) != os.getpid():
+                found.append(int(entry.name))
+        except OSError:
+            continue
+    return found
+
+
+def _reload_ray_config() -> None:
+    """Ray reads RAY_AUTH_MODE and RAY_AUTH_TOKEN into its config when it is imported: read them again."""
+    from ray._raylet import Config
+
+    Config.initialize("")
+
+
+def connect(address: str | None = None, workers: int = 1) -> str:
+    """Join the Ray cluster at ``address`` (else ``$OHPL_RAY_ADDRESS``), or start one here with
+    ``workers`` CPU slots; returns the cluster's address."""
+    import ray
+
+    if ray.is_initialized():
+        return os.environ.get(ADDRESS_ENV, "")
+    address = address or os.environ.get(ADDRESS_ENV) or start_local(workers)
+    _check_reachable(address)
+    if Path("~/.ray/auth_token").expanduser().is_file() or os.environ.get("RAY_AUTH_TOKEN"):
+        os.environ.setdefault("RAY_AUTH_MODE", "token")  # a cluster's token is at hand: present it
+    _reload_ray_config()
+    local = {"_node_ip_address": "127.0.0.1"} if address.rpartition(":")[0] in ("127.0.0.1", "localhost") else {}
+    ray.init(address=address, log_to_driver=False, configure_logging=False, **local)
+    os.environ[ADDRESS_ENV] = address
+    return address
+
+
+def shutdown() -> None:
+    """Leave the cluster (and stop the one ``connect`` started here)."""
+    import ray
+
+    if ray.is_initialized():
+        ray.shutdown()
+    stop_local()
+    os.environ.pop(ADDRESS_ENV, None)
+
+
+def _check_resources(num_cpus: float) -> None:
+    import ray
+
+    nodes = [n for n in ray.nodes() if n.get("Alive")]
+    if not any(n.get("Resources", {}).get("CPU", 0) >= num_cpus for n in nodes):
+        largest = max((n.get("Resources", {}).get("CPU", 0) for n in nodes), default=0)
+        raise ValueError(f"no node of the Ray cluster at {os.environ.get(ADDRESS_ENV)} has the {num_cpus:g} CPU(s) "
+                         f"a job needs (the largest has {largest:g})")
+
+
+def _call(fn, job, threads: int):
+    from ohpl.threads import apply
+
+    apply(threads)
+    return fn(job)
+
+
+def run(fn, jobs: list, *, num_cpus: float = 1, threads: int = 1, desc="jobs", unit="job", progress=False,
+        bar_file=None) -> list:
+    """``fn(job)`` for every job as Ray tasks on the connected cluster; the results in the jobs'
+    order. ``fn`` must pickle (a module-level function or a partial of one)."""
+    import ray
+    from tqdm.auto import tqdm
+
+    if not jobs:
+        return []
+    _check_resources(num_cpus)
+    env = {"OMP_NUM_THREADS": str(threads), "OMP_WAIT_POLICY": "PASSIVE", "LP_NUM_THREADS": str(threads)}
+    task = ray.remote(num_cpus=num_cpus, max_retries=RETRIES, runtime_env={"env_vars": env})(_call)
+    refs = {task.remote(fn, job, threads): i for i, job in enumerate(jobs)}
+    results = [None] * len(jobs)
+    with tqdm(total=len(jobs), desc=desc, unit=unit, disable=not progress, file=bar_file) as bar:
+        pending = list(refs)
+        try:
+            while pending:
+                done, pending = ray.wait(pending, num_returns=1, timeout=5.0)
+                for ref in done:
+                    results[refs[ref]] = _result(ref)
+                    bar.update()
+        except BaseException:
+            for ref in pending:
+                ray.cancel(ref, force=True)
+            raise
+    return results
+
+
+def _result(ref):
+    import ray
+    from ray.exceptions import RayTaskError
+
+    try:
+        return ray.get(ref)
+    except RayTaskError as err:  # the job's own exception, raised here as itself
+        cause = err.as_instanceof_cause()
+        raise (cause.cause if getattr(cause, "cause", None) is not None else cause) from None
+
+
+def run_jobs(fn, jobs: list, workers: int = 1, desc="jobs", unit="job", progress=False, threads: int | None = None) -> list:
+    """``fn(job)`` for every job: in this process when ``workers == 1`` and no cluster is set,
+    else as Ray tasks (``connect``, then ``run``). Results in the jobs' order."""
+    from ohpl.threads import apply, configured
+
+    threads = configured(threads)
+    if int(workers) < 1:
+        raise ValueError(f"workers must be at least 1, got {workers!r}")
+    if int(workers) == 1 and not os.environ.get(ADDRESS_ENV):
+        from tqdm.auto import tqdm
+
+        apply(threads)
+        return [fn(job) for job in tqdm(jobs, desc=desc, unit=unit, disable=not progress)]
+    connect(workers=workers)
+    return run(fn, jobs, threads=threads, desc=desc, unit=unit, progress=progress)
