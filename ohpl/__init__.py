@@ -19,3 +19,19 @@ ACTIONS = (
 N_ACTIONS = len(ACTIONS)
 IMAGE_SIZE = 360  # side of the hand-eye image I
 STATE_SIZE = 84  # side of the agent's input state
+
+
+def _register_envs() -> None:
+    """``gymnasium.make("ohpl/Localisation-v0", image=..., target_box=...)`` and
+    ``gymnasium.make("ohpl/Reach-v0", object=..., mode=...)``: the envs load on first make."""
+    import gymnasium
+
+    from ohpl.task import T_MAX
+
+    for env_id, entry_point in (("ohpl/Localisation-v0", "ohpl.env:LocalisationEnv"),
+                                ("ohpl/Reach-v0", "ohpl.robot.env:ReachEnv")):
+        if env_id not in gymnasium.registry:
+            gymnasium.register(env_id, entry_point=entry_point, max_episode_steps=T_MAX)
+
+
+_register_envs()

@@ -1,9 +1,12 @@
-"""pybullet, imported without its banner, and ``quiet()`` for its other C-level chatter."""
+"""pybullet, imported without its banner; ``quiet()`` for its other C-level chatter; ``BulletClient``,
+one physics client's view of pybullet."""
 
 from __future__ import annotations
 
 import contextlib
 import ctypes
+import functools
+import inspect
 import os
 import sys
 
@@ -32,4 +35,26 @@ with quiet((1, 2)):  # the banner goes to stderr
     import pybullet as p
     import pybullet_data
 
-__all__ = ["p", "pybullet_data", "quiet"]
+
+
+class BulletClient:
+    """pybullet bound to one physics client, as ``pybullet_utils.bullet_client.BulletClient``:
+    ``client.loadURDF(...)`` is ``p.loadURDF(..., physicsClientId=client.id)``. It wraps a client
+    that is already connected and never disconnects it (its owner, ``ohpl.robot.sim.Sim``, does)."""
+
+    def __init__(self, client_id: int):
+        if isinstance(client_id, bool) or not isinstance(client_id, int) or client_id < 0:
+            raise ValueError(f"a physics client id is a non-negative integer, got {client_id!r}")
+        self.id = client_id
+
+    def __getattr__(self, name):
+        attribute = getattr(p, name)  # constants (p.GEOM_BOX, ...) pass through
+        if inspect.isbuiltin(attribute):
+            return functools.partial(attribute, physicsClientId=self.id)
+        return attribute
+
+    def __repr__(self) -> str:
+        return f"BulletClient({self.id})"
+
+
+__all__ = ["BulletClient", "p", "pybullet_data", "quiet"]

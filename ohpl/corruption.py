@@ -5,7 +5,8 @@ Conditions: ``original``, ``blur K`` (Gaussian blur, kernel K), ``noise V`` (Gau
 variance V) corrupt the left-lit test images of the 9 starts; ``light right`` and ``light above``
 use the test images captured under those lights. Each image has its own target box (the goal
 view projected into it). Each trial is one rollout of ``t_max`` steps with no early stop from a
-seeded start box containing the target; its max Jaccard gives the success at every threshold.
+seeded start box containing the target, the RoI kept inside the image (``margin=0``, the
+paper's proxy, as in ``ohpl.evaluate``); its max Jaccard gives the success at every threshold.
 The trials of one image run in lockstep so the agent sees them as one batch.
 """
 
@@ -17,8 +18,7 @@ import torch
 from ohpl.env import LocalisationEnv
 from ohpl.evaluate import THRESHOLDS, start_boxes
 from ohpl.images import gaussian_blur, gaussian_noise, load_image
-
-STARTS = ("M", "ML", "MR", "T", "TL", "TR", "B", "BL", "BR")
+from ohpl.task import STARTS, T_MAX
 
 
 def conditions(blur_kernels=(7, 15), noise_variances=(10, 20), lights=("right", "above")) -> list[str]:
@@ -42,9 +42,9 @@ def condition_image(test: dict, condition: str, start: str, rng: np.random.Gener
     return image, box
 
 
-def max_jaccards(agent, image, box, trials: int, seed: int, t_max: int = 50) -> np.ndarray:
+def max_jaccards(agent, image, box, trials: int, seed: int, t_max: int = T_MAX) -> np.ndarray:
     """Max Jaccard of each of ``trials`` full-length rollouts (seeded start boxes), run in lockstep."""
-    envs = [LocalisationEnv(image, box, t_max=t_max, terminate_on_success=False) for _ in range(trials)]
+    envs = [LocalisationEnv(image, box, t_max=t_max, terminate_on_success=False, margin=0) for _ in range(trials)]
     starts = start_boxes(envs[0].image.shape, envs[0].target, trials, seed)
     obs, best = [], np.zeros(trials)
     for i, (env, b) in enumerate(zip(envs, starts)):
@@ -64,7 +64,7 @@ def max_jaccards(agent, image, box, trials: int, seed: int, t_max: int = 50) -> 
 
 
 def run(agents: dict, test: dict, object_name: str, conds=None, trials: int = 10, seed: int = 0,
-        thresholds=THRESHOLDS, t_max: int = 50, starts=STARTS):
+        thresholds=THRESHOLDS, t_max: int = T_MAX, starts=STARTS):
     """One row per (arch, condition, start, trial, threshold) with ``hit`` = max J >= threshold.
 
     ``agents``: ``{arch: Agent}``; ``test``: the capture's test images (``load_capture()["test"]``)."""

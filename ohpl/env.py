@@ -7,8 +7,8 @@ drawn every step. A move that would leave ``I`` or give ``w' < 20`` or ``w' > 36
 With ``margin`` m > 0 the RoI may leave ``I`` by up to m pixels on each side (and grow to
 360 + 2m); outside ``I`` the image is mirrored. The robot's off-axis and farther views are such
 RoIs: a start 0.08 m to the side shifts ``I`` by 34 px, the region's back wall zooms it out to 376.
-Reward: +1 if J > 0.8; 0.5 (J - 1) if 0 < J <= 0.8; -1 if J = 0. Terminated at J > 0.8,
-truncated at ``t_max`` steps.
+Reward and success: ``ohpl.task`` (+1 if J > 0.8; 0.5 (J - 1) if 0 < J <= 0.8; -1 if J = 0).
+Terminated at J > 0.8, truncated at ``t_max`` steps (``T_MAX`` = 50).
 """
 
 from __future__ import annotations
@@ -20,20 +20,10 @@ from gymnasium import spaces
 
 from ohpl import IMAGE_SIZE, N_ACTIONS, STATE_SIZE
 from ohpl.images import MIN_BOX, check_box, check_image, jaccard, to_state
+from ohpl.task import SUCCESS_JACCARD, T_MAX, is_success, reward
 
-SUCCESS_IOU = 0.8
-ALPHA = 0.5
 SIGMA_RANGE = (0.05, 0.15)
-T_MAX = 50
-TRAIN_MARGIN = 60  # the trainer's margin (px): the robot's views beyond I, see the docstring
-
-
-def reward(iou: float, success_iou: float = SUCCESS_IOU, alpha: float = ALPHA) -> float:
-    if iou > success_iou:
-        return 1.0
-    if iou > 0:
-        return alpha * (iou - 1.0)
-    return -1.0
+TRAIN_MARGIN = 60  # px: the task's margin (trainer and env default), the robot's views beyond I
 
 
 def transition(box, action: int, sigma: float, image_shape, max_w: int = IMAGE_SIZE, margin: int = 0):
@@ -60,7 +50,7 @@ def transition(box, action: int, sigma: float, image_shape, max_w: int = IMAGE_S
     return new
 
 
-def random_box_containing(target, image_shape, rng: np.random.Generator, success_iou: float = SUCCESS_IOU,
+def random_box_containing(target, image_shape, rng: np.random.Generator, success_iou: float = SUCCESS_JACCARD,
                           margin: int = 0):
     """A random square box (position and size) inside the image (grown by ``margin`` on each
     side) that contains ``target`` and is
@@ -87,14 +77,17 @@ class LocalisationEnv(gym.Env):
 
     ``reset(options={"box": (x, y, w)})`` starts from a given box; otherwise the start box is random
     and contains the target. ``terminate_on_success=False`` runs full ``t_max`` rollouts (evaluation).
-    ``margin``: how far (pixels) the RoI may leave the image, see the module's docstring.
+    ``margin``: how far (pixels) the RoI may leave the image, see the module's docstring; the
+    default is the trainer's (``TRAIN_MARGIN``), so a hand-built env is the task ``ohpl train``
+    learns; 0 is the paper's proxy (the RoI stays inside ``I``), which evaluation uses.
+    ``info["is_success"]``: J above ``success_iou``.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
 
     def __init__(self, image, target_box, t_max: int = T_MAX, sigma_range=SIGMA_RANGE,
-                 success_iou: float = SUCCESS_IOU, terminate_on_success: bool = True,
-                 render_mode: str | None = "rgb_array", margin: int = 0):
+                 success_iou: float = SUCCESS_JACCARD, terminate_on_success: bool = True,
+                 render_mode: str | None = None, margin: int = TRAIN_MARGIN):
         self.image = check_image(image)
         self.target = check_box(target_box, self.image.shape)
         if isinstance(margin, bool) or not float(margin).is_integer() or not 0 <= margin <= min(self.image.shape[:2]) - 1:
@@ -102,6 +95,8 @@ class LocalisationEnv(gym.Env):
         self.margin = m = int(margin)
         self._grown = cv2.copyMakeBorder(self.image, m, m, m, m, cv2.BORDER_REFLECT_101) if m else self.image
         self._grown_f32 = self._grown.astype(np.float32)
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"unknown render_mode {render_mode!r}; valid: rgb_array")
         if t_max < 1:
             raise ValueError(f"t_max must be at least 1, got {t_max}")
         lo, hi = sigma_range
@@ -117,7 +112,7 @@ class LocalisationEnv(gym.Env):
         self.t = 0
 
     def _info(self, iou: float) -> dict:
-        return {"box": self.box, "jaccard": iou, "t": self.t}
+        return {"box": self.box, "jaccard": iou, "t": self.t, "is_success": is_success(iou, self.success_iou)}
 
     def state(self) -> np.ndarray:
         x, y, w = self.box
@@ -138,11 +133,12 @@ class LocalisationEnv(gym.Env):
         self.box = transition(self.box, int(action), sigma, self.image.shape, self.max_w, self.margin)
         self.t += 1
         iou = jaccard(self.box, self.target)
-        terminated = self.terminate_on_success and iou > self.success_iou
+        terminated = self.terminate_on_success and is_success(iou, self.success_iou)
         truncated = not terminated and self.t >= self.t_max
         return self.state(), reward(iou, self.success_iou), terminated, truncated, self._info(iou)
 
     def render(self):
+        """``I`` with the target (yellow) and the RoI (orange)."""
         return draw_boxes(self.image, [self.target, self.box], [(255, 220, 0), (255, 120, 0)])
 
 

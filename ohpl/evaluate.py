@@ -1,8 +1,10 @@
-"""Evaluation of localisation policies: full-length rollouts from seeded start boxes.
+"""Evaluation of localisation policies on the proxy: full-length rollouts from seeded start boxes.
 
 One rollout of ``t_max`` steps with no early stop gives the success at every overlap threshold
 (max Jaccard over the rollout >= threshold), reported as a success ratio with standard error
-``sqrt(p (1 - p) / n)``.
+``sqrt(p (1 - p) / n)`` (``ohpl.task.success_stats``). The paper's proxy keeps the RoI inside
+``I``: evaluation runs with ``margin=0`` unless told otherwise. The robot's evaluation is
+``ohpl.robot.deploy``.
 """
 
 from __future__ import annotations
@@ -12,7 +14,7 @@ import numpy as np
 from ohpl import N_ACTIONS
 from ohpl.env import SIGMA_RANGE, LocalisationEnv, random_box_containing, transition
 from ohpl.images import jaccard
-from ohpl.task import standard_error
+from ohpl.task import T_MAX, is_success, standard_error, success_stats  # noqa: F401 (standard_error: importable here too)
 
 THRESHOLDS = (0.5, 0.6, 0.7, 0.8, 0.9)
 POLICIES = ("oracle", "random")
@@ -66,17 +68,18 @@ def rollout(env: LocalisationEnv, policy, start_box, seed: int, keep_states: boo
         if keep_states:
             states.append(obs)
     ious_arr = np.asarray(ious)
-    hits = np.flatnonzero(ious_arr > env.success_iou)
+    hits = np.flatnonzero(is_success(ious_arr, env.success_iou))
     return {"boxes": boxes, "jaccards": ious, "max_jaccard": float(ious_arr.max()),
             "steps_to_success": int(hits[0]) if hits.size else None, "states": states}
 
 
-def localise(policy, image, target_box, trials: int = 100, seed: int = 0, t_max: int = 50,
-             thresholds=THRESHOLDS) -> dict:
-    """Success at each overlap threshold (with SE) over ``trials`` seeded start boxes."""
+def localise(policy, image, target_box, trials: int = 100, seed: int = 0, t_max: int = T_MAX,
+             thresholds=THRESHOLDS, margin: int = 0) -> dict:
+    """Success at each overlap threshold (with SE) over ``trials`` seeded start boxes; ``margin``
+    as in ``LocalisationEnv`` (0: the paper's proxy)."""
     if trials < 1:
         raise ValueError(f"trials must be at least 1, got {trials}")
-    env = LocalisationEnv(image, target_box, t_max=t_max, terminate_on_success=False)
+    env = LocalisationEnv(image, target_box, t_max=t_max, terminate_on_success=False, margin=margin)
     if isinstance(policy, str):
         policy = make_policy(policy, env, seed)
     runs = [rollout(env, policy, box, seed + i) for i, box in enumerate(start_boxes(env.image.shape, env.target, trials, seed))]
@@ -86,8 +89,7 @@ def localise(policy, image, target_box, trials: int = 100, seed: int = 0, t_max:
 def summarise(max_jaccards, steps_to_success, thresholds=THRESHOLDS) -> dict:
     m = np.asarray(max_jaccards)
     n = len(m)
-    success = {f"{t:.1f}": {"success": float(np.mean(m >= t)), "se": standard_error(float(np.mean(m >= t)), n)}
-               for t in thresholds}
+    success = {f"{t:.1f}": dict(zip(("success", "se"), success_stats(m >= t))) for t in thresholds}
     steps = [s for s in steps_to_success if s is not None]
     return {"trials": n, "success": success, "mean_max_jaccard": float(m.mean()),
             "mean_steps_to_success": float(np.mean(steps)) if steps else None}

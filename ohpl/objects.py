@@ -201,3 +201,8 @@ def _obj_bounds(obj: Path) -> tuple[np.ndarray, np.ndarray]:
     with open(obj) as f:
         vertices = np.array([line.split()[1:4] for line in f if line.startswith("v ")], dtype=float)
     return vertices.min(axis=0), vertices.max(axis=0)
+
+
+def object_label(name: str) -> str:
+    """A file-safe name for an object (paths become their stem)."""
+    return Path(name).stem if name.lower().endswith((".urdf", ".obj")) else name

@@ -2,8 +2,8 @@
 beside ours, learning-curve smoothing, and one figure-saving helper that stamps every figure.
 
 Success ratios are pooled over every run of a cell and reported with the standard error
-``sqrt(p (1 - p) / n)``, as in the paper: Table I pools 8 objects x 3 lights per start (n = 24),
-Table II pools 3 lights x 9 starts x 3 trials per object (n = 81).
+``sqrt(p (1 - p) / n)`` (``ohpl.task.success_stats``), as in the paper: Table I pools 8 objects x
+3 lights per start (n = 24), Table II pools 3 lights x 9 starts x 3 trials per object (n = 81).
 """
 
 from __future__ import annotations
@@ -12,9 +12,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ohpl.evaluate import standard_error
+from ohpl.objects import object_label
+from ohpl.task import STARTS, success_stats
 
-STARTS = ("M", "ML", "MR", "T", "TL", "TR", "B", "BL", "BR")
 MODELS = (("Scratch", "base"), ("Scratch", "full"), ("OHPL", "base"), ("OHPL", "full"))
 METHOD_NAMES = {"scratch": "Scratch", "ohpl": "OHPL"}
 
@@ -60,11 +60,11 @@ def running_success(success, window: int = 30) -> np.ndarray:
 
 
 def pooled(df, by):
-    """Success ratio, SE and n per group of ``by`` over the rows (one row per run, ``success`` 0/1)."""
-    g = df.groupby(list(by), sort=False)["success"]
-    out = g.agg(["mean", "count"]).reset_index().rename(columns={"mean": "success", "count": "n"})
-    out["se"] = [standard_error(p, int(n)) for p, n in zip(out["success"], out["n"])]
-    return out
+    """Success ratio, n and SE per group of ``by`` over the rows (one row per run, ``success`` 0/1)."""
+    import pandas as pd
+
+    rows = [(*key, *success_stats(g.to_numpy()), len(g)) for key, g in df.groupby(list(by), sort=False)["success"]]
+    return pd.DataFrame(rows, columns=[*by, "success", "se", "n"])[[*by, "success", "n", "se"]]
 
 
 def _model_key(method, arch):
@@ -117,13 +117,29 @@ def moving_table(runs):
     return table(runs, "object", order, PAPER_TABLE2)
 
 
-def write_table(long, markdown: str, out_dir, name: str, title: str = "", note: str = "") -> list[Path]:
-    """``<out_dir>/<name>.csv`` and ``<name>.md`` (atomic)."""
+PAPER_CAPTION = "Cells: success % (SE %) over the n runs pooled; ours above, the paper's below."
+SUCCESS_CAPTION = "Cells: success % (SE %)."
+
+
+def default_caption(long) -> str | None:
+    """What the cells of a table made from ``long`` are: the success captions for the frames of
+    ``table`` and ``pooled``; None (the columns name them) for any other."""
+    columns = set(long.columns)
+    if {"paper_success", "paper_se"} <= columns:
+        return PAPER_CAPTION
+    return SUCCESS_CAPTION if {"success", "se"} <= columns else None
+
+
+def write_table(long, markdown: str, out_dir, name: str, title: str = "", note: str = "",
+                caption: str | None = None) -> list[Path]:
+    """``<out_dir>/<name>.csv`` and ``<name>.md`` (atomic). The Markdown's header: ``title``,
+    then ``caption`` (what the cells are; by default ``default_caption(long)``, "" for none)."""
     from ohpl.manifest import atomic_write, write_text
 
     out_dir = Path(out_dir)
     csv = atomic_write(out_dir / f"{name}.csv", lambda tmp: long.to_csv(tmp, index=False, float_format="%.2f"))
-    text = (f"# {title}\n\n" if title else "") + "Success % (SE %) per cell.\n\n" + markdown
+    caption = default_caption(long) if caption is None else caption
+    text = (f"# {title}\n\n" if title else "") + (f"{caption}\n\n" if caption else "") + markdown
     md = write_text(out_dir / f"{name}.md", text + (f"\n{note}\n" if note else ""))
     return [csv, md]
 
@@ -134,7 +150,7 @@ def stamp_text(preset: str, objects, object_set: str | None = None) -> tuple[str
     """The figure's footer: the object set used and, for a smoke preset, a warning label."""
     from ohpl.objects import object_set as current_set
 
-    names = ", ".join(Path(str(o)).stem if str(o).lower().endswith((".urdf", ".obj")) else str(o) for o in objects)
+    names = ", ".join(object_label(str(o)) for o in objects)
     footer = f"object set: {object_set or current_set()} ({names}) | preset: {preset}"
     warn = None if preset == "paper" else f"{str(preset).upper()} SMOKE RUN — not paper scale"
     return footer, warn
@@ -222,28 +238,47 @@ def curves_figure(histories: dict, window: int = 30, ylabel: str = "success rate
     return fig
 
 
-def corruption_figure(results, panels=None):
+ARCH_STYLES = {"base": "--", "full": "-"}
+
+
+def zoomed_ylim(low: float, floor: float = 0.0, step: float = 0.05, min_span: float = 0.1) -> tuple[float, float]:
+    """A success axis from just below ``low`` (the lowest point, error bar included), rounded down
+    to ``step`` and never below ``floor``, to just above 1; at least ``min_span`` tall."""
+    bottom = max(floor, np.floor((low - step / 4) / step) * step)
+    return float(min(bottom, 1.0 - min_span)), 1.0 + min_span / 10
+
+
+def corruption_figure(results, panels=None, floor: float = 0.0):
     """Fig. 5: success against the overlap threshold, one panel per corruption kind, base dashed,
-    full solid, a colour per condition. ``results``: a frame from ``ohpl.corruption.study``."""
+    full solid, a colour per condition; the y axis zoomed to the data (``zoomed_ylim``, never below
+    ``floor``). ``results``: a frame from ``ohpl.corruption.run``."""
     import matplotlib.pyplot as plt
+    from matplotlib.lines import Line2D
 
     panels = panels or {"Gaussian blur": ["original", "blur 7", "blur 15"],
                         "Gaussian noise": ["original", "noise 10", "noise 20"],
                         "Illumination": ["original", "light right", "light above"]}
     pooled_r = pooled(results.rename(columns={"hit": "success"}), ["arch", "condition", "threshold"])
-    fig, axes = plt.subplots(1, len(panels), figsize=(4.0 * len(panels), 3.4), squeeze=False, sharey=True)
+    shown = pooled_r[pooled_r["condition"].isin({c for conds in panels.values() for c in conds})]
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.0 * len(panels), 4.0), squeeze=False, sharey=True)
     for ax, (title, conds) in zip(axes[0], panels.items()):
+        archs, labels = [], []
         for i, cond in enumerate(conds):
-            for arch, style in (("base", "--"), ("full", "-")):
-                d = pooled_r[(pooled_r["arch"] == arch) & (pooled_r["condition"] == cond)].sort_values("threshold")
+            for arch, style in ARCH_STYLES.items():
+                d = shown[(shown["arch"] == arch) & (shown["condition"] == cond)].sort_values("threshold")
                 if len(d):
-                    label = "light left (original)" if title == "Illumination" and cond == "original" else cond
                     ax.errorbar(d["threshold"], d["success"], yerr=d["se"], ls=style, color=f"C{i}", marker="o",
-                                ms=3, capsize=2, label=f"OHPL-{arch}, {label}")
+                                ms=3, capsize=2)
+                    archs += [arch] if arch not in archs else []
+            label = "light left (original)" if title == "Illumination" and cond == "original" else cond
+            labels.append(Line2D([], [], color=f"C{i}", marker="o", ms=5, ls="none", label=label))
+        styles = [Line2D([], [], color="0.2", ls=ARCH_STYLES[a], label=f"OHPL-{a}") for a in ARCH_STYLES if a in archs]
+        ax.legend(handles=styles + labels, fontsize=7, loc="lower left")
         ax.set_title(title)
         ax.set_xlabel("overlap threshold")
-        ax.set_ylim(0, 1.02)
-        ax.legend(fontsize=6)
+        ax.grid(alpha=0.3)
+    if len(shown):
+        axes[0, 0].set_ylim(*zoomed_ylim(float((shown["success"] - shown["se"]).min()), floor))
     axes[0, 0].set_ylabel("success ratio")
     fig.tight_layout(rect=(0, 0.03, 1, 0.93))
     return fig
@@ -259,15 +294,17 @@ def localisation_figure(image, run: dict, n_states: int = 8):
     end = len(run["boxes"]) if run.get("steps_to_success") is None else run["steps_to_success"] + 2
     boxes, states = run["boxes"][:end], run["states"][:end]
     n = min(n_states, len(states))
-    fig = plt.figure(figsize=(3.2 + 1.3 * n, 3.6))
-    gs = fig.add_gridspec(2, n + 3)
-    ax_image = fig.add_subplot(gs[:, :3])
-    axes = [fig.add_subplot(gs[1 if n > 4 and i >= (n + 1) // 2 else 0, 3 + (i % ((n + 1) // 2) if n > 4 else i)])
-            for i in range(n)]
-    plot_episode(ax_image, axes, image, boxes, states)
-    ax_image.set_title(f"(a) boxes over {len(boxes) - 1} steps", fontsize=9)
-    axes[0].set_title("(b) input states, " + axes[0].get_title(), fontsize=8, loc="left")
-    fig.tight_layout(rect=(0, 0.03, 1, 0.9))
+    rows, cols = (2, (n + 1) // 2) if n > 4 else (1, n)
+    fig = plt.figure(figsize=(3.4 + 1.4 * cols, 3.9), layout="constrained")
+    fig.get_layout_engine().set(rect=(0, 0.04, 1, 0.9))  # room for save_figure's footer and label
+    left, right = fig.subfigures(1, 2, width_ratios=(3.4, 1.4 * cols))
+    ax_image = left.subplots()
+    grid = right.subplots(rows, cols, squeeze=False)
+    for ax in grid.flat[n:]:
+        ax.set_axis_off()
+    plot_episode(ax_image, list(grid.flat[:n]), image, boxes, states)
+    left.suptitle(f"(a) boxes over {len(boxes) - 1} steps", fontsize=9)
+    right.suptitle("(b) input states", fontsize=9)
     return fig
 
 
@@ -301,12 +338,13 @@ def attention_figure(agent, states, titles=None):
     return fig
 
 
-def markdown_table(df, floatfmt: str = "{:.4g}") -> str:
-    """A plain Markdown table of ``df`` (no extra dependency)."""
+def markdown_table(df, floatfmt: str = "{:.4g}", caption: str = "") -> str:
+    """A plain Markdown table of ``df`` (no extra dependency), after ``caption`` (what its cells
+    are) when given; ``write_table`` writes its own caption, so leave this one empty there."""
     def fmt(v):
         return floatfmt.format(v) if isinstance(v, float) else str(v)
 
     cols = [str(c) for c in df.columns]
-    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    lines = ([caption, ""] if caption else []) + ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
     lines += ["| " + " | ".join(fmt(v) for v in row) + " |" for row in df.itertuples(index=False)]
     return "\n".join(lines) + "\n"

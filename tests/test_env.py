@@ -60,7 +60,7 @@ def test_margin_lets_the_roi_leave_the_image_by_that_much():
 
 
 def test_margin_states_mirror_the_image_beyond_its_edges(scene):
-    plain, grown = LocalisationEnv(scene, TARGET), LocalisationEnv(scene, TARGET, margin=40)
+    plain, grown = LocalisationEnv(scene, TARGET, margin=0), LocalisationEnv(scene, TARGET, margin=40)
     inside = (30, 40, 200)
     assert np.array_equal(plain.reset(options={"box": inside})[0], grown.reset(options={"box": inside})[0])
     state, info = grown.reset(options={"box": (-40, -40, 440)})

@@ -101,31 +101,3 @@ def capture(object, out_dir, light="left", renderer="auto", robot_urdf=None, tes
                 "silhouette_depth": depth, "silhouette_mask_jaccard": match}
     finally:
         env.close()
-
-
-def montage(capture_dirs, path, titles=None):
-    """A figure like the paper's Fig. 6: each object's goal view above, its ``I`` below."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from ohpl.images import load_image
-    from ohpl.manifest import atomic_write
-
-    dirs = [Path(d) for d in capture_dirs]
-    titles = titles or [d.name for d in dirs]
-    fig, axes = plt.subplots(2, len(dirs), figsize=(1.8 * len(dirs), 3.8), squeeze=False)
-    for col, (d, title) in enumerate(zip(dirs, titles)):
-        for row, name in enumerate(("object.png", "image.png")):
-            ax = axes[row, col]
-            ax.imshow(load_image(d / name))
-            ax.set_xticks([]), ax.set_yticks([])
-        axes[0, col].set_title(title, fontsize=9)
-    axes[0, 0].set_ylabel("object")
-    axes[1, 0].set_ylabel(r"$\mathcal{I}$")
-    fig.tight_layout()
-    atomic_write(path, lambda tmp: fig.savefig(tmp, format=Path(path).suffix.lstrip(".") or "png", dpi=150))
-    plt.close(fig)
-    return Path(path)
-

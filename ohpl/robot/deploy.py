@@ -1,25 +1,19 @@
-"""Zero-shot deployment: run a policy (obs 84x84x3 uint8 -> action) in ``ReachEnv``.
+"""Zero-shot deployment, the robot's evaluation: run a policy (obs 84x84x3 uint8 -> action) in
+``ReachEnv``; the proxy's is ``ohpl.evaluate``.
 
-Success ratio ``p`` over ``n`` runs is reported with its standard error ``sqrt(p (1 - p) / n)``,
-as in the paper's Tables I and II.
+Success ratio ``p`` over ``n`` runs is reported with its standard error ``sqrt(p (1 - p) / n)``
+(``ohpl.task.success_stats``), as in the paper's Tables I and II.
 """
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
-from ohpl.robot import scene as sc
+from ohpl.objects import object_label
 from ohpl.robot.env import ReachEnv
 from ohpl.robot.sim import LIGHTS
+from ohpl.task import STARTS, T_MAX, success_stats
 from ohpl.viz import save_gif
-
-
-def success_stats(successes) -> tuple[float, float]:
-    n = len(successes)
-    ratio = float(np.mean(successes)) if n else 0.0
-    return ratio, math.sqrt(ratio * (1 - ratio) / n) if n else 0.0
 
 
 def run_episode(env: ReachEnv, policy, seed=None, options=None, frames=None) -> dict:
@@ -33,7 +27,7 @@ def run_episode(env: ReachEnv, policy, seed=None, options=None, frames=None) -> 
         done = terminated or truncated
     if frames is not None:
         frames.append(np.hstack([env.workspace_view(), env.render()]))
-    return {"success": bool(info["success"]), "steps": env.t, "distance": info["distance"],
+    return {"success": bool(info["is_success"]), "steps": env.t, "distance": info["distance"],
             "jaccard": info["jaccard"]}
 
 
@@ -61,27 +55,24 @@ def reach(policy, object="mug", start="M", light="left", moving=False, trials=1,
             env.close()
 
 
-def reach_grid(policy, objects, lights=tuple(LIGHTS), starts=tuple(sc.STARTS), trials=1, moving=False,
-               seed=0, renderer="auto", robot_urdf=None, progress: bool = True):
-    """The paper's study grid; one DataFrame row per (object, light, start).
-
-    ``policy`` is a callable, or a dict mapping each object to its own policy (one agent per object)."""
+def reach_runs(policy, obj, moving=False, trials=1, seed=0, renderer="auto", robot_urdf=None,
+               t_max=T_MAX, lights=None, starts=None, progress=None):
+    """Every (light, start, trial) episode of ``policy`` reaching ``obj``: one DataFrame row each
+    (the runs the reports pool, ``ohpl.report.pooled``); ``progress()`` is called after each."""
     import pandas as pd
-    from tqdm.auto import tqdm
 
-    bar = tqdm(total=len(objects) * len(lights) * len(starts), desc="reach grid", unit="cell", disable=not progress)
+    env = ReachEnv(obj, "moving" if moving else "static", renderer=renderer, robot_urdf=robot_urdf, max_steps=t_max)
     rows = []
-    for obj in objects:
-        pol = policy[obj] if isinstance(policy, dict) else policy
-        env = ReachEnv(obj, "moving" if moving else "static", renderer=renderer, robot_urdf=robot_urdf)
-        try:
-            for light in lights:
-                for start in starts:
-                    res = reach(pol, obj, start, light, moving, trials, seed, env=env)
-                    res.pop("episodes")
-                    rows.append(res)
-                    bar.update()
-        finally:
-            env.close()
-    bar.close()
+    try:
+        for light in lights or tuple(LIGHTS):
+            for start in starts or STARTS:
+                for k in range(int(trials)):
+                    ep = run_episode(env, policy, seed + k, {"start": start, "light": light})
+                    rows.append({"object": object_label(obj), "light": light, "start": start, "trial": k,
+                                 "success": int(ep["success"]), "steps": ep["steps"],
+                                 "distance": ep["distance"], "renderer": env.renderer})
+                    if progress:
+                        progress()
+    finally:
+        env.close()
     return pd.DataFrame(rows)

@@ -4,9 +4,10 @@ Observation: the 360x360 hand-eye render through ``ohpl.images.to_state`` (84x84
 the same pipeline as the proxy's state. Actions: the 7 of ``ohpl.ACTIONS`` move the camera
 0.02 m in its own frame (left, right, up, down, forward, backward, stop); a move that would leave
 the reachable region leaves the robot where it is, as the proxy keeps a box that would leave ``I``.
-Reward: the proxy's, with the view Jaccard ``J`` (see ``scene``): +1 if J > 0.8, 0.5 (J - 1) if
-0 < J <= 0.8, -1 if J = 0. Terminated on success (the camera in the target area), truncated
-at T_max = 50 steps.
+Reward and success: the proxy's (``ohpl.task.reward`` and ``is_success``), with the view Jaccard
+``J`` (see ``scene``): +1 if J > 0.8, 0.5 (J - 1) if 0 < J <= 0.8, -1 if J = 0. Terminated on
+success (the camera in the target area; ``info["is_success"]``, alias ``info["success"]``),
+truncated at ``T_MAX`` = 50 steps.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from ohpl.robot import scene as sc
 from ohpl.robot.arm import REST_POSE, quat_from_matrix
 from ohpl.robot.camera import Intrinsics, view_matrix
 from ohpl.robot.sim import LIGHTS, Sim, check_choice
+from ohpl.task import T_MAX, is_success, reward
 
 _MOVES = {  # robot action -> (right, up, forward) in steps
     "move_left": (-1, 0, 0), "move_right": (1, 0, 0), "move_up": (0, 1, 0), "move_down": (0, -1, 0),
@@ -32,7 +34,7 @@ class ReachEnv(gym.Env):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
 
     def __init__(self, object="mug", mode="static", start="M", light="left", renderer="auto",
-                 robot_urdf=None, gripper_link=None, max_steps: int = sc.T_MAX, render_mode=None,
+                 robot_urdf=None, gripper_link=None, max_steps: int = T_MAX, render_mode=None,
                  intrinsics: Intrinsics = Intrinsics()):
         check_choice("mode", mode, sc.MODES)
         check_choice("light", light, tuple(LIGHTS))
@@ -81,9 +83,8 @@ class ReachEnv(gym.Env):
             self.scene.move_object(self.np_random)
         self.t += 1
         obs, info = self._observe(), self._info()
-        j = info["jaccard"]
-        reward = 1.0 if info["success"] else (0.5 * (j - 1) if j > 0 else -1.0)
-        return obs, reward, info["success"], self.t >= self.max_steps and not info["success"], info
+        done = info["is_success"]
+        return obs, reward(info["jaccard"]), done, self.t >= self.max_steps and not done, info
 
     def render(self):
         """The last 360x360 hand-eye image."""
@@ -109,9 +110,10 @@ class ReachEnv(gym.Env):
         pos, rot = self.scene.arm.camera_pose()
         goal = self.scene.goal_position()
         j = self.scene.view_jaccard(pos)
+        success = is_success(j)
         return {
             "ee_position": pos, "ee_orientation": np.array(quat_from_matrix(rot)),
             "object_position": self.scene.object_centre(), "goal_position": goal,
             "distance": float(np.linalg.norm(pos - goal)), "jaccard": j,
-            "success": j > sc.SUCCESS_JACCARD, "ik_error": self.ik_error, "step": self.t,
+            "is_success": success, "success": success, "ik_error": self.ik_error, "step": self.t,
         }

@@ -9,18 +9,19 @@ camera's right is -y. All numbers are in metres; one action moves the camera 0.0
   top corners out of the UR5's accurate reach). The box's top is the object's footprint plus
   ``PLATFORM_MARGIN`` on each side: the proxy zooms one image, where nearer things do not grow
   faster, and a 0.2 m box under a 7 cm ball filled 30 % of ``I``, and its parallax misled the
-  agents (REPRODUCTION.md, session 6).
+  agents (REPRODUCTION.md).
 - Goal pose: the camera 0.30 m in front of the object centre (``GOAL_DEPTH``), on its axis.
 - Robot: base on a 0.20 m pedestal at (-0.35, -0.40), behind and to the right of the start
   poses: no part of either robot is in the hand-eye view anywhere in the reachable region (from
   (-0.25, -0.35) on the floor, the arm's base filled up to 13 % of the view from MR, TR and BR).
-- Start poses: 30 steps (0.60 m) behind the goal; M on the goal's axis, the others offset by
-  0.08 m (4 steps) to the camera's left/right and up/down: ML, MR, T, TL, TR, B, BL, BR.
+- Start poses (``ohpl.task.STARTS``): 30 steps (0.60 m) behind the goal; M on the goal's axis,
+  the others offset by 0.08 m (4 steps) to the camera's left/right and up/down: ML, MR, T, TL,
+  TR, B, BL, BR (``START_OFFSETS``).
   From M the object is 0.90 m away and the goal view is the centred box of side
   360 * 0.30 / 0.90 = 120 px in ``I``; every start sees the object (offsets of at most 0.08 m
   move it at most 34 px from the centre of a 0.84 m wide view).
 - Target area: the camera positions whose view, at the object's depth, has a Jaccard index
-  above 0.8 with the goal view (the proxy's success test, in the workspace). With the 50 deg
+  above 0.8 with the goal view (``ohpl.task.is_success``, the proxy's test). With the 50 deg
   camera the goal view is 0.280 m wide; the area reaches along the axis from 0.032 m in front
   of the goal to 0.035 m behind it, sideways 0.031 m along one axis at the goal depth, and it
   holds the whole cube of +-0.0155 m around the goal (corners included), so a camera on the
@@ -41,18 +42,18 @@ camera's right is -y. All numbers are in metres; one action moves the camera 0.0
 
 from __future__ import annotations
 
-
 import numpy as np
+
+from ohpl.bullet import BulletClient
 from ohpl.robot.arm import Arm
 from ohpl.robot.camera import Intrinsics, square_jaccard
 from ohpl.robot.sim import p, quiet
+from ohpl.task import STARTS, T_MAX, is_success  # noqa: F401 (T_MAX: importable here too)
 
 STEP = 0.02
-T_MAX = 50
 GOAL_DEPTH = 0.30
 START_STEPS = 30
 START_OFFSET = 0.08
-SUCCESS_JACCARD = 0.8
 OBJECT_XY = (0.55, 0.0)
 PLATFORM_MARGIN = 0.005  # the platform's top: the object's footprint plus this on each side
 SCENE = "ohpl-scene/2"  # 2: the platform fits the object (1: 0.2 x 0.2 m for every object)
@@ -68,13 +69,9 @@ MIN_CLEARANCE = 0.05  # m between the region's front and the object's (or platfo
 # Camera rotation in the world: columns x right = -y, y down = -z, z forward = +x.
 CAMERA_ROTATION = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
 
-# Start offsets (right, up) in the camera frame, metres.
-STARTS = {
-    "M": (0.0, 0.0), "ML": (-1.0, 0.0), "MR": (1.0, 0.0),
-    "T": (0.0, 1.0), "TL": (-1.0, 1.0), "TR": (1.0, 1.0),
-    "B": (0.0, -1.0), "BL": (-1.0, -1.0), "BR": (1.0, -1.0),
-}
-STARTS = {k: (START_OFFSET * r, START_OFFSET * u) for k, (r, u) in STARTS.items()}
+# Start offsets (right, up) in the camera frame, metres, keyed by the start names (M, ML, MR, T, ...).
+START_OFFSETS = {name: (START_OFFSET * r, START_OFFSET * u) for name, (r, u) in zip(
+    STARTS, ((0.0, 0.0), (-1.0, 0.0), (1.0, 0.0), (0.0, 1.0), (-1.0, 1.0), (1.0, 1.0), (0.0, -1.0), (-1.0, -1.0), (1.0, -1.0)))}
 MODES = ("static", "moving")
 
 
@@ -96,7 +93,7 @@ def target_area_extent(intr: Intrinsics = Intrinsics()) -> dict:
     c = np.array([GOAL_DEPTH, 0.0, 0.0])
 
     def inside(forward=0.0, right=0.0, up=0.0):
-        return view_jaccard(intr, camera_offset(right, up, forward), c) > SUCCESS_JACCARD
+        return is_success(view_jaccard(intr, camera_offset(right, up, forward), c))
 
     def reach(fn, lo=0.0, hi=0.2):
         for _ in range(40):
@@ -125,12 +122,12 @@ class Scene:
         if mode not in MODES:
             raise ValueError(f"unknown mode {mode!r}; valid: {', '.join(MODES)}")
         self.sim, self.mode, self.intrinsics = sim, mode, intrinsics
-        c = sim.client
+        self.bullet = b = BulletClient(sim.client)
         self.spec = resolve_object(str(object))
-        self.floor = p.loadURDF("plane.urdf", physicsClientId=c)
+        self.floor = b.loadURDF("plane.urdf")
         with quiet():
-            self.object = load_object(c, self.spec, (*OBJECT_XY, 0.0), fixed=True)
-        self.object_orientation = p.getBasePositionAndOrientation(self.object, physicsClientId=c)[1]
+            self.object = load_object(b.id, self.spec, (*OBJECT_XY, 0.0), fixed=True)
+        self.object_orientation = b.getBasePositionAndOrientation(self.object)[1]
         self._centre = self._measure_centre()
         # Every object's centre at OBJECT_CENTRE_Z: the same starts, goal and region for all.
         top = OBJECT_CENTRE_Z - self._centre[2]
@@ -141,18 +138,10 @@ class Scene:
         self.platform = None
         if mode == "static":
             half = [*(self.footprint() / 2 + PLATFORM_MARGIN), top / 2]
-            self.platform = p.createMultiBody(
-                0, p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=c),
-                p.createVisualShape(p.GEOM_BOX, halfExtents=half, rgbaColor=(0.5, 0.5, 0.5, 1), physicsClientId=c),
-                (*self._centre[:2], top / 2), physicsClientId=c,  # under the object's footprint
-            )
+            self.platform = self._box(half, (0.5, 0.5, 0.5, 1), (*self._centre[:2], top / 2))  # under the object
         pedestal = [PEDESTAL_SIDE / 2, PEDESTAL_SIDE / 2, ROBOT_BASE[2] / 2]
-        self.pedestal = p.createMultiBody(
-            0, p.createCollisionShape(p.GEOM_BOX, halfExtents=pedestal, physicsClientId=c),
-            p.createVisualShape(p.GEOM_BOX, halfExtents=pedestal, rgbaColor=(0.3, 0.3, 0.3, 1), physicsClientId=c),
-            (*ROBOT_BASE[:2], ROBOT_BASE[2] / 2), physicsClientId=c,
-        )
-        self.arm = Arm(c, robot_urdf, gripper_link, ROBOT_BASE)
+        self.pedestal = self._box(pedestal, (0.3, 0.3, 0.3, 1), (*ROBOT_BASE[:2], ROBOT_BASE[2] / 2))
+        self.arm = Arm(b.id, robot_urdf, gripper_link, ROBOT_BASE)
         self.home_centre = self.object_centre()
         self.home_goal = self.home_centre - GOAL_DEPTH * CAMERA_ROTATION[:, 2]
         lo = camera_offset(-REGION_HALF_WIDTH, -REGION_HALF_WIDTH, -START_STEPS * STEP - REGION_MARGIN)
@@ -160,15 +149,20 @@ class Scene:
         self.region = (self.home_goal + np.minimum(lo, hi), self.home_goal + np.maximum(lo, hi))
         self._check_clearance()
 
+    def _box(self, half_extents, rgba, position) -> int:
+        """A fixed box body of ``half_extents`` (m) centred at ``position``."""
+        b = self.bullet
+        return b.createMultiBody(0, b.createCollisionShape(p.GEOM_BOX, halfExtents=half_extents),
+                                 b.createVisualShape(p.GEOM_BOX, halfExtents=half_extents, rgbaColor=rgba), position)
+
     # -- geometry --------------------------------------------------------------------------
     def object_centre(self) -> np.ndarray:
         """Centre of the object's bounding box (all links)."""
         return self._centre.copy()
 
     def _aabb(self) -> tuple[np.ndarray, np.ndarray]:
-        c = self.sim.client
-        links = range(-1, p.getNumJoints(self.object, physicsClientId=c))
-        boxes = np.array([p.getAABB(self.object, link, physicsClientId=c) for link in links])
+        links = range(-1, self.bullet.getNumJoints(self.object))
+        boxes = np.array([self.bullet.getAABB(self.object, link) for link in links])
         return boxes[:, 0].min(0), boxes[:, 1].max(0)
 
     def _measure_centre(self) -> np.ndarray:
@@ -183,9 +177,9 @@ class Scene:
     def start_position(self, start) -> np.ndarray:
         """Camera position of a named start, or of ``(right, up)`` offsets in metres."""
         if isinstance(start, str):
-            if start not in STARTS:
+            if start not in START_OFFSETS:
                 raise ValueError(f"unknown start {start!r}; valid: {', '.join(STARTS)}")
-            start = STARTS[start]
+            start = START_OFFSETS[start]
         right, up = (float(v) for v in start)
         pos = self.home_goal + camera_offset(right, up, -START_STEPS * STEP)
         if not self.in_region(pos):
@@ -207,7 +201,7 @@ class Scene:
         dists = [margin]
         for body in (self.object, self.platform):
             if body is not None:
-                pts = p.getClosestPoints(self.arm.body, body, margin, physicsClientId=self.sim.client)
+                pts = self.bullet.getClosestPoints(self.arm.body, body, margin)
                 dists += [pt[8] for pt in pts]
         return min(dists)
 
@@ -234,11 +228,9 @@ class Scene:
         return velocity
 
     def _place_object(self, centre) -> None:
-        c = self.sim.client
-        base = np.array(p.getBasePositionAndOrientation(self.object, physicsClientId=c)[0])
-        p.resetBasePositionAndOrientation(
-            self.object, base + (np.asarray(centre) - self._centre), self.object_orientation, physicsClientId=c
-        )
+        base = np.array(self.bullet.getBasePositionAndOrientation(self.object)[0])
+        self.bullet.resetBasePositionAndOrientation(self.object, base + (np.asarray(centre) - self._centre),
+                                                    self.object_orientation)
         self._centre = np.array(centre, dtype=float)
 
     # -- views -----------------------------------------------------------------------------

@@ -1,0 +1,163 @@
+"""Each concept of the task has one home (``ohpl.task``, ``ohpl.objects.object_label``); the envs,
+evaluation and reports use it."""
+
+import inspect
+import re
+
+import matplotlib
+import numpy as np
+import pandas as pd
+import pytest
+from conftest import TARGET
+
+from ohpl import corruption, env, evaluate, report, task
+from ohpl.objects import object_label
+from ohpl.robot import deploy, scene
+from ohpl.robot import env as robot_env
+
+matplotlib.use("Agg")
+
+
+def default(fn, name):
+    return inspect.signature(fn).parameters[name].default
+
+
+def test_the_envs_evaluation_and_reports_use_the_one_definition():
+    assert env.reward is task.reward and robot_env.reward is task.reward
+    assert env.is_success is task.is_success and robot_env.is_success is task.is_success
+    assert evaluate.is_success is task.is_success and scene.is_success is task.is_success
+    assert report.STARTS is task.STARTS and corruption.STARTS is task.STARTS and scene.STARTS is task.STARTS
+    assert tuple(scene.START_OFFSETS) == task.STARTS == ("M", "ML", "MR", "T", "TL", "TR", "B", "BL", "BR")
+    assert deploy.success_stats is task.success_stats and report.success_stats is task.success_stats
+    assert report.object_label is object_label and deploy.object_label is object_label
+    for module in (env, scene, robot_env, evaluate, corruption, deploy, report):  # defined in ohpl.task alone
+        source = inspect.getsource(module)
+        assert not re.search(r"^(SUCCESS_(IOU|JACCARD)|T_MAX|STARTS|ALPHA) *=|^def (reward|is_success|standard_error|"
+                             r"success_stats|object_label)\(", source, re.M), module.__name__
+
+
+@pytest.mark.parametrize("fn,name", [
+    (env.LocalisationEnv.__init__, "t_max"), (robot_env.ReachEnv.__init__, "max_steps"),
+    (evaluate.localise, "t_max"), (corruption.max_jaccards, "t_max"), (corruption.run, "t_max"),
+    (deploy.reach_runs, "t_max"),
+])
+def test_every_episode_length_defaults_to_t_max(fn, name):
+    assert default(fn, name) == task.T_MAX == 50
+
+
+def test_success_threshold_and_margin_defaults():
+    assert default(env.LocalisationEnv.__init__, "success_iou") == task.SUCCESS_JACCARD == 0.8
+    assert default(env.random_box_containing, "success_iou") == task.SUCCESS_JACCARD
+    assert default(env.LocalisationEnv.__init__, "margin") == env.TRAIN_MARGIN == 60  # the trainer's task
+    assert default(evaluate.localise, "margin") == 0  # the paper's proxy evaluation
+
+
+def test_is_success_and_reward_at_the_threshold():
+    assert not task.is_success(0.8) and task.is_success(0.8 + 1e-9)
+    assert task.is_success(np.array([0.5, 0.8, 0.81])).tolist() == [False, False, True]
+    assert task.is_success(0.6, threshold=0.5)
+    assert task.reward(0.81) == 1.0 and task.reward(0.8) == pytest.approx(-0.1)
+    assert task.reward(0.5) == pytest.approx(-0.25) and task.reward(0.0) == -1.0
+    assert task.reward(0.6, threshold=0.5) == 1.0 and task.reward(0.5, alpha=1.0) == pytest.approx(-0.5)
+
+
+def test_the_proxy_env_rewards_and_stops_by_the_task(scene):
+    e = env.LocalisationEnv(scene, TARGET)
+    _, info = e.reset(seed=0)
+    for a in [4, 4, 4, 0, 1, 2, 3, 5, 4, 4, 4, 4] * 3:
+        _, r, terminated, truncated, info = e.step(a)
+        assert r == task.reward(info["jaccard"]) and terminated == info["is_success"] == task.is_success(info["jaccard"])
+        if terminated or truncated:
+            break
+
+
+def test_success_stats_is_the_papers_standard_error():
+    assert task.success_stats([1, 0, 1, 1]) == (0.75, pytest.approx(np.sqrt(0.75 * 0.25 / 4)))
+    assert task.success_stats([True] * 24) == (1.0, 0.0) and task.success_stats([]) == (0.0, 0.0)
+    assert task.success_stats([1] * 21 + [0] * 3)[1] == task.standard_error(0.875, 24)  # the paper's 87.5 (6.8)
+    with pytest.raises(ValueError, match="n >= 1"):
+        task.standard_error(0.5, 0)
+
+
+def test_evaluation_and_reports_pool_with_success_stats():
+    rng = np.random.default_rng(0)
+    runs = pd.DataFrame({"start": rng.choice(task.STARTS, 200), "success": rng.integers(0, 2, 200)})
+    cells = report.pooled(runs, ["start"])
+    assert list(cells.columns) == ["start", "success", "n", "se"]
+    for _, cell in cells.iterrows():
+        outcomes = runs.loc[runs["start"] == cell["start"], "success"]
+        assert (cell["success"], cell["se"]) == task.success_stats(outcomes) and cell["n"] == len(outcomes)
+    m = rng.uniform(0.4, 1.0, 50)
+    summary = evaluate.summarise(m, [None] * 50)
+    for t, cell in summary["success"].items():
+        assert (cell["success"], cell["se"]) == task.success_stats(m >= float(t))
+
+
+def test_object_label_is_a_file_safe_name():
+    assert object_label("mug") == "mug" and object_label("/x/y/box.URDF") == "box" and object_label("a/b.obj") == "b"
+    footer, _ = report.stamp_text("paper", ["mug", "/x/thing.urdf"], "ycb")
+    assert "(mug, thing)" in footer
+
+
+# -- the reports' tables and figures -------------------------------------------------------------
+
+def test_every_table_header_says_what_its_cells_are(tmp_path):
+    counts = pd.DataFrame({"arch": ["base", "full"], "total": [676919, 677267], "filter": [0, 348]})
+    plain = report.write_table(counts, report.markdown_table(counts), tmp_path, "share", "Parameter share")[1]
+    assert "Success" not in plain.read_text() and plain.read_text().startswith("# Parameter share\n\n| arch |")
+    named = report.write_table(counts, report.markdown_table(counts), tmp_path, "named", "Share",
+                               caption="Cells: parameter counts.")[1]
+    assert named.read_text().startswith("# Share\n\nCells: parameter counts.\n\n| arch |")
+    runs = pd.DataFrame({"start": list(task.STARTS) * 2, "success": [1, 0] * 9})
+    cells = report.pooled(runs, ["start"])
+    success = report.write_table(cells, report.markdown_table(cells), tmp_path, "success", "Success")[1]
+    assert report.SUCCESS_CAPTION in success.read_text()
+    assert report.markdown_table(counts, caption="Cells: counts.").startswith("Cells: counts.\n\n| arch |")
+    runs = pd.DataFrame([{"method": m, "arch": a, "start": s, "success": 1}
+                         for m in ("scratch", "ohpl") for a in ("base", "full") for s in task.STARTS])
+    long, md = report.static_table(runs)
+    table1 = report.write_table(long, md, tmp_path, "table1", "Table I")[1]
+    assert report.PAPER_CAPTION in table1.read_text()
+
+
+def corruption_frame(low=0.65):
+    rows = []
+    for cond in ("original", "blur 7", "blur 15", "noise 10", "noise 20", "light right", "light above"):
+        for arch in ("base", "full"):
+            for t in evaluate.THRESHOLDS:
+                p = 0.98 if t < 0.9 else low
+                rows += [{"arch": arch, "condition": cond, "threshold": t, "hit": int(k < 100 * p)} for k in range(100)]
+    return pd.DataFrame(rows)
+
+
+def test_fig5_zooms_to_the_data_and_keys_style_to_arch_and_colour_to_condition():
+    import matplotlib.pyplot as plt
+
+    fig = report.corruption_figure(corruption_frame())
+    ax = fig.axes[0]
+    lo, hi = ax.get_ylim()
+    assert lo == pytest.approx(0.55) and 1.0 < hi < 1.02  # 0.65 - SE 0.048 = 0.602, a margin below: 0.55
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert labels == ["OHPL-base", "OHPL-full", "original", "blur 7", "blur 15"]
+    handles = ax.get_legend().legend_handles
+    assert [h.get_linestyle() for h in handles[:2]] == ["--", "-"] and handles[0].get_color() == handles[1].get_color()
+    assert len({h.get_color() for h in handles[2:]}) == 3 and all(h.get_linestyle() == "None" for h in handles[2:])
+    plt.close(fig)
+    assert report.zoomed_ylim(-0.2)[0] == 0.0 and report.zoomed_ylim(0.99)[0] == pytest.approx(0.9)
+    assert report.zoomed_ylim(0.3, floor=0.5)[0] == 0.5
+
+
+def test_fig4_panel_titles_do_not_overlap_the_state_titles(scene):
+    import matplotlib.pyplot as plt
+
+    e = env.LocalisationEnv(scene, TARGET, terminate_on_success=False, margin=0)
+    run = evaluate.rollout(e, evaluate.OraclePolicy(e), (100, 90, 200), seed=0, keep_states=True)
+    fig = report.localisation_figure(scene, run)
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    texts = [sub._suptitle for sub in fig.subfigs] + [t for ax in fig.axes for t in (ax.title, ax._left_title) if t.get_text()]
+    assert [t.get_text() for t in texts][1:4] == ["(b) input states", "t=0", "t=1"]
+    assert texts[0].get_text() == f"(a) boxes over {run['steps_to_success'] + 1} steps"
+    boxes = [t.get_window_extent(renderer) for t in texts]
+    assert not any(a.overlaps(b) for i, a in enumerate(boxes) for b in boxes[i + 1:])
+    plt.close(fig)
