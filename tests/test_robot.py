@@ -298,3 +298,21 @@ def test_cli_commands_refuse_bad_input(tmp_path):
     args = parser.parse_args(["reach", "--agent", str(tmp_path / "none.pt"), "--object", OBJECT])
     with pytest.raises(ValueError, match="agent file not found"):
         args.func(args)
+
+
+def test_bullet_client_binds_its_physics_client(env):
+    from ohpl.bullet import BulletClient
+
+    bullet = env.scene.bullet
+    assert bullet.id == env.sim.client and bullet.GEOM_BOX == p.GEOM_BOX
+    other = BulletClient(p.connect(p.DIRECT))  # a second client: each call goes to its own
+    try:
+        other.createMultiBody(0, other.createCollisionShape(p.GEOM_SPHERE, radius=0.1))
+        assert other.getNumBodies() == 1 < bullet.getNumBodies() == p.getNumBodies(physicsClientId=env.sim.client)
+    finally:
+        p.disconnect(physicsClientId=other.id)
+    assert bullet.getBasePositionAndOrientation(env.scene.object) == p.getBasePositionAndOrientation(
+        env.scene.object, physicsClientId=env.sim.client)
+    for bad in (-1, 1.0, True, "0"):
+        with pytest.raises(ValueError, match="physics client id"):
+            BulletClient(bad)
