@@ -261,18 +261,18 @@ def corruption_figure(results, panels=None, floor: float = 0.0):
     pooled_r = pooled(results.rename(columns={"hit": "success"}), ["arch", "condition", "threshold"])
     shown = pooled_r[pooled_r["condition"].isin({c for conds in panels.values() for c in conds})]
     fig, axes = plt.subplots(1, len(panels), figsize=(4.0 * len(panels), 4.0), squeeze=False, sharey=True)
+    styles = [Line2D([], [], color="0.2", ls=ls, label=f"OHPL-{a}") for a, ls in ARCH_STYLES.items()
+              if a in set(shown["arch"])]  # line style: arch; colour: condition
     for ax, (title, conds) in zip(axes[0], panels.items()):
-        archs, labels = [], []
+        labels = []
         for i, cond in enumerate(conds):
             for arch, style in ARCH_STYLES.items():
                 d = shown[(shown["arch"] == arch) & (shown["condition"] == cond)].sort_values("threshold")
                 if len(d):
                     ax.errorbar(d["threshold"], d["success"], yerr=d["se"], ls=style, color=f"C{i}", marker="o",
                                 ms=3, capsize=2)
-                    archs += [arch] if arch not in archs else []
             label = "light left (original)" if title == "Illumination" and cond == "original" else cond
             labels.append(Line2D([], [], color=f"C{i}", marker="o", ms=5, ls="none", label=label))
-        styles = [Line2D([], [], color="0.2", ls=ARCH_STYLES[a], label=f"OHPL-{a}") for a in ARCH_STYLES if a in archs]
         ax.legend(handles=styles + labels, fontsize=7, loc="lower left")
         ax.set_title(title)
         ax.set_xlabel("overlap threshold")
