@@ -1,0 +1,176 @@
+"""ohpl.claims on synthetic runs whose verdicts are known, its loader, and ohpl.seed_figures."""
+
+import json
+
+import pandas as pd
+import pytest
+
+from ohpl import claims, seed_figures
+from ohpl.report import STARTS
+
+B = 2000
+BOTTOM = ("B", "BL", "BR")
+DIFFERENCE_CLAIMS = ["a", "a'", "b", "c", "d", "e"]
+
+
+def synth(rule, objects=("o1", "o2", "o3", "o4"), seeds=(0, 1, 2), scratch_seeds=(0, 1, 2)) -> pd.DataFrame:
+    """One run per (task, method, arch, object, seed, start), success = rule(task, method, arch, bottom)."""
+    rows = [{"task": task, "method": method, "arch": arch, "object": o, "seed": s, "start": st, "light": "left",
+             "trial": 0, "success": int(rule(task, method, arch, st in BOTTOM))}
+            for task in ("static", "moving") for method in ("ohpl", "scratch") for arch in ("base", "full")
+            for o in objects for s in (seeds if method == "ohpl" else scratch_seeds) for st in STARTS]
+    return pd.DataFrame(rows)
+
+
+def paper_like(task, method, arch, bottom):
+    if task == "static":
+        return method == "scratch" or arch == "full" or not bottom  # the filter fixes OHPL's bottom starts
+    if method == "ohpl":
+        return arch == "full" or not bottom
+    return not bottom  # Scratch: 6/9 on moving objects
+
+
+def opposite(task, method, arch, bottom):
+    if task == "static":
+        if method == "scratch":
+            return not bottom
+        return arch == "base" and bottom  # base better, most at the bottom; bottom beats middle/top
+    return method == "scratch" or arch == "base"
+
+
+def table(runs, **kw):
+    return claims.claims_table(runs, resamples=B, filter_share=0.0001, **kw).set_index("claim")
+
+
+def test_paper_like_runs_support_every_claim():
+    t = table(synth(paper_like))
+    assert (t.loc[DIFFERENCE_CLAIMS, "verdict"] == "supported").all(), t["verdict"]
+    assert t.loc["a", "ours"] == pytest.approx(100 * 3 / 9)
+    assert t.loc["a'", "ours"] == pytest.approx(100.0)
+    assert t.loc["c", "ours"] == pytest.approx(100 * (3 / 9 + 0) / 2)
+    assert t.loc["a", "units"] == 12 and t.loc["c", "units"] == 24 and t.loc["e", "units"] == 24
+    assert t.loc["f", "verdict"] == "supported"
+
+
+def test_opposite_runs_contradict_every_claim():
+    t = table(synth(opposite))
+    assert (t.loc[DIFFERENCE_CLAIMS, "verdict"] == "contradicted").all(), t["verdict"]
+    assert t.loc["b", "ours"] == pytest.approx(-100.0)
+
+
+def test_equal_runs_support_no_difference_but_are_competitive():
+    t = table(synth(lambda *a: True))
+    assert (t.loc[["a", "a'", "b", "d", "e"], "verdict"] == "not supported").all()
+    assert (t.loc[["a", "b"], ["ours", "low", "high"]] == 0).all().all()
+    assert t.loc["c", "verdict"] == "supported"
+
+
+@pytest.mark.parametrize("kind, low, high, paper, expected", [
+    ("difference", 1, 5, 4.7, "supported"), ("difference", -5, -1, 4.7, "contradicted"),
+    ("difference", -1, 5, 4.7, "not supported"), ("difference", -5, -1, -3.0, "supported"),
+    ("difference", 0, 5, 4.7, "not supported"),
+    ("competitive", -9, 3, 8.6, "supported"), ("competitive", -15, -5, 8.6, "not supported"),
+    ("competitive", -20, -11, 8.6, "contradicted"),
+    ("share", 0.012, 0.012, 0.01, "supported"), ("share", 0.051, 0.051, 0.01, "contradicted"),
+    ("band", 8, 12, (7, 15), "supported"), ("band", 5.4, 5.6, (7, 15), "contradicted"),
+    ("band", 6, 9, (7, 15), "not supported"),
+])
+def test_verdict_rules(kind, low, high, paper, expected):
+    assert claims.verdict(kind, low, high, paper) == expected
+
+
+def test_one_scratch_seed_pairs_only_seed_zero_and_is_flagged():
+    t = table(synth(paper_like, scratch_seeds=(0,)))
+    assert t.loc["c", "units"] == 8 and t.loc["c", "unpaired"] == 16 and t.loc["c", "seeds"] == 1
+    assert "one seed" in t.loc["c", "flag"] and "one seed" in t.loc["d", "flag"]
+    assert t.loc["a", "seeds"] == 3 and t.loc["a", "flag"] == ""
+
+
+def test_claims_without_scratch_runs_are_not_measured():
+    runs = synth(paper_like)
+    t = table(runs[runs["method"] == "ohpl"])
+    assert (t.loc[["c", "d"], "verdict"] == "not supported").all()
+    assert t.loc["c", "flag"].startswith("not measured") and t.loc["c", "units"] == 0
+    assert t.loc["a", "verdict"] == "supported"
+
+
+def test_paper_numbers_from_the_tables():
+    p = claims.paper_numbers()
+    assert p["a"] == pytest.approx((600.1 - 558.2) / 9)  # Table I, OHPL full and base summed over starts
+    assert p["e"] == pytest.approx((524.9 + 504.2) / 12 - (33.3 + 95.9) / 6)
+    assert p["b"] == pytest.approx((655.6 - 554.3) / 8)  # Table II, summed over objects
+
+
+def test_filter_share_is_measured_from_the_network():
+    from ohpl.network import QNetwork, parameter_counts
+
+    t = claims.claims_table(synth(paper_like), resamples=B).set_index("claim")
+    assert t.loc["f", "ours"] == pytest.approx(100 * parameter_counts(QNetwork("full"))["filter_share"])
+    assert t.loc["f", "verdict"] == claims.verdict("share", t.loc["f", "ours"], t.loc["f", "ours"], 0.01)
+
+
+@pytest.mark.parametrize("steps, expected", [([8, 10, 12, 9], "supported"), ([5.4, 5.5, 5.6], "contradicted"),
+                                             ([3, 12, 3, 12], "not supported")])
+def test_proxy_steps_claim(steps, expected):
+    proxy = pd.DataFrame({"object": "o", "arch": "full", claims.PROXY_STEPS: steps})
+    t = table(synth(paper_like), proxy=proxy)
+    assert t.loc["g", "verdict"] == expected
+    assert t.loc["g", "ours"] == pytest.approx(sum(steps) / len(steps)) and t.loc["g", "units"] == len(steps)
+    with pytest.raises(ValueError, match="lacks column"):
+        claims.claims_table(synth(paper_like), proxy=proxy.rename(columns={claims.PROXY_STEPS: "x"}),
+                            filter_share=0.0001, resamples=B)
+
+
+def test_write_claims_csv_and_markdown(tmp_path):
+    t = claims.claims_table(synth(paper_like), resamples=B, filter_share=0.0001)
+    csv, md = claims.write_claims(t, tmp_path, resamples=B)
+    assert pd.read_csv(csv)["verdict"].tolist() == t["verdict"].tolist()
+    text = md.read_text()
+    assert "Verdict rules" in text and f"{B} resamples" in text
+    assert all(f"`{c}`" in text for c in claims.COLUMNS) and "| a' |" in text
+
+
+# -- loading ---------------------------------------------------------------------------------------------
+
+def episode_rows(n=2, **cols):
+    return pd.DataFrame({"light": "left", "start": ["M", "B"][:n], "trial": 0, "success": [1, 0][:n],
+                         "steps": 30, "distance": 0.02, **cols})
+
+
+def test_load_reach_runs_reads_both_layouts(tmp_path):
+    run = tmp_path / "run"
+    (run / "static_reach").mkdir(parents=True)
+    episode_rows(object="mug", method="scratch", arch="base").to_csv(run / "static_reach" / "runs.csv", index=False)
+    (run / "static_reach" / "manifest.json").write_text(json.dumps({"params": {"seed": 3}}))
+    (run / "moving_reach" / "runs").mkdir(parents=True)
+    episode_rows().to_csv(run / "moving_reach" / "runs" / "ohpl_full_cup-H_s1.csv", index=False)
+    spread = tmp_path / "spread"
+    spread.mkdir()
+    episode_rows().to_csv(spread / "cup-H_base_s2_static.csv", index=False)
+    runs = claims.load_reach_runs([run, spread])
+    got = runs.groupby(["task", "method", "arch", "object", "seed"]).size().to_dict()
+    assert got == {("static", "scratch", "base", "mug", 3): 2, ("moving", "ohpl", "full", "cup-H", 1): 2,
+                   ("static", "ohpl", "base", "cup-H", 2): 2}
+    with pytest.raises(ValueError, match="episode found twice"):
+        claims.load_reach_runs([spread, spread])
+
+
+def test_load_reach_runs_refuses_what_it_cannot_place(tmp_path):
+    with pytest.raises(ValueError, match="no reach runs"):
+        claims.load_reach_runs(tmp_path)
+    (tmp_path / "static_reach").mkdir()
+    episode_rows(object="mug", method="ohpl", arch="base").to_csv(tmp_path / "static_reach" / "runs.csv", index=False)
+    with pytest.raises(ValueError, match="no seed column"):
+        claims.load_reach_runs(tmp_path)
+
+
+# -- figures ----------------------------------------------------------------------------------------------
+
+def test_seed_figures_are_written(tmp_path):
+    paths = seed_figures.save_figures(synth(paper_like, objects=("o1", "o2")), tmp_path, "quick", resamples=200)
+    names = sorted(p.name for p in paths)
+    assert names == sorted(f"{n}.{e}" for n in ("table1_over_agents", "table2_over_agents", "seed_spread",
+                                                "full_minus_base") for e in ("png", "pdf"))
+    assert all(p.read_bytes()[:4] in (b"\x89PNG", b"%PDF") for p in paths)
+    with pytest.raises(ValueError, match="no moving runs"):
+        seed_figures.table2_figure(synth(paper_like).query("task == 'static'"))
