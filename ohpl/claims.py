@@ -38,11 +38,13 @@ RULES = {
 }
 COLUMNS = {
     "claim": "claim id", "statement": "the paper's words", "source": "where the paper says it",
-    "contrast": "what is measured (pp: percentage points of success)", "paper": "the paper's number (from the means over Table I's starts or Table II's objects)",
+    "contrast": "what is measured (pp: percentage points of success)",
+    "paper": "the paper's number (from the means over Table I's starts or Table II's objects)",
     "ours": "our mean over agents or pairs", "low": "95 % interval, low", "high": "95 % interval, high",
-    "units": "agents, or pairs of agents (by object and seed unless the contrast says otherwise)", "seeds": "distinct seeds among them",
-    "unpaired": "units left out for want of a partner", "verdict": "by the rule of the claim's kind",
-    "kind": "the rule applied (see the note)", "flag": "what limits the interval",
+    "units": "agents, or pairs of agents (by object and seed unless the contrast says otherwise)",
+    "seeds": "distinct seeds among them", "unpaired": "units left out for want of a partner",
+    "verdict": "by the rule of the claim's kind", "kind": "the rule applied (see the note)",
+    "flag": "what limits the interval",
 }
 
 
@@ -156,7 +158,8 @@ CONTRASTS = [
     ("a'", "... by achieving better performance in bottom cases",
      "Sec. IV-C, Table I", "OHPL static full - base at B/BL/BR minus at the middle and top starts (pp)",
      "difference", stats.PAIR_ON,
-     [(1, {**OHPL, **STATIC, "arch": "full", "start": BOTTOM}), (-1, {**OHPL, **STATIC, "arch": "base", "start": BOTTOM}),
+     [(1, {**OHPL, **STATIC, "arch": "full", "start": BOTTOM}),
+      (-1, {**OHPL, **STATIC, "arch": "base", "start": BOTTOM}),
             (-1, {**OHPL, **STATIC, "arch": "full", "start": MIDDLE_TOP}),
             (1, {**OHPL, **STATIC, "arch": "base", "start": MIDDLE_TOP})]),
     ("b", "the network has better generalisation when the agent is deployed to perform static and moving "
@@ -171,7 +174,8 @@ CONTRASTS = [
      "difference", PAIR_ARCH, [(1, {**STATIC, "method": "scratch"}), (-1, {**MOVING, "method": "scratch"})]),
     ("e", "The OHPL agents ... show good results when the initial position is top ... or middle ..., while "
           "showing low success rates in bottom cases", "Sec. IV-C, Table I",
-     "OHPL static success, middle and top starts - bottom starts, both archs, paired by object, arch, seed (pp)", "difference", PAIR_ARCH,
+     "OHPL static success, middle and top starts - bottom starts, both archs, paired by object, arch, seed (pp)",
+     "difference", PAIR_ARCH,
      [(1, {**OHPL, **STATIC, "start": MIDDLE_TOP}), (-1, {**OHPL, **STATIC, "start": BOTTOM})]),
 ]
 
@@ -258,17 +262,17 @@ def claims_table(runs: pd.DataFrame, proxy: pd.DataFrame | None = None, filter_s
 
 
 def claims_note(resamples: int = stats.RESAMPLES) -> str:
-    """The table's note: what each column is and the rule of each kind."""
-    cols = "\n".join(f"- `{c}`: {d}" for c, d in COLUMNS.items())
+    """The table's note: how the intervals are made and the rule of each kind."""
     rules = "\n".join(f"- {k}: {r}" for k, r in RULES.items())
-    return (f"Columns:\n{cols}\n\nIntervals: two-level percentile bootstrap ({resamples} resamples, fixed seed) "
-            "over agents or (object, seed) pairs, then each one's runs (ohpl.stats). The paper's numbers are "
-            "means over Table I's starts or Table II's objects, differences in percentage points. Pairs are "
-            "formed only for seeds both sides have.\n\nVerdict rules:\n" + rules + "\n")
+    return (f"Intervals: two-level percentile bootstrap ({resamples} resamples, fixed seed) over agents or "
+            "pairs of agents, then each one's runs (ohpl.stats). The paper's numbers are means over Table I's "
+            "starts or Table II's objects, differences in percentage points. Pairs are formed only for seeds "
+            "both sides have.\n\nVerdict rules:\n" + rules + "\n")
 
 
 def write_claims(table: pd.DataFrame, out_dir, name: str = "claims", resamples: int = stats.RESAMPLES) -> list[Path]:
-    """``<out_dir>/<name>.csv`` and ``<name>.md`` (atomic), the note under the Markdown table."""
+    """``<out_dir>/<name>.csv`` and ``<name>.md`` (atomic): the Markdown says what each column is
+    above the table, quotes each claim and gives the note under it."""
     from ohpl.manifest import atomic_write, write_text
 
     out_dir = Path(out_dir)
@@ -276,7 +280,8 @@ def write_claims(table: pd.DataFrame, out_dir, name: str = "claims", resamples: 
     shown = table.drop(columns=["statement"]).copy()
     for c in ("ours", "low", "high"):
         shown[c] = shown[c].map(lambda v: "—" if pd.isna(v) else f"{v:+.2f}" if abs(v) >= 0.1 else f"{v:.3f}")
-    text = ("# The paper's claims over agents\n\n" + markdown_table(shown) + "\n"
+    columns = "\n".join(f"- `{c}`: {d}" for c, d in COLUMNS.items())
+    text = (f"# The paper's claims over agents\n\nColumns:\n{columns}\n\n" + markdown_table(shown) + "\n"
             + "\n".join(f"- ({r.claim}) \"{r.statement}\"" for r in table.itertuples()) + "\n\n"
             + claims_note(resamples))
     return [csv, write_text(out_dir / f"{name}.md", text)]

@@ -1,11 +1,14 @@
-"""Figures over agents: Tables I and II as means over agents with 95 % intervals (the paper's values
-marked), the seed spread (one dot an agent) and the paired full-minus-base differences.
+"""Tables I and II over agents (figures with the paper's values marked, and Markdown/CSV tables),
+the seed spread (one dot an agent) and the paired full-minus-base differences.
 
-Each function takes reach runs (``ohpl.claims.load_reach_runs``) and returns a matplotlib figure;
-``save_figures`` writes all of them with ``ohpl.report.save_figure``.
+Each figure function takes reach runs (``ohpl.claims.load_reach_runs``) and returns a matplotlib
+figure; ``save_figures`` writes all of them with ``ohpl.report.save_figure``, ``write_tables`` the
+two tables.
 """
 
 from __future__ import annotations
+
+from pathlib import Path
 
 import matplotlib
 
@@ -46,6 +49,15 @@ def _by_seed(frame: pd.DataFrame, objects, centre: float, width: float) -> np.nd
 
 def _legend(ax):
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
+
+
+def _tasks(runs: pd.DataFrame) -> list[str]:
+    if "task" not in runs.columns:
+        raise ValueError("the runs frame lacks column task (static or moving)")
+    tasks = [t for t in ("static", "moving") if (runs["task"] == t).any()]
+    if not tasks:
+        raise ValueError("no static or moving runs to plot")
+    return tasks
 
 
 def _task(runs: pd.DataFrame, task: str) -> pd.DataFrame:
@@ -99,9 +111,7 @@ def table2_figure(runs: pd.DataFrame, **kw):
 def seed_spread_figure(runs: pd.DataFrame):
     """One dot per agent (its success over all its runs), per object and model; static and moving
     side by side, a bar at each model's mean over seeds."""
-    tasks = [t for t in ("static", "moving") if (runs["task"] == t).any()]
-    if not tasks:
-        raise ValueError("no static or moving runs to plot")
+    tasks = _tasks(runs)
     objects, models = _objects(runs), _models(runs)
     fig, axes = plt.subplots(1, len(tasks), figsize=(6.5 * len(tasks), 3.9), squeeze=False, sharey=True)
     width = 0.8 / len(models)
@@ -130,9 +140,9 @@ def differences_figure(runs: pd.DataFrame, resamples: int = stats.RESAMPLES, see
     """OHPL full minus base, paired by object and seed: one dot per pair per object, and the mean
     over pairs with its 95 % interval at the right ("all"); static and moving side by side."""
     ohpl = runs[runs["method"] == "ohpl"]
-    tasks = [t for t in ("static", "moving") if (ohpl["task"] == t).any()]
-    if not tasks:
+    if len(ohpl) == 0:
         raise ValueError("no OHPL runs to plot")
+    tasks = _tasks(ohpl)
     terms = [(1.0, {"arch": "full"}), (-1.0, {"arch": "base"})]
     objects = _objects(ohpl)
     fig, axes = plt.subplots(1, len(tasks), figsize=(6.0 * len(tasks), 3.6), squeeze=False, sharey=True)
@@ -166,3 +176,52 @@ def save_figures(runs: pd.DataFrame, out_dir, preset: str, **kw) -> list:
     figures = {"table1_over_agents": table1_figure(runs, **kw), "table2_over_agents": table2_figure(runs, **kw),
                "seed_spread": seed_spread_figure(runs), "full_minus_base": differences_figure(runs, **kw)}
     return [p for name, fig in figures.items() for p in save_figure(fig, out_dir, name, preset, objects)]
+
+
+TABLE_NOTE = ("Cells: mean success % over agents [95 % two-level bootstrap interval] (number of agents); "
+              "IQM: interquartile mean over agents; binomial SE: the paper's sqrt(p(1-p)/n) over the pooled "
+              "runs, which treats one agent's runs as independent. Paper: success % (SE %) as printed.")
+
+
+def table_over_agents(runs: pd.DataFrame, task: str, resamples: int = stats.RESAMPLES, seed: int = 0):
+    """Table I (``task="static"``, per start) or II (``"moving"``, per object) over agents: the long
+    frame (``ohpl.stats.cell_stats`` columns in %, plus the paper's) and its Markdown, ours above the paper's."""
+    rows = _task(runs, task)
+    column, columns, paper = (("start", list(STARTS), PAPER_TABLE1) if task == "static"
+                              else ("object", _objects(rows), PAPER_TABLE2))
+    cells = stats.cell_stats(rows, ["method", "arch", column], resamples, seed)
+    lines = ["| Method | Arch. | Source | " + " | ".join(columns) + " |", "|" + "---|" * (3 + len(columns))]
+    long = []
+    for model in _models(rows):
+        c = _model_rows(cells, model).set_index(column).reindex(columns)
+        ref = [paper.get(model, {}).get(col, (np.nan, np.nan)) for col in columns]
+        pct = c[["mean", "low", "high", "iqm", "pooled", "binomial_se"]] * 100
+        long.append(pct.assign(method=model[0], arch=model[1], agents=c["agents"], seeds=c["seeds"], flag=c["flag"],
+                               paper_success=[r[0] for r in ref], paper_se=[r[1] for r in ref]).reset_index())
+        lines.append(f"| {model[0]} | {model[1]} | ours | " + " | ".join(
+            "—" if pd.isna(r["mean"]) else f"{r['mean']:.1f} [{r['low']:.1f}, {r['high']:.1f}] ({int(r['agents'])})"
+            for _, r in c.assign(**pct).iterrows()) + " |")
+        lines.append("| | | IQM; binomial SE | " + " | ".join(
+            "—" if pd.isna(r["iqm"]) else f"{r['iqm']:.1f}; {r['binomial_se']:.1f}"
+            for _, r in pct.iterrows()) + " |")
+        lines.append("| | | paper | " + " | ".join("—" if np.isnan(m) else f"{m:.1f} ({se:.1f})"
+                                                    for m, se in ref) + " |")
+    order = ["method", "arch", column, "agents", "seeds"]
+    long = pd.concat(long, ignore_index=True)
+    return long[order + [c for c in long.columns if c not in order]], "\n".join(lines) + "\n"
+
+
+def write_tables(runs: pd.DataFrame, out_dir, **kw) -> list:
+    """``<out_dir>/table1_over_agents`` and ``table2_over_agents`` (.csv and .md) for the tasks present."""
+    from ohpl.manifest import atomic_write, write_text
+
+    paths = []
+    for task, name, title in (("static", "table1_over_agents", "Table I over agents: static reach, per start"),
+                              ("moving", "table2_over_agents", "Table II over agents: moving reach, per object")):
+        if task not in _tasks(runs):
+            continue
+        long, md = table_over_agents(runs, task, **kw)
+        paths.append(atomic_write(Path(out_dir) / f"{name}.csv",
+                                  lambda tmp, long=long: long.to_csv(tmp, index=False, float_format="%.2f")))
+        paths.append(write_text(Path(out_dir) / f"{name}.md", f"# {title}\n\n{TABLE_NOTE}\n\n{md}"))
+    return paths

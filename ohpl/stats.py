@@ -206,17 +206,19 @@ def paired_contrast(runs: pd.DataFrame, terms, pair_on=PAIR_ON, by=(), resamples
     by = list(by)
     paired, unpaired = pair_scores(runs, terms, pair_on, by)
     weights = [w for w, _ in terms]
-    groups = paired.groupby(by, sort=False) if by else [((), paired)]
+    keys = list(dict.fromkeys(map(tuple, pd.concat([paired[by], unpaired[by]]).to_numpy()))) if by else [()]
     rows = []
-    for key, g in groups:
-        key = key if isinstance(key, tuple) else (key,)
-        lost = unpaired
+    for key in keys:
+        g, lost = paired, unpaired
         for col, val in zip(by, key):
-            lost = lost[lost[col] == val]
-        stats = bootstrap_contrast(g, weights, resamples, seed, level)
+            g, lost = g[g[col] == val], lost[lost[col] == val]
+        if len(g):
+            stats = bootstrap_contrast(g, weights, resamples, seed, level)
+        else:  # every unit of the group lacks a partner
+            stats = {"pairs": 0, "mean": np.nan, "low": np.nan, "high": np.nan}
         seeds = int(g["seed"].nunique()) if "seed" in g else 1
-        rows.append({**dict(zip(by, key)), **stats, "unpaired": len(lost), "seeds": seeds,
-                     "flag": _flag(stats["pairs"], seeds, "pair")})
+        flag = _flag(stats["pairs"], seeds, "pair") if len(g) else "no pair: nothing to compare"
+        rows.append({**dict(zip(by, key)), **stats, "unpaired": len(lost), "seeds": seeds, "flag": flag})
     return pd.DataFrame(rows)
 
 
@@ -247,4 +249,5 @@ def differences(runs: pd.DataFrame, **kw) -> pd.DataFrame:
     if not out:
         raise ValueError("the runs frame has none of the levels a paired difference needs")
     frame = pd.concat(out, ignore_index=True)
-    return frame[["contrast"] + [c for c in frame.columns if c != "contrast"]]
+    first = ["contrast"] + [c for c in ("task", "method", "arch") if c in frame.columns]
+    return frame[first + [c for c in frame.columns if c not in first]]

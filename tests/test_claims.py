@@ -174,3 +174,14 @@ def test_seed_figures_are_written(tmp_path):
     assert all(p.read_bytes()[:4] in (b"\x89PNG", b"%PDF") for p in paths)
     with pytest.raises(ValueError, match="no moving runs"):
         seed_figures.table2_figure(synth(paper_like).query("task == 'static'"))
+
+
+def test_table_over_agents_has_ours_and_the_papers(tmp_path):
+    long, md = seed_figures.table_over_agents(synth(paper_like), "static", resamples=200)
+    ohpl_base = long[(long["method"] == "OHPL") & (long["arch"] == "base")].set_index("start")
+    assert ohpl_base.loc["B", "mean"] == 0 and ohpl_base.loc["M", "mean"] == 100
+    assert ohpl_base.loc["M", "agents"] == 12 and ohpl_base.loc["BL", "paper_success"] == 8.3
+    assert "| OHPL | base | ours | 100.0 [100.0, 100.0] (12) |" in md
+    paths = seed_figures.write_tables(synth(paper_like), tmp_path, resamples=200)
+    assert sorted(p.name for p in paths) == ["table1_over_agents.csv", "table1_over_agents.md",
+                                              "table2_over_agents.csv", "table2_over_agents.md"]

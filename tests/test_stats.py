@@ -171,3 +171,13 @@ def test_differences_gives_the_three_contrasts():
     assert (sm == 1.0).all() and len(sm) == 2
     om = d[(d["contrast"] == "OHPL - Scratch") & (d["task"] == "moving")].set_index("arch")["mean"]
     assert om.to_dict() == {"full": 1.0, "base": 0.0}
+
+
+def test_a_group_without_any_pair_is_reported_not_dropped():
+    ohpl = runs_of({("a", 0): [1]}, method="ohpl", arch="aug")
+    both = pd.concat([runs_of({("a", 0): [1]}, method=m, arch="full") for m in ("ohpl", "scratch")])
+    d = stats.paired_difference(pd.concat([both, ohpl]), "method", "ohpl", "scratch", by=["arch"],
+                                resamples=B).set_index("arch")
+    assert d.loc["full", "pairs"] == 1 and d.loc["full", "mean"] == 0
+    assert d.loc["aug", "pairs"] == 0 and d.loc["aug", "unpaired"] == 1 and np.isnan(d.loc["aug", "mean"])
+    assert d.loc["aug", "flag"].startswith("no pair")
