@@ -70,7 +70,7 @@ def _task(runs: pd.DataFrame, task: str) -> pd.DataFrame:
 def table_figure(runs: pd.DataFrame, column: str, columns, paper: dict, title: str,
                  resamples: int = stats.RESAMPLES, seed: int = 0):
     """Success % per ``column`` value and model: mean over agents with its 95 % interval (filled
-    marker and bar), the paper's value (open marker); each model's agent count in the legend."""
+    marker and bar), the paper's value (open marker just right of it); the agents a cell in the legend."""
     cells = stats.cell_stats(runs, ["method", "arch", column], resamples, seed)
     models = _models(runs)
     fig, ax = plt.subplots(figsize=(1.0 * len(columns) + 2.5, 3.8))
@@ -84,7 +84,7 @@ def table_figure(runs: pd.DataFrame, column: str, columns, paper: dict, title: s
         ax.errorbar(x, 100 * c["mean"], yerr=err, fmt="o", ms=4, capsize=2, color=COLOURS.get(model),
                     label=f"{model[0]}-{model[1]} ({count} a cell)")
         ref = [paper.get(model, {}).get(col, (np.nan,))[0] for col in columns]
-        ax.plot(x, ref, "D", ms=5, mfc="none", color=COLOURS.get(model))
+        ax.plot(x + width / 3, ref, "D", ms=5, mfc="none", color=COLOURS.get(model))
     ax.plot([], [], "D", ms=5, mfc="none", color="0.3", label="paper")
     ax.set_xticks(np.arange(len(columns)), [str(c) for c in columns])
     ax.set_ylim(-3, 103)
