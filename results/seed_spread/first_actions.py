@@ -1,13 +1,20 @@
-"""Session 9. For every agent (3 seeds x 2 archs x 8 objects): its first action at each start, static view,
-moving view (no platform) and moving view with the static platform's pixels pasted in.
-Seed 0: the paper run's agents; seeds 1-2 in runs/seeds9/, made with `ohpl train --seed N` (REPRODUCTION.md).
-Run from the repository root with OHPL_YCB_DIR set."""
+"""First greedy action of every seed-spread agent (8 objects x 2 archs x seeds 0-2) at each start.
+
+Three views per start (light left): the static view, the moving view (no platform) and the moving
+view with the static view's platform pixels pasted in. Writes ``first_actions.csv`` and prints, per
+agent, how many starts choose "zoom in" on each view beside its moving success (``summary.csv``).
+Seed 0 is the paper run's agents (``results/paper/train``); seeds 1-2 are not committed: make them
+into ``AGENTS`` with ``ohpl train --image results/paper/capture/OBJ/image.png --box
+results/paper/capture/OBJ/target.json --arch ARCH --seed N --out AGENTS/OBJ_ARCH_sN.pt`` (one thread,
+as ``manifest.json`` records). Run from the repository root with OHPL_YCB_DIR set.
+"""
 import pandas as pd
 from ohpl.agent import load_agent
 from ohpl.robot.env import ReachEnv
 from ohpl.robot import scene as sc
 from ohpl.images import to_state
 from ohpl import ACTIONS
+AGENTS = "runs/seed_spread"
 names = [a for a, _ in ACTIONS]
 OBJECTS = ["baseball", "cup-H", "cup-J", "rubiks", "apple", "mug", "can", "cracker"]
 summ = pd.read_csv("results/seed_spread/summary.csv")
@@ -22,7 +29,7 @@ for obj in OBJECTS:
         e.close()
     for arch in ("base", "full"):
         for seed in (0, 1, 2):
-            pt = f"results/paper/train/{obj}_{arch}.pt" if seed == 0 else f"runs/seeds9/{obj}_{arch}_s{seed}.pt"
+            pt = f"results/paper/train/{obj}_{arch}.pt" if seed == 0 else f"{AGENTS}/{obj}_{arch}_s{seed}.pt"
             ag = load_agent(pt)
             for s in sc.STARTS:
                 st, mv = views["static", s], views["moving", s]
