@@ -3,7 +3,8 @@
 Reads the per-run CSVs (one row an episode): seed 0 from the paper run
 (``results/paper/{static,moving}_reach/runs.csv``, method ``ohpl``), every other seed from
 ``results/seed_spread/<object>_<arch>_s<seed>_<mode>.csv``. Writes ``summary.csv`` (one row per
-agent and mode) and prints the pooled, per-seed and paired figures.
+agent and mode) and prints the pooled, per-seed and paired figures, and the first-action figures
+from ``first_actions.csv``.
 
     python results/seed_spread/summarise.py          # rewrite summary.csv, print the figures
     python results/seed_spread/summarise.py --check  # compare with the committed summary.csv instead
@@ -89,6 +90,24 @@ def report(s: pd.DataFrame) -> None:
               f"{c['successes'].sum()} / {c['runs'].sum()} = {pct(c['successes'].sum(), c['runs'].sum())}")
 
 
+def first_actions(s: pd.DataFrame) -> None:
+    """Print the floating-object figures from ``first_actions.csv`` (written by ``first_actions.py``)."""
+    r = pd.read_csv(HERE / "first_actions.csv")
+    zoom_in = lambda x: int((x == "zoom_in").sum())  # noqa: E731
+    g = r.groupby(["object", "arch", "seed"]).agg(moving=("moving", zoom_in), static=("static", zoom_in),
+                                                  pasted=("moving_with_platform", zoom_in)).reset_index()
+    g = g.merge(s[s["mode"] == "moving"][["object", "arch", "seed", "success_pct"]])
+    never, some = g[g["moving"] == 0], g[g["moving"] > 0]
+    print("First greedy actions (first_actions.csv), light left, 9 starts per agent:")
+    print(f"  pasted platform gives the static view's action: {(r['static'] == r['moving_with_platform']).sum()} of {len(r)}")
+    print(f"  {len(never)} agents never choose zoom in on the moving view: "
+          + ", ".join(f"{o} {a} s{n} ({p:g} %)" for o, a, n, p in never[["object", "arch", "seed", "success_pct"]].values)
+          + f"; on the static view they choose it from {never['static'].min()}-{never['static'].max()} starts")
+    print(f"  the other {len(some)} choose it from {some['moving'].min()}-{some['moving'].max()} starts and reach "
+          f"{some['success_pct'].min():g}-{some['success_pct'].max():g} % moving; Pearson r (zoom-in starts, moving success) "
+          f"over all {len(g)}: {g['moving'].corr(g['success_pct']):.2f}")
+
+
 def main(argv) -> int:
     s = summary(runs())
     out = HERE / "summary.csv"
@@ -102,6 +121,7 @@ def main(argv) -> int:
     else:
         s.to_csv(out, index=False)
     report(s)
+    first_actions(s)
     return 0
 
 
