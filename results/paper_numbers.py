@@ -34,12 +34,13 @@ def table_one() -> None:
         print(f"  {method} {arch}: {100 * r['success'].mean():.1f} ({len(r)} runs), paper mean over starts "
               f"{t['paper_success'].mean():.1f}; at or above the paper in {(t['success'] >= t['paper_success']).sum()} "
               f"of 9 starts; per object {', '.join(f'{o} {v:.1f}' for o, v in per_object.items())}")
-    o = runs[runs["method"] == "ohpl"]
-    bottom = o["start"].isin(["B", "BL", "BR"])
+    o, ot = runs[runs["method"] == "ohpl"], table[table["method"] == "OHPL"]
+    bottom, t_bottom = o["start"].isin(["B", "BL", "BR"]), ot["start"].isin(["B", "BL", "BR"])
     for arch in ("base", "full"):
-        a = o["arch"] == arch
-        print(f"  ohpl {arch}: bottom starts {100 * o[a & bottom]['success'].mean():.1f}, "
-              f"middle and top {100 * o[a & ~bottom]['success'].mean():.1f}")
+        a, ta = o["arch"] == arch, ot["arch"] == arch
+        print(f"  ohpl {arch}: bottom starts {100 * o[a & bottom]['success'].mean():.1f} "
+              f"(paper {ot[ta & t_bottom]['paper_success'].mean():.1f}), middle and top "
+              f"{100 * o[a & ~bottom]['success'].mean():.1f} (paper {ot[ta & ~t_bottom]['paper_success'].mean():.1f})")
 
 
 def table_two() -> None:

@@ -24,6 +24,7 @@ HERE = Path(__file__).resolve().parent
 PAPER = HERE.parent / "paper"
 OBJECTS = ["baseball", "cup-H", "cup-J", "rubiks", "apple", "mug", "can", "cracker"]
 MODES = ["static", "moving"]
+BOTTOM = ["B", "BL", "BR"]
 RUN_FILE = re.compile(r"(?P<object>.+)_(?P<arch>base|full)_s(?P<seed>\d+)_(?P<mode>static|moving)\.csv")
 
 
@@ -108,8 +109,20 @@ def first_actions(s: pd.DataFrame) -> None:
           f"over all {len(g)}: {g['moving'].corr(g['success_pct']):.2f}")
 
 
+def by_start(r: pd.DataFrame) -> None:
+    """Print static success at the bottom starts against the middle and top ones, seeds 0-2."""
+    st = r[(r["mode"] == "static") & (r["seed"] <= 2)]
+    bottom = st["start"].isin(BOTTOM)
+    print("Static, seeds 0-2, bottom starts (B, BL, BR) against middle and top (success %):")
+    for arch in ("base", "full"):
+        a = st["arch"] == arch
+        print(f"  {arch}: bottom {100 * st[a & bottom]['success'].mean():.1f}, "
+              f"middle and top {100 * st[a & ~bottom]['success'].mean():.1f}")
+
+
 def main(argv) -> int:
-    s = summary(runs())
+    r = runs()
+    s = summary(r)
     out = HERE / "summary.csv"
     if "--check" in argv:
         committed = pd.read_csv(out)
@@ -121,6 +134,7 @@ def main(argv) -> int:
     else:
         s.to_csv(out, index=False)
     report(s)
+    by_start(r)
     first_actions(s)
     return 0
 
