@@ -72,7 +72,8 @@ def start_local(workers: int, temp_dir: str | None = None, timeout_s: float = 18
     # a token of its own: only processes given it (the study's driver and kernels) may join
     os.environ.update({"RAY_AUTH_MODE": "token", "RAY_AUTH_TOKEN": secrets.token_hex(32)})
     log = open(Path(temp) / "ray-start.log", "wb")
-    proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True)
+    proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True,
+                            preexec_fn=_die_with_parent)
     _LOCAL = (proc, temp)
     atexit.register(stop_local)  # a notebook's kernel that started it stops it when it exits
     address = f"127.0.0.1:{gcs}"
@@ -89,6 +90,15 @@ def start_local(workers: int, temp_dir: str | None = None, timeout_s: float = 18
             time.sleep(0.5)
     stop_local()
     raise ValueError(f"Ray did not start on this machine within {timeout_s:.0f} s")
+
+
+def _die_with_parent() -> None:
+    """In the child: SIGTERM when the process that started it dies (a kernel killed on interrupt),
+    which makes ``ray start --block`` stop its cluster."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
 
 
 def stop_local() -> None:
@@ -162,7 +172,8 @@ def shutdown() -> None:
     os.environ.pop(ADDRESS_ENV, None)
 
 
-def _check_resources(num_cpus: float) -> None:
+def check_resources(num_cpus: float) -> None:
+    """A ValueError unless a live node of the connected cluster has ``num_cpus`` CPUs."""
     import ray
 
     nodes = [n for n in ray.nodes() if n.get("Alive")]
@@ -188,8 +199,9 @@ def run(fn, jobs: list, *, num_cpus: float = 1, threads: int = 1, desc="jobs", u
 
     if not jobs:
         return []
-    _check_resources(num_cpus)
-    env = {"OMP_NUM_THREADS": str(threads), "OMP_WAIT_POLICY": "PASSIVE", "LP_NUM_THREADS": str(threads)}
+    check_resources(num_cpus)
+    env = {"OMP_NUM_THREADS": str(threads), "OMP_WAIT_POLICY": "PASSIVE", "LP_NUM_THREADS": str(threads),
+           "PYTHONPATH": os.pathsep.join(p for p in sys.path if p and Path(p).is_dir())}  # the driver's code
     task = ray.remote(num_cpus=num_cpus, max_retries=RETRIES, runtime_env={"env_vars": env})(_call)
     refs = {task.remote(fn, job, threads): i for i, job in enumerate(jobs)}
     results = [None] * len(jobs)

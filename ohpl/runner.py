@@ -164,6 +164,15 @@ def stage_hashes(stage_params: dict[str, dict], notebooks_dir=NOTEBOOKS) -> dict
     return hashes
 
 
+def stage_depends(stage: str, params: dict) -> tuple[str, ...]:
+    """The stages whose outputs ``stage`` reads with these parameters: a reach stage reads the
+    Scratch agents only when its ``methods`` include scratch, and the OHPL agents only with ohpl."""
+    methods = params.get("methods", ("ohpl", "scratch"))
+    drop = {"scratch"} if "scratch" not in methods else set()
+    drop |= {"train"} if "ohpl" not in methods and stage.endswith("_reach") else set()
+    return tuple(d for d in DEPENDS[stage] if d not in drop)
+
+
 def stage_workers(stage_params: dict[str, dict], stages) -> int:
     """The most jobs any selected stage runs at once: the slots of a Ray started for the study."""
     counts = [stage_params[s].get("workers", 1) for s in stages]
@@ -236,7 +245,7 @@ def run_study(params_file, stages=None, out=None, notebooks_dir=NOTEBOOKS, force
     workers = stage_workers(per_stage, selected)
     run_dir = Path(out or params.get("run_dir") or f"runs/{params.get('preset', 'custom')}").resolve()
     for s in selected:
-        for dep in DEPENDS[s]:
+        for dep in stage_depends(s, per_stage[s]):
             if dep not in selected and not stage_complete(run_dir, dep, hashes[dep]):
                 raise ValueError(f"stage {s} reads the outputs of {dep}, which are not complete in {run_dir} "
                                  f"for these parameters: add {dep} to --stages")
@@ -244,6 +253,7 @@ def run_study(params_file, stages=None, out=None, notebooks_dir=NOTEBOOKS, force
     with run_lock(run_dir):
         if address or workers > 1:
             log(f"ray: {jobs.connect(address, workers)}")
+            jobs.check_resources(1)  # every job asks for one CPU
         try:
             report = _run_stages(run_dir, selected, per_stage, hashes, notebooks_dir, force, progress, log)
         finally:

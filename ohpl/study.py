@@ -14,7 +14,9 @@ from dataclasses import asdict
 from functools import partial
 from pathlib import Path
 
+from ohpl.objects import object_label
 from ohpl.runner import REPO, STAGES
+from ohpl.task import T_MAX
 
 SCRATCH_IMPL = "ohpl.scratch:train_scratch"
 
@@ -44,11 +46,6 @@ def resolve_objects(objects=None) -> list[str]:
     if isinstance(objects, str):
         return [objects]
     return [str(o) for o in objects]
-
-
-def object_label(name: str) -> str:
-    """A file-safe name for an object (paths become their stem)."""
-    return Path(name).stem if name.lower().endswith((".urdf", ".obj")) else name
 
 
 def stage_dir(run_dir, stage) -> Path:
@@ -165,7 +162,7 @@ def _set_aside(out: Path, why: str, log) -> None:
     log(f"{out.name}: made {why}, moved to {stale.name}; training afresh")
 
 
-def train_agent(image, box, config, out, progress=False, log=print, margin: int | None = None, device="cpu"):
+def train_agent(image, box, config, out, progress=False, log=print, margin: int | None = None):
     """``ohpl.agent.train`` with ``resume=True``; an agent file made for other parameters (image,
     box, margin, config or code) is moved aside to ``*.stale.pt`` and trained afresh."""
     from ohpl.agent import localisation_task, train
@@ -262,7 +259,7 @@ def train_scratch_agents(jobs: list[dict], workers: int = 1, scratch_impl=SCRATC
 # -- reaching -----------------------------------------------------------------------------------------------
 
 def reach_study(run_dir, stage: str, objects, archs, methods, moving: bool, trials: int, seeds, eval_seed: int = 0,
-                scratch_seeds=None, renderer="auto", robot_urdf=None, t_max=None, progress=False, workers: int = 1):
+                scratch_seeds=None, renderer="auto", robot_urdf=None, t_max=T_MAX, progress=False, workers: int = 1):
     """Every model (method x arch x object x seed) over the 9 starts x 3 lights x ``trials``,
     ``workers`` models at a time; each model's runs are cached in ``<stage>/runs/`` under a key of
     its agent file and the code that runs it, so an interrupted stage resumes model by model."""
@@ -282,42 +279,16 @@ def reach_study(run_dir, stage: str, objects, archs, methods, moving: bool, tria
 def _reach_model(run_dir, stage, moving, trials, eval_seed, renderer, robot_urdf, t_max, model):
     from ohpl.agent import load_agent
     from ohpl.code_digest import module_digest
+    from ohpl.robot.deploy import reach_runs
 
     method, arch, obj, seed = model
     path = agent_path(run_dir, method, obj, arch, seed)
     key = {"agent": file_digest(path), "moving": moving, "trials": trials, "seed": eval_seed, "renderer": renderer,
            "robot_urdf": robot_urdf, "t_max": t_max, "code": module_digest("ohpl.robot.deploy", "ohpl.agent")}
     agent = load_agent(path)
-    return cached_frame(stage_dir(run_dir, stage) / "runs" / f"{path.stem}.csv", key,
+    name = f"{method}_{arch}_{object_label(obj)}_s{seed}.csv"
+    return cached_frame(stage_dir(run_dir, stage) / "runs" / name, key,
                         lambda: reach_runs(agent.act, obj, moving, trials, eval_seed, renderer, robot_urdf, t_max))
-
-
-def reach_runs(policy, obj, moving=False, trials=1, seed=0, renderer="auto", robot_urdf=None,
-               t_max=None, lights=None, starts=None, progress=None):
-    """Every (light, start, trial) episode of ``policy`` reaching ``obj``: one DataFrame row each."""
-    import pandas as pd
-
-    from ohpl.robot import scene as sc
-    from ohpl.robot.deploy import run_episode
-    from ohpl.robot.env import ReachEnv
-    from ohpl.robot.sim import LIGHTS
-
-    env = ReachEnv(obj, "moving" if moving else "static", renderer=renderer, robot_urdf=robot_urdf,
-                   max_steps=t_max or sc.T_MAX)
-    rows = []
-    try:
-        for light in lights or tuple(LIGHTS):
-            for start in starts or tuple(sc.STARTS):
-                for k in range(int(trials)):
-                    ep = run_episode(env, policy, seed + k, {"start": start, "light": light})
-                    rows.append({"object": object_label(obj), "light": light, "start": start, "trial": k,
-                                 "success": int(ep["success"]), "steps": ep["steps"],
-                                 "distance": ep["distance"], "renderer": env.renderer})
-                    if progress:
-                        progress()
-    finally:
-        env.close()
-    return pd.DataFrame(rows)
 
 
 def reach_stage(run_dir, stage: str, objects, archs, methods, seeds, scratch_seeds, trials: int, eval_seed: int,

@@ -5,17 +5,18 @@ The tiny preset trains real agents (proxy and Scratch) for a few episodes.
 
 import json
 
+import pandas as pd
 import pytest
 import yaml
 
-from ohpl import study
+from ohpl import runner, study
 
 pytestmark = pytest.mark.slow
 
 
 def tiny_params(run_dir) -> dict:
     return {
-        "preset": "tiny", "run_dir": str(run_dir), "objects": ["mug"], "archs": ["base", "full"], "seed": 0,
+        "preset": "tiny", "run_dir": str(run_dir), "objects": ["mug"], "archs": ["base", "full"], "seeds": [0, 1],
         "stages": {
             "capture": {"fig7_objects": 1},
             "train": {"episodes": 3, "eval_trials": 2, "train_config": {"learning_starts": 40, "checkpoint_every": 2}},
@@ -33,44 +34,50 @@ def tiny_run(tmp_path_factory):
     params = root / "tiny.yaml"
     params.write_text(yaml.safe_dump(tiny_params(root / "run")))
     published = _published()
-    report = study.run_study(params, progress=False)
+    report = runner.run_study(params, progress=False)
     assert _published() == published, "a run without publish: true changed figures/"
     return root / "run", report
 
 
 def _published() -> dict:
-    folder = study.REPO / "figures"
+    folder = runner.REPO / "figures"
     return {p.name: p.stat().st_mtime for p in folder.iterdir()} if folder.is_dir() else {}
 
 
 def test_every_notebook_has_one_parameters_cell_and_short_cells():
-    for nb in study.STAGES.values():
-        path = study.NOTEBOOKS / f"{nb}.ipynb"
+    for nb in runner.STAGES.values():
+        path = runner.NOTEBOOKS / f"{nb}.ipynb"
         cells = json.loads(path.read_text())["cells"]
         tagged = [c for c in cells if "parameters" in c["metadata"].get("tags", [])]
         assert len(tagged) == 1, path
         for c in cells:
             if c["cell_type"] == "code":
                 assert len("".join(c["source"]).splitlines()) <= 40, f"{path}: a cell longer than a screen"
-        declared = study.notebook_parameters(path)
+        declared = runner.notebook_parameters(path)
         assert {"run_dir", "preset", "objects"} <= set(declared), path
 
 
 def test_the_study_runs_every_notebook(tiny_run):
     run_dir, report = tiny_run
-    assert [s for s in report] == list(study.STAGES)
+    assert [s for s in report] == list(runner.STAGES)
     assert all(r["status"] == "ran" for r in report.values())
-    for nb in study.STAGES.values():
+    for nb in runner.STAGES.values():
         assert (run_dir / "notebooks" / f"{nb}.ipynb").is_file()
     figures = {p.name for p in (run_dir / "figures").iterdir()}
     for name in ("fig3_scratch_learning_curves", "fig4_localisation", "fig5_corruption", "fig6_objects",
                  "fig7_start_views", "proxy_learning_curves", "dynamic_filter_attention"):
         assert {f"{name}.png", f"{name}.pdf"} <= figures, name
     tables = {p.name for p in (run_dir / "tables").iterdir()}
-    assert {"table1_static.csv", "table1_static.md", "table2_moving.csv", "table2_moving.md"} <= tables
+    assert {"table1_static.csv", "table1_static.md", "table2_moving.csv", "table2_moving.md", "claims.md",
+            "table1_over_agents.md", "table2_over_agents.md"} <= tables
+    assert {"seed_spread.png", "full_minus_base.png", "table1_over_agents.png"} <= figures
+    runs = pd.read_csv(run_dir / "moving_reach" / "runs.csv")
+    assert sorted(set(runs["seed"])) == [0, 1] and len(runs) == 2 * 2 * 2 * 27  # methods x archs x seeds x grid
+    assert sorted(p.name for p in (run_dir / "train").glob("*.pt")) == [
+        f"mug_{a}_s{s}.pt" for a in ("base", "full") for s in (0, 1)]
     t1 = (run_dir / "tables" / "table1_static.md").read_text()
     assert "paper" in t1 and "95.8 (4.1)" in t1  # OHPL base at M, beside ours
-    for stage in study.STAGES:
+    for stage in runner.STAGES:
         man = json.loads((run_dir / stage / "manifest.json").read_text())
         assert man["outputs"] and "git_commit" in man and "versions" in man
 
@@ -80,7 +87,7 @@ def test_a_rerun_skips_every_stage(tiny_run, tmp_path):
     params = tmp_path / "tiny.yaml"
     params.write_text(yaml.safe_dump(tiny_params(run_dir)))
     mtime = (run_dir / "figures" / "fig6_objects.png").stat().st_mtime
-    report = study.run_study(params, progress=False)
+    report = runner.run_study(params, progress=False)
     assert all(r["status"] == "skipped" for r in report.values())
     assert (run_dir / "figures" / "fig6_objects.png").stat().st_mtime == mtime
 
@@ -91,10 +98,10 @@ def test_a_missing_scratch_trainer_fails_clearly(tiny_run, tmp_path):
     p["stages"]["scratch"]["scratch_impl"] = "no_such_module:train_scratch"
     params = tmp_path / "tiny.yaml"
     params.write_text(yaml.safe_dump(p))
-    with pytest.raises(study.StageFailed, match=r"(?s)stage scratch .* cell \d+ .*no_such_module.*"
+    with pytest.raises(runner.StageFailed, match=r"(?s)stage scratch .* cell \d+ .*no_such_module.*"
                                                  r"executed notebook: .*04_scratch\.ipynb"):
-        study.run_study(params, stages=["scratch"], progress=False)
-    assert not study.marker_path(run_dir, "scratch").exists()  # a failed stage is never marked done
+        runner.run_study(params, stages=["scratch"], progress=False)
+    assert not runner.marker_path(run_dir, "scratch").exists()  # a failed stage is never marked done
 
 
 def test_train_notebook_on_your_own_image(tmp_path, scene):
@@ -106,8 +113,8 @@ def test_train_notebook_on_your_own_image(tmp_path, scene):
     params = {"run_dir": str(tmp_path / "run"), "preset": "tiny", "image": str(tmp_path / "mine.png"),
               "box": "150,130,80", "episodes": 2, "eval_trials": 2,
               "train_config": {"learning_starts": 40, "t_max": 10}}
-    papermill.execute_notebook(str(study.NOTEBOOKS / "02_train.ipynb"), str(tmp_path / "02_train.ipynb"),
-                               parameters=params, kernel_name=study.KERNEL, progress_bar=False)
+    papermill.execute_notebook(str(runner.NOTEBOOKS / "02_train.ipynb"), str(tmp_path / "02_train.ipynb"),
+                               parameters=params, kernel_name=runner.KERNEL, progress_bar=False)
     figures = {p.name for p in (tmp_path / "run" / "figures").iterdir()}
     assert {"proxy_learning_curves.png", "fig4_localisation.png", "dynamic_filter_attention.png"} <= figures
     assert (tmp_path / "run" / "train" / "manifest.json").is_file()

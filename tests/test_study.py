@@ -6,6 +6,7 @@ import json
 import math
 import shutil
 import subprocess
+import sys
 from dataclasses import replace
 from pathlib import Path
 
@@ -16,7 +17,7 @@ import pytest
 import torch
 import yaml
 
-from ohpl import report, study
+from ohpl import report, runner, study
 from ohpl.agent import DQNConfig, history_csv_path, load_agent, partial_path
 from ohpl.evaluate import standard_error
 from ohpl.scratch import scratch_task
@@ -123,13 +124,13 @@ study.finish_stage(run_dir, "{stage}", {{"value": value}}, [out])
 def notebooks(tmp_path):
     """Stand-in notebooks for the six stages: each counts its runs and can be told to fail."""
     return write_notebooks(tmp_path / "nbs", 'run_dir = "."\npreset = "dev"\nvalue = 1\nfail = False',
-                           {stage: OK_CELL.format(stage=stage).strip() for stage in study.STAGES})
+                           {stage: OK_CELL.format(stage=stage).strip() for stage in runner.STAGES})
 
 
 def write_notebooks(d, parameters: str, cells: dict) -> Path:
     """One notebook per stage in ``d``: a parameters cell, then ``cells[stage]`` (empty if absent)."""
     d.mkdir()
-    for stage, name in study.STAGES.items():
+    for stage, name in runner.STAGES.items():
         nb = nbformat.v4.new_notebook()
         nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
         params = nbformat.v4.new_code_cell(parameters)
@@ -151,38 +152,38 @@ def runs_of(run_dir, stage):
 def test_unknown_or_mistyped_parameters_are_named(notebooks, tmp_path):
     p = write_params(tmp_path / "p.yaml", preset="t", valeu=2)
     with pytest.raises(ValueError, match=r"unknown parameter 'valeu'.*did you mean 'value'"):
-        study.run_study(p, notebooks_dir=notebooks, out=tmp_path / "run", progress=False)
+        runner.run_study(p, notebooks_dir=notebooks, out=tmp_path / "run", progress=False)
     p = write_params(tmp_path / "p.yaml", preset="t", stages={"train": {"episods": 3}})
     with pytest.raises(ValueError, match=r"unknown parameter 'episods' in stages\.train"):
-        study.run_study(p, notebooks_dir=notebooks, out=tmp_path / "run", progress=False)
+        runner.run_study(p, notebooks_dir=notebooks, out=tmp_path / "run", progress=False)
     p = write_params(tmp_path / "p.yaml", stages={"trian": {}})
     with pytest.raises(ValueError, match=r"unknown stage 'trian'"):
-        study.run_study(p, notebooks_dir=notebooks, out=tmp_path / "run", progress=False)
+        runner.run_study(p, notebooks_dir=notebooks, out=tmp_path / "run", progress=False)
     with pytest.raises(ValueError, match="unknown stage 'nope'"):
-        study.run_study(write_params(tmp_path / "p.yaml"), stages=["nope"], notebooks_dir=notebooks,
+        runner.run_study(write_params(tmp_path / "p.yaml"), stages=["nope"], notebooks_dir=notebooks,
                         out=tmp_path / "run", progress=False)
     assert not (tmp_path / "run").exists()  # nothing ran
 
 
 def test_the_real_presets_validate_against_the_notebooks():
     for name in ("quick", "paper"):
-        params = study.load_params(study.REPO / "params" / f"{name}.yaml")
-        per_stage = study.stage_parameters(params)
-        assert set(per_stage) == set(study.STAGES)
+        params = runner.load_params(runner.REPO / "params" / f"{name}.yaml")
+        per_stage = runner.stage_parameters(params)
+        assert set(per_stage) == set(runner.STAGES)
         assert all(v["preset"] == name for v in per_stage.values())
-    paper = study.load_params(study.REPO / "params" / "paper.yaml")
+    paper = runner.load_params(runner.REPO / "params" / "paper.yaml")
     assert paper["publish"] is True and len(paper["objects"]) == 8
     assert paper["stages"]["corruption"]["trials"] == 10 and paper["stages"]["moving_reach"]["trials"] == 3
-    assert study.load_params(study.REPO / "params" / "quick.yaml").get("publish") is False
+    assert runner.load_params(runner.REPO / "params" / "quick.yaml").get("publish") is False
 
 
 def test_git_keeps_the_paper_run_folder_but_not_unfinished_checkpoints():
     """A paper run spans sessions, each on a fresh checkout: its agents must be committable."""
-    if not (study.REPO / ".git").exists():
+    if not (runner.REPO / ".git").exists():
         pytest.skip("not a git checkout")
-    agent = study.agent_path(study.load_params(study.REPO / "params" / "paper.yaml")["run_dir"], "scratch", "mug", "full")
+    agent = study.agent_path(runner.load_params(runner.REPO / "params" / "paper.yaml")["run_dir"], "scratch", "mug", "full", 0)
     paths = [agent, history_csv_path(agent), partial_path(agent), history_csv_path(partial_path(agent))]
-    check = subprocess.run(["git", "check-ignore", "--no-index", *map(str, paths)], cwd=study.REPO,
+    check = subprocess.run(["git", "check-ignore", "--no-index", *map(str, paths)], cwd=runner.REPO,
                            capture_output=True, text=True)
     assert check.stdout.split() == [str(p) for p in paths[2:]]  # only the partial files are ignored
 
@@ -190,35 +191,35 @@ def test_git_keeps_the_paper_run_folder_but_not_unfinished_checkpoints():
 def test_skip_rerun_on_change_and_failure_report(notebooks, tmp_path):
     run = tmp_path / "run"
     p = write_params(tmp_path / "p.yaml", preset="t", value=1)
-    rep = study.run_study(p, notebooks_dir=notebooks, out=run, progress=False)
+    rep = runner.run_study(p, notebooks_dir=notebooks, out=run, progress=False)
     assert all(r["status"] == "ran" for r in rep.values())
     assert (run / "notebooks" / "01_capture.ipynb").is_file() and (run / "timings.json").is_file()
     # unchanged parameters: every stage skipped
-    rep = study.run_study(p, notebooks_dir=notebooks, out=run, progress=False)
+    rep = runner.run_study(p, notebooks_dir=notebooks, out=run, progress=False)
     assert all(r["status"] == "skipped" for r in rep.values())
     assert runs_of(run, "capture") == 1
     # a stage parameter changes: that stage and those that read it run again, the others are skipped
     p = write_params(tmp_path / "p.yaml", preset="t", value=1, stages={"train": {"value": 2}})
-    rep = study.run_study(p, notebooks_dir=notebooks, out=run, progress=False)
+    rep = runner.run_study(p, notebooks_dir=notebooks, out=run, progress=False)
     status = {s: r["status"] for s, r in rep.items()}
     assert status == {"capture": "skipped", "train": "ran", "corruption": "ran", "scratch": "skipped",
                       "static_reach": "ran", "moving_reach": "ran"}
     # a missing output makes a stage incomplete
     (run / "scratch" / "out.txt").unlink()
-    rep = study.run_study(p, stages=["scratch"], notebooks_dir=notebooks, out=run, progress=False)
+    rep = runner.run_study(p, stages=["scratch"], notebooks_dir=notebooks, out=run, progress=False)
     assert rep["scratch"]["status"] == "ran"
     # a failing stage: named with its executed notebook and the failing cell; it is not marked done
     p = write_params(tmp_path / "p.yaml", preset="t", value=1, stages={"train": {"value": 2, "fail": True}})
-    with pytest.raises(study.StageFailed) as err:
-        study.run_study(p, notebooks_dir=notebooks, out=run, progress=False)
+    with pytest.raises(runner.StageFailed) as err:
+        runner.run_study(p, notebooks_dir=notebooks, out=run, progress=False)
     msg = str(err.value)
     assert "stage train (02_train) failed in cell" in msg and "RuntimeError: boom in train" in msg
     assert f"executed notebook: {run / 'notebooks' / '02_train.ipynb'}" in msg
     assert (run / "notebooks" / "02_train.ipynb").is_file()
-    assert not study.marker_path(run, "train").exists()
+    assert not runner.marker_path(run, "train").exists()
     # a later stage cannot run alone on an incomplete upstream stage
     with pytest.raises(ValueError, match="reads the outputs of train"):
-        study.run_study(p, stages=["corruption"], notebooks_dir=notebooks, out=run, progress=False)
+        runner.run_study(p, stages=["corruption"], notebooks_dir=notebooks, out=run, progress=False)
 
 
 def test_publish_copies_figures_and_tables_only_when_asked(notebooks, tmp_path):
@@ -228,10 +229,10 @@ def test_publish_copies_figures_and_tables_only_when_asked(notebooks, tmp_path):
         (run / sub / name).write_text("x")
     dest = tmp_path / "published"
     p = write_params(tmp_path / "p.yaml", preset="t", publish=False, publish_dir=str(dest))
-    study.run_study(p, notebooks_dir=notebooks, out=run, progress=False)
+    runner.run_study(p, notebooks_dir=notebooks, out=run, progress=False)
     assert not dest.exists()
     p = write_params(tmp_path / "p.yaml", preset="t", publish=True, publish_dir=str(dest))
-    study.run_study(p, notebooks_dir=notebooks, out=run, progress=False)
+    runner.run_study(p, notebooks_dir=notebooks, out=run, progress=False)
     assert (dest / "fig.png").is_file() and (dest / "tables" / "t.md").is_file()
 
 
@@ -307,7 +308,7 @@ def test_interrupted_training_resumes_from_its_checkpoint(tmp_path, monkeypatch)
 def test_scratch_agents_train_and_reach_in_worker_processes(tmp_path):
     config = DQNConfig(episodes=2, t_max=4, learning_starts=4, batch_size=4, checkpoint_every=1)
     jobs = [{"object": "mug", "arch": arch, "config": replace(config, arch=arch), "progress": False,
-             "out": study.agent_path(tmp_path, "scratch", "mug", arch), "resume": True, "random_steps": 4}
+             "out": study.agent_path(tmp_path, "scratch", "mug", arch, 0), "resume": True, "random_steps": 4}
             for arch in ("base", "full")]
     study.train_scratch_agents(jobs, workers=2)
     for job in jobs:
@@ -316,13 +317,13 @@ def test_scratch_agents_train_and_reach_in_worker_processes(tmp_path):
         assert len(pd.read_csv(history_csv_path(job["out"]))) == 2
     # the reach grid: the same runs, in the same order, from two workers as from one
     reach = lambda stage, workers: study.reach_study(tmp_path, stage, ["mug"], ["base", "full"], ["scratch"],
-                                                     moving=True, trials=1, seed=0, t_max=2, workers=workers)
+                                                     moving=True, trials=1, seeds=[0], t_max=2, workers=workers)
     one, two = reach("one", 1), reach("two", 2)
     assert len(one) == 2 * 27 and list(one["arch"]) == ["base"] * 27 + ["full"] * 27
     pd.testing.assert_frame_equal(one, two)
-    assert sorted(p.name for p in (tmp_path / "two" / "runs").glob("*.csv")) == ["scratch_base_mug.csv", "scratch_full_mug.csv"]
+    assert sorted(p.name for p in (tmp_path / "two" / "runs").glob("*.csv")) == ["scratch_base_mug_s0.csv", "scratch_full_mug_s0.csv"]
     with pytest.raises(FileNotFoundError, match="run the train stage"):  # before any worker starts
-        study.reach_study(tmp_path, "two", ["mug"], ["base"], ["scratch", "ohpl"], moving=True, trials=1, seed=0, workers=2)
+        study.reach_study(tmp_path, "two", ["mug"], ["base"], ["scratch", "ohpl"], moving=True, trials=1, seeds=[0], workers=2)
     # an agent trained on another task (here: in the older scene) is set aside, never resumed
     out, config, task = jobs[0]["out"], jobs[0]["config"], scratch_task("mug", None, 4)
     assert not study.set_aside_if_stale(out, config, task)
@@ -376,7 +377,7 @@ def test_ctrl_c_stops_the_study_its_kernel_and_scratch_workers(tmp_path):
             f"scratch_impl='conftest:stand_in_trainer')")
     nbs = write_notebooks(tmp_path / "nbs", 'run_dir = "."', {"capture": cell})  # it sleeps in two workers
     p = write_params(tmp_path / "p.yaml", preset="t")
-    code = (f"from ohpl import study; study.run_study({str(p)!r}, stages=['capture'], notebooks_dir={str(nbs)!r}, "
+    code = (f"from ohpl import runner; runner.run_study({str(p)!r}, stages=['capture'], notebooks_dir={str(nbs)!r}, "
             f"out={str(tmp_path / 'run')!r}, progress=False)")
     # a terminal's Ctrl-C: SIGINT to the foreground process group (the kernel has a session of its own)
     proc = subprocess.Popen([sys.executable, "-c", code], start_new_session=True, stderr=subprocess.DEVNULL,
@@ -394,3 +395,73 @@ def test_ctrl_c_stops_the_study_its_kernel_and_scratch_workers(tmp_path):
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
+
+
+# -- seeds, code keys, run folders ------------------------------------------------------------------------
+
+def test_seeds_are_a_checked_list_and_a_single_seed_still_works(notebooks, tmp_path):
+    nbs = write_notebooks(tmp_path / "seeded", 'run_dir = "."\npreset = "dev"\nseeds = [0]\nscratch_seeds = None', {})
+    per_stage = runner.stage_parameters({"seed": 3}, nbs)
+    assert per_stage["train"]["seeds"] == [3]
+    per_stage = runner.stage_parameters({"seeds": [0, 1], "stages": {"scratch": {"seeds": [2]}}}, nbs)
+    assert per_stage["train"]["seeds"] == [0, 1] and per_stage["scratch"]["seeds"] == [2]
+    for bad, match in (([], "non-empty list"), ([0, "1"], "non-empty list"), ([0, 0], "repeats"),
+                       ([True], "non-empty list"), (1.5, "non-empty list"), ([-1], "non-negative")):
+        with pytest.raises(ValueError, match=match):
+            runner.stage_parameters({"seeds": bad}, nbs)
+    with pytest.raises(ValueError, match="both seed and seeds"):
+        runner.stage_parameters({"seed": 0, "seeds": [0]}, nbs)
+    out = subprocess.run([str(Path(sys.executable).with_name("ohpl")), "study", "--params",
+                          str(write_params(tmp_path / "p.yaml", seeds=[]))], capture_output=True, text=True)
+    assert out.returncode == 2 and out.stderr.count("\n") == 1 and "seeds" in out.stderr
+
+
+def test_a_stage_key_covers_the_code_it_runs(notebooks, monkeypatch):
+    from ohpl import code_digest
+
+    params = runner.stage_parameters({"value": 1}, notebooks)
+    before = runner.stage_hashes(params, notebooks)
+    monkeypatch.setattr(code_digest, "package_digest", lambda: "another package")
+    assert all(before[s] != h for s, h in runner.stage_hashes(params, notebooks).items())
+
+
+def test_the_code_digest_follows_imports_and_sees_an_edit(tmp_path, monkeypatch):
+    import shutil as sh
+
+    from ohpl import code_digest
+
+    closure = {p.name for p in code_digest.closure("ohpl.agent")}
+    assert {"agent.py", "env.py", "network.py", "task.py"} <= closure and "report.py" not in closure
+    copy = tmp_path / "ohpl"
+    sh.copytree(code_digest.PACKAGE, copy, ignore=sh.ignore_patterns("__pycache__"))
+    monkeypatch.setattr(code_digest, "PACKAGE", copy)
+    code_digest.closure.cache_clear()
+    try:
+        agent, package = code_digest.module_digest("ohpl.agent"), code_digest.package_digest()
+        (copy / "report.py").write_text((copy / "report.py").read_text() + "\n# an edit\n")
+        assert code_digest.module_digest("ohpl.agent") == agent  # the trainer does not import the report
+        assert code_digest.package_digest() != package
+        (copy / "task.py").write_text((copy / "task.py").read_text().replace("ALPHA = 0.5", "ALPHA = 0.25"))
+        assert code_digest.module_digest("ohpl.agent") != agent  # the reward changed: agents are stale
+    finally:
+        code_digest.closure.cache_clear()
+
+
+def test_an_agent_made_by_other_code_is_set_aside(tmp_path):
+    image, box = synthetic()
+    config = DQNConfig(arch="base", episodes=2, checkpoint_every=1, learning_starts=32, t_max=5)
+    out = tmp_path / "a.pt"
+    study.train_agent(image, box, config, out, log=lambda m: None)
+    ckpt = torch.load(out, weights_only=True)
+    torch.save({**ckpt, "task": {**ckpt["task"], "code": "older code"}}, out)
+    logs = []
+    study.train_agent(image, box, config, out, log=logs.append)
+    assert any("by other code" in m for m in logs) and out.with_suffix(".stale.pt").is_file()
+
+
+def test_a_relative_run_dir_is_the_repositorys_and_reach_stages_read_only_their_methods():
+    assert study.resolve_run_dir("runs/dev") == runner.REPO / "runs" / "dev"
+    assert study.resolve_run_dir("/tmp/x") == Path("/tmp/x")
+    assert runner.stage_depends("static_reach", {"methods": ["ohpl"]}) == ("train",)
+    assert runner.stage_depends("moving_reach", {}) == ("train", "scratch", "static_reach")
+    assert study.agent_path("r", "ohpl", "mug", "full", 3) == Path("r/train/mug_full_s3.pt")
