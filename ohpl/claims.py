@@ -230,8 +230,12 @@ def _steps_row(proxy: pd.DataFrame, column: str, resamples: int, seed: int):
     if column not in proxy.columns:
         raise ValueError(f"the proxy table lacks column {column!r}")
     steps = proxy[column].dropna().to_numpy(dtype=float)
-    if steps.size == 0:
-        raise ValueError(f"the proxy table has no values in {column!r}")
+    statement, source = "the localisation can be achieved in 7-15 steps", "Sec. III-D, IV-A"
+    contrast, band = f"proxy agents' mean steps to success ({column})", f"{PAPER_STEPS[0]:g}-{PAPER_STEPS[1]:g}"
+    if steps.size == 0:  # no agent ever succeeded on the proxy (e.g. a smoke run)
+        ours = {"ours": np.nan, "low": np.nan, "high": np.nan, "units": 0, "seeds": 0, "unpaired": 0}
+        return _row("g", statement, source, contrast, "band", PAPER_STEPS, band, ours,
+                    "not measured: no proxy agent succeeded")
     rng = np.random.default_rng(seed)
     boot = steps[rng.integers(steps.size, size=(resamples, steps.size))].mean(axis=1)
     low, high = np.quantile(boot, [(1 - stats.LEVEL) / 2, (1 + stats.LEVEL) / 2])
@@ -239,9 +243,7 @@ def _steps_row(proxy: pd.DataFrame, column: str, resamples: int, seed: int):
     ours = {"ours": float(steps.mean()), "low": float(low), "high": float(high), "units": int(steps.size),
             "seeds": seeds, "unpaired": 0}
     flag = "agents' mean steps resampled over agents (one level)" + ("; one seed" if seeds == 1 else "")
-    return _row("g", "the localisation can be achieved in 7-15 steps", "Sec. III-D, IV-A",
-                f"proxy agents' mean steps to success ({column})", "band", PAPER_STEPS,
-                f"{PAPER_STEPS[0]:g}-{PAPER_STEPS[1]:g}", ours, flag)
+    return _row("g", statement, source, contrast, "band", PAPER_STEPS, band, ours, flag)
 
 
 def claims_table(runs: pd.DataFrame, proxy: pd.DataFrame | None = None, filter_share: float | None = None,

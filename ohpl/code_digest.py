@@ -4,8 +4,8 @@
 imports, directly or not (found by reading their import statements, also those inside functions),
 plus the C kernel next to them. An agent records the digest of the code that trains it and a reach
 model's runs the digest of the code that runs them; a change to any of those sources (the reward in
-``ohpl/env.py``, say) makes them stale. ``package_digest()`` covers every source of the package and
-keys the study's stages.
+``ohpl/task.py``, say) makes them stale. ``notebook_digest(nb)`` covers the modules a study notebook
+imports, and keys its stage; ``package_digest()`` covers every source of the package.
 """
 
 from __future__ import annotations
@@ -28,11 +28,11 @@ def _source(module: str) -> Path | None:
     return None
 
 
-def _imports(path: Path, module: str) -> set[str]:
+def _imports(path: Path, module: str, tree: ast.AST | None = None) -> set[str]:
     """The ``ohpl`` modules that ``path`` (the source of ``module``) imports anywhere in its body."""
     package = module if path.name == "__init__.py" else module.rpartition(".")[0]
     found = set()
-    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+    for node in ast.walk(tree or ast.parse(path.read_text(), str(path))):
         if isinstance(node, ast.Import):
             found.update(a.name for a in node.names)
         elif isinstance(node, ast.ImportFrom):
@@ -78,3 +78,22 @@ def module_digest(*modules: str) -> str:
 def package_digest() -> str:
     """One digest of every source of the package."""
     return _digest([*PACKAGE.rglob("*.py"), *(PACKAGE / e for e in EXTRA_SOURCES if (PACKAGE / e).is_file())])
+
+
+def notebook_digest(notebook) -> str:
+    """One digest of the code a notebook runs: the ``ohpl`` modules its code cells import (IPython
+    magics aside) and everything those reach."""
+    import json
+
+    modules = {"ohpl"}
+    for cell in json.loads(Path(notebook).read_text())["cells"]:
+        if cell["cell_type"] != "code":
+            continue
+        source = "".join(cell["source"])
+        source = "\n".join(line for line in source.splitlines() if not line.lstrip().startswith(("%", "!")))
+        try:
+            tree = ast.parse(source)
+        except SyntaxError:
+            continue
+        modules |= _imports(Path(notebook), "notebook", tree)
+    return module_digest(*sorted(modules))

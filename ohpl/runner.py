@@ -10,7 +10,7 @@ A params file (YAML, read with ``yaml.safe_load``) holds
 
 Every key must be declared by a notebook's ``parameters`` cell: a mistyped one is an error naming
 it. ``seed: N`` is read as ``seeds: [N]``. Each stage's key hashes its parameters, its notebook, the
-package's code (``ohpl.code_digest``) and the keys of the stages it reads; when it finishes,
+code it runs (``ohpl.code_digest.notebook_digest``) and the keys of the stages it reads; when it finishes,
 ``<run_dir>/.study/<stage>.json`` records the key and the outputs listed in the stage's manifest.
 A re-run skips a stage whose marker matches and whose outputs all exist; an interrupted stage runs
 again, and its jobs resume (finished agents and models are reused, when the code that made them is
@@ -149,16 +149,15 @@ def stage_parameters(params: dict, notebooks_dir=NOTEBOOKS, where: str = "params
 
 
 def stage_hashes(stage_params: dict[str, dict], notebooks_dir=NOTEBOOKS) -> dict[str, str]:
-    """Each stage's key: its parameters, its notebook's bytes, the package's code and the keys of
-    the stages it reads."""
-    from ohpl.code_digest import package_digest
+    """Each stage's key: its parameters, its notebook's bytes, the code it runs (the ``ohpl`` modules
+    the notebook imports and all they reach) and the keys of the stages it reads."""
+    from ohpl.code_digest import notebook_digest
 
-    code = package_digest()
     hashes: dict[str, str] = {}
     for stage, nb in STAGES.items():
-        blob = json.dumps({"params": stage_params[stage],
-                           "notebook": hashlib.sha256((Path(notebooks_dir) / f"{nb}.ipynb").read_bytes()).hexdigest(),
-                           "code": code, "upstream": [hashes[d] for d in DEPENDS[stage]]},
+        path = Path(notebooks_dir) / f"{nb}.ipynb"
+        blob = json.dumps({"params": stage_params[stage], "notebook": hashlib.sha256(path.read_bytes()).hexdigest(),
+                           "code": notebook_digest(path), "upstream": [hashes[d] for d in DEPENDS[stage]]},
                           sort_keys=True, default=str)
         hashes[stage] = hashlib.sha256(blob.encode()).hexdigest()[:16]
     return hashes

@@ -421,7 +421,7 @@ def test_a_stage_key_covers_the_code_it_runs(notebooks, monkeypatch):
 
     params = runner.stage_parameters({"value": 1}, notebooks)
     before = runner.stage_hashes(params, notebooks)
-    monkeypatch.setattr(code_digest, "package_digest", lambda: "another package")
+    monkeypatch.setattr(code_digest, "notebook_digest", lambda nb: "other code")
     assert all(before[s] != h for s, h in runner.stage_hashes(params, notebooks).items())
 
 
