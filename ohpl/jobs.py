@@ -138,10 +138,12 @@ def _pids_with(text: str) -> list[int]:
 
 
 def _reload_ray_config() -> None:
-    """Ray reads RAY_AUTH_MODE and RAY_AUTH_TOKEN into its config when it is imported: read them again."""
-    from ray._raylet import Config
+    """Ray reads RAY_AUTH_MODE and RAY_AUTH_TOKEN once per process and caches the token: read them
+    again, for a process that joins a second cluster."""
+    from ray._raylet import AuthenticationTokenLoader, Config
 
     Config.initialize("")
+    AuthenticationTokenLoader.instance().reset_cache()
 
 
 def connect(address: str | None = None, workers: int = 1) -> str:

@@ -54,12 +54,15 @@ def cluster(monkeypatch):
         jobs.shutdown()
 
 
-def _kill(temp: str) -> None:
-    for pid in jobs._pids_with(temp):
+def _kill(temp: str) -> int:
+    """SIGKILL every process of the node with temp folder ``temp``; returns how many there were."""
+    pids = jobs._pids_with(temp)
+    for pid in pids:
         try:
             os.kill(pid, 9)
         except ProcessLookupError:
             pass
+    return len(pids)
 
 
 def _params(path: Path, run_dir: Path, workers: int, episodes: int = 3) -> Path:
@@ -98,17 +101,20 @@ def test_a_study_survives_losing_a_worker_node(cluster, tmp_path):
     partials = lambda: list((run_dir / "train").glob("*.partial.pt")) if (run_dir / "train").is_dir() else []
     import threading
 
+    killed = []
+
     def kill_when_both_train():
         end = time.monotonic() + 300
         while len(partials()) < 2 and time.monotonic() < end:
             time.sleep(0.2)
-        _kill(cluster["worker_temp"])  # the worker node and its running job, mid-training
+        killed.append((len(partials()), _kill(cluster["worker_temp"])))  # the node and its job, mid-training
 
     killer = threading.Thread(target=kill_when_both_train)
     killer.start()
     report = runner.run_study(params, ["train", "static_reach"], progress=False, address=cluster["address"],
                               log=lambda m: None)
     killer.join()
+    assert killed[0][0] == 2 and killed[0][1] > 0  # both agents were training when the node went
     assert report["train"]["status"] == "ran"
     agents = sorted(p.name for p in (run_dir / "train").glob("*.pt"))
     assert agents == ["mug_base_s0.pt", "mug_base_s1.pt"]  # each once, no partial or stale file left
