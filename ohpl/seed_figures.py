@@ -130,7 +130,11 @@ def seed_spread_figure(runs: pd.DataFrame):
             ax.axvline(x, color="0.9", lw=0.8)
         ax.set_ylim(-3, 103)
         ax.set_title(f"{task} reach: one dot per agent (seed), bar = mean over seeds", fontsize=9)
-    axes[0, 0].set_ylabel("agent's success %")
+    return _finish(fig, axes, "agent's success %")
+
+
+def _finish(fig, axes, ylabel: str):
+    axes[0, 0].set_ylabel(ylabel)
     _legend(axes[0, -1])
     fig.tight_layout(rect=(0, 0.03, 1, 0.95))
     return fig
@@ -162,10 +166,7 @@ def differences_figure(runs: pd.DataFrame, resamples: int = stats.RESAMPLES, see
         ax.set_xticks(np.arange(len(objects) + 1), objects + ["all"], fontsize=8)
         ax.set_ylim(-105, 105)
         ax.set_title(f"{task} reach: OHPL full - base, paired by object and seed", fontsize=9)
-    axes[0, 0].set_ylabel("success difference (pp)")
-    _legend(axes[0, -1])
-    fig.tight_layout(rect=(0, 0.03, 1, 0.95))
-    return fig
+    return _finish(fig, axes, "success difference (pp)")
 
 
 def save_figures(runs: pd.DataFrame, out_dir, preset: str, **kw) -> list:
