@@ -112,11 +112,38 @@ class Replay:
             setattr(self, k, v)
 
 
-class Agent:
-    """A trained Q-network: ``agent(obs) -> action`` (greedy); also usable as ``agent(obs, info)``."""
+def resolve_device(device="cpu") -> torch.device:
+    """``"auto"``: CUDA when ``torch.cuda.is_available()``, else the CPU; otherwise any device
+    PyTorch names (``"cpu"``, ``"cuda"``, ``"cuda:1"``); CUDA without a GPU is refused."""
+    if isinstance(device, str) and device == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    try:
+        dev = torch.device(device)
+    except (RuntimeError, TypeError):
+        raise ValueError(f"unknown device {device!r}; valid: auto, cpu, cuda") from None
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(f"device {device!r} requested, but this PyTorch ({torch.__version__}) sees no CUDA GPU")
+    return dev
 
-    def __init__(self, net: QNetwork, config: DQNConfig, metadata: dict | None = None):
-        self.net = net.eval()
+
+def to_cpu(obj):
+    """``obj`` (tensors nested in dicts, lists and tuples) with every tensor on the CPU."""
+    if isinstance(obj, torch.Tensor):
+        return obj.cpu()
+    if isinstance(obj, dict):
+        return {k: to_cpu(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return type(obj)(to_cpu(v) for v in obj)
+    return obj
+
+
+class Agent:
+    """A trained Q-network: ``agent(obs) -> action`` (greedy); also usable as ``agent(obs, info)``.
+    ``device``: where the network runs (``resolve_device``); observations and Q-values stay NumPy."""
+
+    def __init__(self, net: QNetwork, config: DQNConfig, metadata: dict | None = None, device="cpu"):
+        self.device = resolve_device(device)
+        self.net = net.to(self.device).eval()
         self.config = config
         self.metadata = metadata or {}
 
@@ -126,7 +153,7 @@ class Agent:
 
     @torch.inference_mode()
     def q_values(self, obs: np.ndarray) -> np.ndarray:
-        return self.net(torch.from_numpy(np.ascontiguousarray(obs))[None])[0].numpy()
+        return self.net(torch.from_numpy(np.ascontiguousarray(obs))[None].to(self.device))[0].cpu().numpy()
 
     def act(self, obs: np.ndarray) -> int:
         return int(self.q_values(obs).argmax())
@@ -160,12 +187,13 @@ def read_checkpoint(path) -> dict:
     return ckpt
 
 
-def load_agent(path) -> Agent:
+def load_agent(path, device="cpu") -> Agent:
+    """The agent in ``path`` (saved with CPU tensors), its network on ``device``."""
     ckpt = read_checkpoint(path)
     config = DQNConfig.from_dict(ckpt["config"])
     net = QNetwork(config.arch)
     net.load_state_dict(ckpt["state_dict"])
-    return Agent(net, config, {**ckpt["metadata"], "task": ckpt["task"], "progress": ckpt["progress"]})
+    return Agent(net, config, {**ckpt["metadata"], "task": ckpt["task"], "progress": ckpt["progress"]}, device)
 
 
 def partial_path(out) -> Path:
@@ -203,12 +231,15 @@ def localisation_task(image: np.ndarray, target_box, margin: int) -> dict:
 
 
 def train(image: np.ndarray, target_box, config: DQNConfig, out, resume: bool = False,
-          progress: bool = True, extra_metadata: dict | None = None, margin: int = TRAIN_MARGIN) -> Agent:
+          progress: bool = True, extra_metadata: dict | None = None, margin: int = TRAIN_MARGIN,
+          device="cpu") -> Agent:
     """Train a DQN on the proxy task over ``image``; checkpoints go to ``out`` (resumable).
-    ``margin``: how far (px) the RoI may leave the image (``ohpl.env``); 0 is the paper's proxy."""
+    ``margin``: how far (px) the RoI may leave the image (``ohpl.env``); 0 is the paper's proxy.
+    ``device``: where the networks train (``resolve_device``)."""
     env = LocalisationEnv(image, target_box, t_max=config.t_max, margin=margin)
     task = localisation_task(env.image, env.target, env.margin)
-    return run_dqn(env, task, config, out, resume=resume, progress=progress, extra_metadata=extra_metadata)
+    return run_dqn(env, task, config, out, resume=resume, progress=progress, extra_metadata=extra_metadata,
+                   device=device)
 
 
 @contextmanager
@@ -228,18 +259,21 @@ def flushing_denormals():
 
 @flushing_denormals()
 def run_dqn(env, task: dict, config: DQNConfig, out, *, resume: bool = False, progress: bool = True,
-            extra_metadata: dict | None = None, random_steps: int = 0, reset_options=None) -> Agent:
+            extra_metadata: dict | None = None, random_steps: int = 0, reset_options=None, device="cpu") -> Agent:
     """The DQN loop over any env with 84x84x3 uint8 observations and 7 actions.
 
     ``random_steps``: uniformly random actions for the first steps (Scratch's exploration phase);
     ``reset_options(rng) -> dict``: options for each episode's reset (e.g. a random start).
     ``task`` identifies what is learnt: a resume on another task or config is refused.
+    ``device``: where the networks train; the replay memory stays in CPU memory, and checkpoints
+    hold CPU tensors whatever the device (they load anywhere). The CPU's numbers are the reference.
     """
     out = Path(out)
+    dev = resolve_device(device)
     torch.manual_seed(config.seed)
     rng = np.random.default_rng(config.seed)
-    q = QNetwork(config.arch)
-    q_target = QNetwork(config.arch)
+    q = QNetwork(config.arch).to(dev)
+    q_target = QNetwork(config.arch).to(dev)
     q_target.load_state_dict(q.state_dict())
     optimiser = torch.optim.RMSprop(q.parameters(), lr=config.lr, alpha=config.rms_alpha, eps=config.rms_eps)
     replay = Replay(config.replay_size)
@@ -254,7 +288,7 @@ def run_dqn(env, task: dict, config: DQNConfig, out, *, resume: bool = False, pr
             raise ValueError(f"cannot resume {source}: it was trained on another task or config")
         if ckpt["progress"]["complete"]:
             _remove_partial(partial)
-            return load_agent(source)
+            return load_agent(source, dev)
         r = ckpt["resume"]
         q.load_state_dict(ckpt["state_dict"])
         q_target.load_state_dict(r["target"])
@@ -267,14 +301,15 @@ def run_dqn(env, task: dict, config: DQNConfig, out, *, resume: bool = False, pr
     elif source.exists() and not resume:
         raise ValueError(f"{source} exists: pass resume=True (--resume) to go on, or choose another path")
 
-    metadata = {**provenance(asdict(config), getattr(env, "renderer", None)), **(extra_metadata or {})}
+    metadata = {**provenance(asdict(config), getattr(env, "renderer", None)), "device": dev.type,
+                **(extra_metadata or {})}
 
     def save(complete: bool):
-        ckpt = {"format": FORMAT, "config": asdict(config), "state_dict": q.state_dict(), "metadata": metadata,
+        ckpt = {"format": FORMAT, "config": asdict(config), "state_dict": to_cpu(q.state_dict()), "metadata": metadata,
                 "task": task, "history": history,
                 "progress": {"episode": episode, "step": step, "complete": complete}}
         if not complete:
-            ckpt["resume"] = {"target": q_target.state_dict(), "optimiser": optimiser.state_dict(),
+            ckpt["resume"] = {"target": to_cpu(q_target.state_dict()), "optimiser": to_cpu(optimiser.state_dict()),
                               "replay": replay.state_dict(),
                               "rng": rng.bit_generator.state, "env_rng": env.np_random.bit_generator.state,
                               "torch_rng": torch.get_rng_state()}
@@ -297,12 +332,13 @@ def run_dqn(env, task: dict, config: DQNConfig, out, *, resume: bool = False, pr
                 action = int(rng.integers(N_ACTIONS))
             else:
                 with torch.no_grad():
-                    action = int(q(torch.from_numpy(obs)[None]).argmax())
+                    action = int(q(torch.from_numpy(obs)[None].to(dev)).argmax())
             next_obs, r, terminated, truncated, info = env.step(action)
             replay.add(obs, action, r, next_obs, terminated)
             obs, ret, done, t, step = next_obs, ret + r, terminated or truncated, t + 1, step + 1
             if len(replay) >= max(config.learning_starts, config.batch_size):
-                losses.append(_update(q, q_target, optimiser, replay.sample(rng, config.batch_size), config))
+                batch = [t.to(dev) for t in replay.sample(rng, config.batch_size)]
+                losses.append(_update(q, q_target, optimiser, batch, config))
             if step % config.target_update == 0:
                 q_target.load_state_dict(q.state_dict())
         history.append({"episode": episode, "return": ret, "steps": t, "success": int(terminated),
@@ -317,7 +353,7 @@ def run_dqn(env, task: dict, config: DQNConfig, out, *, resume: bool = False, pr
             save(complete=False)
     bar.close()
     save(complete=True)
-    return Agent(q, config, {**metadata, "task": task})
+    return Agent(q, config, {**metadata, "task": task}, dev)
 
 
 def _update(q, q_target, optimiser, batch, config: DQNConfig) -> float:

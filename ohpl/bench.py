@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
 import time
+from contextlib import contextmanager, nullcontext
 
 import numpy as np
 import torch
@@ -78,7 +82,82 @@ def act_ms(arch: str, seconds: float = 1.0) -> float:
     return 1000 * _per_call_s(act, seconds)
 
 
-def bench(robot: bool = True) -> dict:
+SPIN = "import sys, time\nend = time.monotonic() + float(sys.argv[1])\nwhile time.monotonic() < end:\n    pass\n"
+
+
+@contextmanager
+def busy_core(limit_s: float = 300.0):
+    """A pure-Python spin loop in another process: it holds one core until the block ends
+    (killed then), and stops by itself after ``limit_s`` whatever happens to this process."""
+    proc = subprocess.Popen([sys.executable, "-c", SPIN, str(limit_s)], stdin=subprocess.DEVNULL,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        time.sleep(0.2)  # let it start spinning
+        yield proc
+    finally:
+        proc.kill()
+        proc.wait()
+
+
+def beside_load(rounds: int = 3, seconds: float = 0.4, robot: bool = True) -> dict:
+    """The update (base and full) and a 50-step reach episode, timed quiet and beside a busy
+    process holding one core, in interleaved rounds; medians and the slowdown ratios."""
+    timers = {"update_ms_base": _timer(_update_fn("base"), seconds),
+              "update_ms_full": _timer(_update_fn("full"), seconds)}
+    env = None
+    if robot:
+        from ohpl.robot.bench import reach_episode_s
+        from ohpl.robot.env import ReachEnv
+
+        env = ReachEnv("mug")
+        timers["reach_episode_s"] = lambda: reach_episode_s(env)
+    times = {(name, busy): [] for name in timers for busy in (False, True)}
+    try:
+        for _ in range(rounds):
+            for busy in (False, True):
+                with busy_core() if busy else nullcontext():
+                    for name, timer in timers.items():
+                        times[name, busy].append(timer())
+    finally:
+        if env is not None:
+            env.close()
+    out = {"beside_load_cpus": os.cpu_count()}
+    for name in timers:
+        quiet, loaded = float(np.median(times[name, False])), float(np.median(times[name, True]))
+        out |= {f"beside_load_{name}_quiet": quiet, f"beside_load_{name}_busy": loaded,
+                f"beside_load_{name}_slowdown": loaded / quiet}
+    return out
+
+
+def _timer(fn, seconds: float):
+    return lambda: 1000 * _per_call_s(fn, seconds)
+
+
+def scratch_parts(object="mug", n: int = 20) -> dict:
+    """One Scratch step part by part (ms): the update (base, full), the act (a forward pass), the
+    IK move, the render, the observation; and the levers: rendering at 84x84, and a render
+    overlapping an update in two threads."""
+    from ohpl.robot.bench import overlap, step_parts
+    from ohpl.robot.env import ReachEnv
+
+    out = update_ms({"scratch_update_ms_base": ("base", None), "scratch_update_ms_full": ("full", None)}, rounds=3)
+    out["scratch_act_ms_full"] = act_ms("full", 0.5)
+    env = ReachEnv(object)
+    try:
+        out |= step_parts(env, n)
+        for arch in ("base", "full"):
+            out["scratch_step_ms_" + arch] = (out[f"scratch_update_ms_{arch}"] + out["scratch_env_step_ms"]
+                                              + out["scratch_act_ms_full"])
+        out["scratch_render_84_speedup"] = out["scratch_render_ms"] / out["scratch_render_84_ms"]
+        out |= overlap(env, _update_fn("full"), n // 2)
+    finally:
+        env.close()
+    return out
+
+
+def bench(robot: bool = True, beside: bool = False, parts: bool = False, peer: str | None = None,
+          peer_episodes: int = 200) -> dict:
+    """The figures of ``ohpl bench``; ``beside``, ``parts`` and ``peer`` add the optional groups."""
     out = {"torch_threads": torch.get_num_threads(), "env_steps_per_s_1core": env_steps_per_s()}
     impls = [i for i in FILTER_IMPLS if i != "fused" or fused_filter.available()[0]]
     variants = {"update_ms_base": ("base", None)} | {f"update_ms_full_{i}": ("full", i) for i in impls}
@@ -92,4 +171,13 @@ def bench(robot: bool = True) -> dict:
         from ohpl.robot.bench import robot_bench
 
         out.update(robot_bench())
+    if beside:
+        out.update(beside_load(robot=robot))
+    if parts and robot:
+        out.update(scratch_parts())
+    if peer is not None:
+        from ohpl.peer import compare
+
+        out.update(compare(peer, episodes=peer_episodes))
+    out["loadavg"] = os.getloadavg()[0]
     return {k: round(v, 3) if isinstance(v, float) else v for k, v in out.items()}

@@ -6,6 +6,10 @@ import argparse
 import json
 import sys
 
+from ohpl import threads
+
+DEVICES = ("auto", "cpu", "cuda")
+
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message):  # one clear line, no usage dump
@@ -36,6 +40,7 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--checkpoint-every", type=int, default=None, help="episodes between checkpoints")
     tr.add_argument("--out", required=True, help="agent file to write (agent.pt)")
     tr.add_argument("--resume", action="store_true", help="go on from the last checkpoint (--out's .partial.pt)")
+    add_device_option(tr)
     tr.set_defaults(func=run_train)
 
     lo = sub.add_parser("localise", help="evaluate a policy on the localisation task")
@@ -53,12 +58,30 @@ def build_parser() -> argparse.ArgumentParser:
     be = sub.add_parser("bench", help="measure performance figures")
     be.add_argument("--json", action="store_true", help="print one JSON object")
     be.add_argument("--no-robot", action="store_true", help="skip the robot workspace figures")
+    be.add_argument("--beside-load", action="store_true",
+                    help="also time the update and a reach episode beside a busy process holding one core")
+    be.add_argument("--parts", action="store_true", help="also time one Scratch step part by part, and its levers")
+    be.add_argument("--peer", default=None, help="sb3: also train stable-baselines3's DQN beside ohpl's on the "
+                    "same env and budget")
+    be.add_argument("--peer-episodes", type=int, default=200, help="training episodes for --peer (each trainer)")
     be.set_defaults(func=run_bench)
 
     add_robot_commands(sub)
     add_fetch_ycb(sub)
     add_study(sub)
+    for name in ("train", "localise", "bench", "reach"):
+        add_threads_option(sub.choices[name])
     return parser
+
+
+def add_threads_option(parser) -> None:
+    parser.add_argument("--threads", type=int, default=None,
+                        help="threads for PyTorch, OpenCV and llvmpipe (default: $OHPL_THREADS, else 1)")
+
+
+def add_device_option(parser) -> None:
+    parser.add_argument("--device", choices=DEVICES, default="cpu",
+                        help="where the network runs (auto: cuda when available; default cpu)")
 
 
 def run_train(args) -> int:
@@ -78,7 +101,8 @@ def run_train(args) -> int:
         config = replace(config, checkpoint_every=args.checkpoint_every)
     DQNConfig(**vars(config))  # re-validate after replace
     margin = TRAIN_MARGIN if args.margin is None else args.margin
-    train(image, box, config, args.out, resume=args.resume, extra_metadata={"image": str(args.image)}, margin=margin)
+    train(image, box, config, args.out, resume=args.resume, extra_metadata={"image": str(args.image)}, margin=margin,
+          device=args.device)
     agent = load_agent(args.out)
     done, share = agent.metadata["progress"], parameter_counts(agent.net)
     print(f"wrote {args.out}: {config.arch}, {done['episode']} episodes, {done['step']} steps; "
@@ -120,7 +144,14 @@ def run_localise(args) -> int:
 def run_bench(args) -> int:
     from ohpl.bench import bench
 
-    result = bench(robot=not args.no_robot)
+    if args.peer is not None:
+        from ohpl.peer import check_peer
+
+        check_peer(args.peer)  # before the other figures: a missing library costs nothing
+        if args.peer_episodes < 1:
+            raise ValueError(f"--peer-episodes must be a positive integer, got {args.peer_episodes}")
+    result = bench(robot=not args.no_robot, beside=args.beside_load, parts=args.parts, peer=args.peer,
+                   peer_episodes=args.peer_episodes)
     if args.json:
         print(json.dumps(result))
     else:
@@ -130,8 +161,17 @@ def run_bench(args) -> int:
 
 
 def main(argv=None) -> int:
+    threads.set_wait_policy()  # before anything imports PyTorch: libgomp reads it once
     args = build_parser().parse_args(argv)
     try:
+        if hasattr(args, "threads"):
+            threads.apply(args.threads)
+        else:
+            threads.prepare_environment()
+        if hasattr(args, "device"):
+            from ohpl.agent import resolve_device
+
+            resolve_device(args.device)  # refuse an absent GPU before any work
         return args.func(args)
     except ValueError as err:
         return _fail(str(err))

@@ -46,8 +46,10 @@ def scratch_task(object, robot_urdf=None, random_steps: int = RANDOM_STEPS) -> d
 
 
 def train_scratch(object: str, arch: str, config: DQNConfig, out, renderer: str = "auto", robot_urdf=None,
-                  progress: bool = True, resume: bool = False, random_steps: int = RANDOM_STEPS) -> Agent:
-    """Train a Scratch agent for ``object`` in ``ReachEnv`` (static mode); resumable like ``train``."""
+                  progress: bool = True, resume: bool = False, random_steps: int = RANDOM_STEPS,
+                  device="cpu") -> Agent:
+    """Train a Scratch agent for ``object`` in ``ReachEnv`` (static mode); resumable like ``train``.
+    ``device``: where the networks train (``ohpl.agent.resolve_device``); rendering stays on the CPU."""
     if config.arch != arch:
         raise ValueError(f"config.arch {config.arch!r} differs from arch {arch!r}")
     env = ReachEnv(object, mode="static", renderer=renderer, robot_urdf=robot_urdf, max_steps=config.t_max)
@@ -55,6 +57,6 @@ def train_scratch(object: str, arch: str, config: DQNConfig, out, renderer: str 
         task = scratch_task(object, robot_urdf, random_steps)
         return run_dqn(ScratchReward(env), task, config, out, resume=resume, progress=progress,
                        random_steps=random_steps, reset_options=random_start,
-                       extra_metadata={"renderer": env.renderer})
+                       extra_metadata={"renderer": env.renderer}, device=device)
     finally:
         env.close()

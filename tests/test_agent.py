@@ -136,3 +136,56 @@ def test_config_rejects_unknown_keys():
         DQNConfig(rms_alpha=1.0)
     with pytest.raises(ValueError, match="rms_eps positive"):
         DQNConfig(rms_eps=0)
+
+
+def test_devices_resolve_and_cuda_without_a_gpu_is_refused(monkeypatch):
+    from ohpl.agent import resolve_device
+
+    assert resolve_device("cpu") == torch.device("cpu")
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    assert resolve_device("auto") == torch.device("cpu")
+    with pytest.raises(ValueError, match="sees no CUDA GPU"):
+        resolve_device("cuda")
+    with pytest.raises(ValueError, match="unknown device 'gpu0'; valid: auto, cpu, cuda"):
+        resolve_device("gpu0")
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
+    assert resolve_device("auto") == torch.device("cuda")
+
+
+def tensors(obj):
+    if isinstance(obj, torch.Tensor):
+        yield obj
+    elif isinstance(obj, dict):
+        for v in obj.values():
+            yield from tensors(v)
+    elif isinstance(obj, (list, tuple)):
+        for v in obj:
+            yield from tensors(v)
+
+
+def test_checkpoints_hold_cpu_tensors_and_load_on_any_device(scene, tmp_path, monkeypatch):
+    import ohpl.agent
+
+    monkeypatch.setattr(ohpl.agent, "_remove_partial", lambda partial: None)  # keep the resume checkpoint
+    out = tmp_path / "agent.pt"
+    train(scene, TARGET, DQNConfig(arch="full", **TINY), out, progress=False, device="cpu")
+    for path in (out, partial_path(out)):
+        ckpt = torch.load(path, weights_only=True)  # no map_location: each tensor where it was saved
+        found = list(tensors(ckpt))
+        assert found and all(t.device.type == "cpu" for t in found), path
+        assert ckpt["metadata"]["device"] == "cpu"
+    assert "optimiser" in read_checkpoint(partial_path(out))["resume"]
+    on_meta = load_agent(out, device="meta")
+    assert on_meta.device == torch.device("meta")
+    assert all(p.device.type == "meta" for p in on_meta.net.parameters())
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="checks the refusal on a machine without CUDA")
+def test_cli_refuses_cuda_without_a_gpu(scene, tmp_path):
+    from test_cli import assert_one_line_error, ohpl
+
+    save_image(tmp_path / "scene.png", scene)
+    res = ohpl("train", "--image", tmp_path / "scene.png", "--box", ",".join(map(str, TARGET)), "--out",
+               tmp_path / "a.pt", "--device", "cuda")
+    assert_one_line_error(res, "device 'cuda' requested", "no CUDA GPU")
+    assert not (tmp_path / "a.pt").exists()

@@ -187,6 +187,7 @@ class Arm:
         self.gripper_link = names[gripper_link]
         self.flange_link = self.joints[5]  # the wrist-3 link, which carries the flange
         self.set_joints(REST_POSE)
+        self.solves = 0
 
     # -- state -----------------------------------------------------------------------------
     def joint_positions(self) -> np.ndarray:
@@ -215,11 +216,12 @@ class Arm:
     def move_camera(self, position, rotation, refinements: int = 10, tol: float = 2e-4) -> float:
         """Set the joints so the camera is at ``position`` with ``rotation``; returns the error (m).
 
-        The solver starts from the current joints, so small moves keep the arm's posture."""
+        The solver starts from the current joints, so small moves keep the arm's posture.
+        ``self.solves`` counts the IK solves this move took (one for almost every 0.02 m step)."""
         orn = quat_from_matrix(rotation)
         position = np.asarray(position, dtype=float)
         err = np.inf
-        for _ in range(refinements):
+        for self.solves in range(1, refinements + 1):
             q = p.calculateInverseKinematics(
                 self.body, self.camera_link, position.tolist(), orn,
                 maxNumIterations=50, residualThreshold=1e-5, physicsClientId=self.client,

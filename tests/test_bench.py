@@ -1,0 +1,90 @@
+"""The optional groups of ``ohpl bench``: their keys and their guards (no timing assertions)."""
+
+import builtins
+import json
+
+import pytest
+
+from ohpl import bench
+from test_cli import assert_one_line_error, ohpl
+
+
+def test_busy_core_process_is_killed_after_the_block():
+    with bench.busy_core(limit_s=30) as proc:
+        assert proc.poll() is None  # spinning
+    assert proc.poll() is not None
+
+
+def test_busy_core_is_killed_when_the_block_raises():
+    with pytest.raises(RuntimeError):
+        with bench.busy_core(limit_s=30) as proc:
+            raise RuntimeError("interrupted")
+    assert proc.poll() is not None
+
+
+def test_beside_load_keys(ycb_dir):
+    figures = bench.beside_load(rounds=1, seconds=0.05)
+    for name in ("update_ms_base", "update_ms_full", "reach_episode_s"):
+        for kind in ("quiet", "busy", "slowdown"):
+            assert figures[f"beside_load_{name}_{kind}"] > 0, (name, kind)
+
+
+def test_cli_passes_the_optional_groups(monkeypatch, capsys):
+    from ohpl.cli import main
+
+    seen = {}
+    monkeypatch.setattr(bench, "bench", lambda **kw: seen.update(kw) or {"loadavg": 1.0})
+    assert main(["bench", "--json", "--no-robot", "--beside-load", "--parts"]) == 0
+    assert seen == {"robot": False, "beside": True, "parts": True, "peer": None, "peer_episodes": 200}
+    assert json.loads(capsys.readouterr().out) == {"loadavg": 1.0}
+
+
+def test_scratch_step_parts(ycb_dir):
+    from ohpl.robot.bench import step_parts
+    from ohpl.robot.env import ReachEnv
+
+    env = ReachEnv("mug")
+    try:
+        parts = step_parts(env, n=2)
+    finally:
+        env.close()
+    for key in ("scratch_ik_ms", "scratch_render_ms", "scratch_observation_ms", "scratch_render_84_ms",
+                "scratch_env_step_ms"):
+        assert parts[key] > 0, key
+    assert parts["scratch_ik_solves_per_move"] >= 1
+
+
+def test_small_render_difference_covers_every_start_and_light(ycb_dir):
+    from ohpl.robot.bench import small_render_difference
+
+    d = small_render_difference(["mug"])
+    assert d["small_render_views"] == 27  # 9 starts x 3 lights
+    assert 0 <= d["small_render_mean"] <= d["small_render_max"] <= 255
+    assert 0 <= d["small_render_identical_share"] <= 1
+    assert d["small_render_mug_max"] == d["small_render_max"]
+
+
+def test_peer_needs_its_library(monkeypatch):
+    from ohpl import peer
+
+    real_import = builtins.__import__
+
+    def no_sb3(name, *args, **kw):
+        if name.startswith("stable_baselines3"):
+            raise ImportError(name)
+        return real_import(name, *args, **kw)
+
+    monkeypatch.setattr(builtins, "__import__", no_sb3)
+    with pytest.raises(ValueError, match=r"needs stable-baselines3, which is not installed: pip install"):
+        peer.check_peer("sb3")
+
+
+def test_peer_cli_guards():
+    assert_one_line_error(ohpl("bench", "--peer", "rllib"), "unknown peer 'rllib'; valid: sb3")
+    assert_one_line_error(ohpl("bench", "--peer", "sb3", "--peer-episodes", "0"), "--peer-episodes")
+    code = "import sys; sys.modules['stable_baselines3'] = None; from ohpl.cli import main; sys.exit(main(sys.argv[1:]))"
+    import subprocess
+    import sys
+
+    res = subprocess.run([sys.executable, "-c", code, "bench", "--peer", "sb3"], capture_output=True, text=True)
+    assert_one_line_error(res, "pip install 'stable-baselines3==")
