@@ -121,7 +121,7 @@ def beside_load(rounds: int = 3, seconds: float = 0.4, robot: bool = True) -> di
     finally:
         if env is not None:
             env.close()
-    out = {"beside_load_cpus": os.cpu_count()}
+    out = {"beside_load_cpus": os.cpu_count(), "beside_load_threads": torch.get_num_threads()}
     for name in timers:
         quiet, loaded = float(np.median(times[name, False])), float(np.median(times[name, True]))
         out |= {f"beside_load_{name}_quiet": quiet, f"beside_load_{name}_busy": loaded,
@@ -135,9 +135,10 @@ def _timer(fn, seconds: float):
 
 def scratch_parts(object="mug", n: int = 20) -> dict:
     """One Scratch step part by part (ms): the update (base, full), the act (a forward pass), the
-    IK move, the render, the observation; and the levers: rendering at 84x84, and a render
-    overlapping an update in two threads."""
-    from ohpl.robot.bench import overlap, step_parts
+    IK move, the render, the observation; and the levers: rendering at 84x84 (its time, and its
+    pixel difference on every object's starts and lights), and a render overlapping an update in
+    two threads."""
+    from ohpl.robot.bench import overlap, small_render_difference, step_parts
     from ohpl.robot.env import ReachEnv
 
     out = update_ms({"scratch_update_ms_base": ("base", None), "scratch_update_ms_full": ("full", None)}, rounds=3)
@@ -152,7 +153,7 @@ def scratch_parts(object="mug", n: int = 20) -> dict:
         out |= overlap(env, _update_fn("full"), n // 2)
     finally:
         env.close()
-    return out
+    return out | small_render_difference()
 
 
 def bench(robot: bool = True, beside: bool = False, parts: bool = False, peer: str | None = None,
