@@ -88,3 +88,14 @@ def test_peer_cli_guards():
 
     res = subprocess.run([sys.executable, "-c", code, "bench", "--peer", "sb3"], capture_output=True, text=True)
     assert_one_line_error(res, "pip install 'stable-baselines3==")
+
+
+def test_peer_comparison_keys():
+    pytest.importorskip("stable_baselines3")
+    from ohpl.peer import compare
+
+    figures = compare("sb3", episodes=2, trials=2)
+    assert figures["peer_steps"] >= 2
+    for key in ("peer_ohpl_s_per_1k_steps", "peer_sb3_s_per_1k_steps", "peer_sb3_over_ohpl_time"):
+        assert figures[key] > 0, key
+    assert 0 <= figures["peer_ohpl_success"] <= 1 and 0 <= figures["peer_sb3_success"] <= 1
