@@ -35,3 +35,7 @@ def _register_envs() -> None:
 
 
 _register_envs()
+
+from ohpl import threads as _threads  # noqa: E402
+
+_threads.set_wait_policy()  # before PyTorch loads, for whatever imports ohpl first (a notebook, a worker)

@@ -162,7 +162,7 @@ def _set_aside(out: Path, why: str, log) -> None:
     log(f"{out.name}: made {why}, moved to {stale.name}; training afresh")
 
 
-def train_agent(image, box, config, out, progress=False, log=print, margin: int | None = None):
+def train_agent(image, box, config, out, progress=False, log=print, margin: int | None = None, device="cpu"):
     """``ohpl.agent.train`` with ``resume=True``; an agent file made for other parameters (image,
     box, margin, config or code) is moved aside to ``*.stale.pt`` and trained afresh."""
     from ohpl.agent import localisation_task, train
@@ -177,7 +177,7 @@ def train_agent(image, box, config, out, progress=False, log=print, margin: int 
         _set_aside(out, why, log)
     elif ckpt and not ckpt["progress"]["complete"]:
         log(f"{out.name}: resuming at episode {ckpt['progress']['episode']} of {config.episodes}")
-    return train(image, box, config, out, resume=True, progress=progress, margin=margin)
+    return train(image, box, config, out, resume=True, progress=progress, margin=margin, device=device)
 
 
 def _proxy_job(job: dict) -> dict:
@@ -188,7 +188,7 @@ def _proxy_job(job: dict) -> dict:
     from ohpl.evaluate import localise
 
     agent = train_agent(job["image"], job["box"], job["config"], job["out"], progress=job["progress"],
-                        margin=job["margin"])
+                        margin=job["margin"], device=job["device"])
     hist = pd.read_csv(history_csv_path(job["out"]))
     res = localise(agent, job["image"], job["box"], trials=job["eval_trials"], seed=job["eval_seed"] + 12345)
     return {"object": job["label"], "arch": job["config"].arch, "seed": job["config"].seed, "episodes": len(hist),
@@ -198,7 +198,7 @@ def _proxy_job(job: dict) -> dict:
 
 
 def train_agents(run_dir, captures: dict, archs, seeds, episodes: int, margin: int, train_config: dict,
-                 eval_trials: int, eval_seed: int = 0, workers: int = 1, progress=False):
+                 eval_trials: int, eval_seed: int = 0, workers: int = 1, progress=False, device="cpu"):
     """Every OHPL agent (object x arch x seed) trained and evaluated on the proxy, ``workers`` at a
     time; returns the proxy table (one row an agent) and the agents' files."""
     import pandas as pd
@@ -212,7 +212,8 @@ def train_agents(run_dir, captures: dict, archs, seeds, episodes: int, margin: i
                 config = DQNConfig.from_dict({**train_config, "arch": arch, "episodes": episodes, "seed": seed})
                 jobs.append({"image": cap["image"], "box": cap["box"], "config": config, "margin": margin,
                              "out": agent_path(run_dir, "ohpl", obj, arch, seed), "label": object_label(obj),
-                             "eval_trials": eval_trials, "eval_seed": eval_seed, "progress": progress and workers == 1})
+                             "eval_trials": eval_trials, "eval_seed": eval_seed, "progress": progress and workers == 1,
+                             "device": device})
     from ohpl.jobs import run_jobs
 
     rows = run_jobs(_proxy_job, _longest_first(jobs), workers, "OHPL agents", "agent", progress)
@@ -259,7 +260,8 @@ def train_scratch_agents(jobs: list[dict], workers: int = 1, scratch_impl=SCRATC
 # -- reaching -----------------------------------------------------------------------------------------------
 
 def reach_study(run_dir, stage: str, objects, archs, methods, moving: bool, trials: int, seeds, eval_seed: int = 0,
-                scratch_seeds=None, renderer="auto", robot_urdf=None, t_max=T_MAX, progress=False, workers: int = 1):
+                scratch_seeds=None, renderer="auto", robot_urdf=None, t_max=T_MAX, progress=False, workers: int = 1,
+                device="cpu"):
     """Every model (method x arch x object x seed) over the 9 starts x 3 lights x ``trials``,
     ``workers`` models at a time; each model's runs are cached in ``<stage>/runs/`` under a key of
     its agent file and the code that runs it, so an interrupted stage resumes model by model."""
@@ -270,13 +272,13 @@ def reach_study(run_dir, stage: str, objects, archs, methods, moving: bool, tria
     models = agents_of(methods, archs, objects, seeds, scratch_seeds)
     for method, arch, obj, seed in models:  # every agent is there before any model runs
         require(agent_path(run_dir, method, obj, arch, seed), "train" if method == "ohpl" else "scratch")
-    run = partial(_reach_model, run_dir, stage, moving, trials, eval_seed, renderer, robot_urdf, t_max)
+    run = partial(_reach_model, run_dir, stage, moving, trials, eval_seed, renderer, robot_urdf, t_max, device)
     frames = run_jobs(run, models, workers, stage, "model", progress)
     return pd.concat([df.assign(method=m, arch=a, seed=s) for df, (m, a, _, s) in zip(frames, models)],
                      ignore_index=True)
 
 
-def _reach_model(run_dir, stage, moving, trials, eval_seed, renderer, robot_urdf, t_max, model):
+def _reach_model(run_dir, stage, moving, trials, eval_seed, renderer, robot_urdf, t_max, device, model):
     from ohpl.agent import load_agent
     from ohpl.code_digest import module_digest
     from ohpl.robot.deploy import reach_runs
@@ -285,14 +287,14 @@ def _reach_model(run_dir, stage, moving, trials, eval_seed, renderer, robot_urdf
     path = agent_path(run_dir, method, obj, arch, seed)
     key = {"agent": file_digest(path), "moving": moving, "trials": trials, "seed": eval_seed, "renderer": renderer,
            "robot_urdf": robot_urdf, "t_max": t_max, "code": module_digest("ohpl.robot.deploy", "ohpl.agent")}
-    agent = load_agent(path)
+    agent = load_agent(path, device)
     name = f"{method}_{arch}_{object_label(obj)}_s{seed}.csv"
     return cached_frame(stage_dir(run_dir, stage) / "runs" / name, key,
                         lambda: reach_runs(agent.act, obj, moving, trials, eval_seed, renderer, robot_urdf, t_max))
 
 
 def reach_stage(run_dir, stage: str, objects, archs, methods, seeds, scratch_seeds, trials: int, eval_seed: int,
-                renderer, robot_urdf, t_max, workers: int, preset: str, progress=False):
+                renderer, robot_urdf, t_max, workers: int, preset: str, progress=False, device="cpu"):
     """What notebooks 05 (static) and 06 (moving) compute: every model's runs (``runs.csv``) and the
     paper-style table beside the paper's numbers; returns (runs, table, its Markdown, outputs)."""
     from ohpl import report
@@ -300,7 +302,7 @@ def reach_stage(run_dir, stage: str, objects, archs, methods, seeds, scratch_see
 
     moving = stage == "moving_reach"
     runs = reach_study(run_dir, stage, objects, archs, methods, moving, trials, seeds, eval_seed, scratch_seeds,
-                       renderer, robot_urdf, t_max, progress, workers)
+                       renderer, robot_urdf, t_max, progress, workers, device)
     runs_csv = stage_dir(run_dir, stage) / "runs.csv"
     atomic_write(runs_csv, lambda tmp: runs.to_csv(tmp, index=False))
     long, markdown = (report.moving_table if moving else report.static_table)(runs)
