@@ -10,6 +10,7 @@ and the partial files are removed. Loading uses ``weights_only=True``.
 from __future__ import annotations
 
 import hashlib
+import pickle
 import time
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, fields
@@ -54,8 +55,11 @@ class DQNConfig:
         if self.arch not in ARCHS:
             raise ValueError(f"arch must be one of {', '.join(ARCHS)}, got {self.arch!r}")
         for name in ("episodes", "t_max", "batch_size", "replay_size", "target_update", "checkpoint_every"):
-            if int(getattr(self, name)) < 1:
-                raise ValueError(f"{name} must be a positive integer, got {getattr(self, name)!r}")
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name} must be a positive integer, got {value!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")
         if not 0 < self.gamma < 1 or not 0 < self.eps_anneal <= 1:
             raise ValueError("gamma must be in (0, 1) and eps_anneal in (0, 1]")
         if not 0 < self.rms_alpha < 1 or not self.rms_eps > 0:
@@ -143,12 +147,20 @@ class OutdatedCheckpoint(ValueError):
     """An agent file of an earlier checkpoint format: its weights do not fit today's network."""
 
 
+_CHECKPOINT_KEYS = {"config": dict, "state_dict": dict, "metadata": dict, "task": dict, "progress": dict}
+
+
 def read_checkpoint(path) -> dict:
+    """A checkpoint's contents, loaded with ``weights_only=True`` and checked for OHPL's keys;
+    ValueError for anything else (never a suggestion to load it unsafely)."""
     path = Path(path)
     if not path.is_file():
         raise ValueError(f"agent checkpoint not found: {path}")
     try:
         ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError:
+        raise ValueError(f"{path} holds Python objects an OHPL agent never contains: refused, nothing in it "
+                         f"was run") from None
     except Exception as err:  # torch raises many types for a bad file
         first = (str(err).strip().splitlines() or [""])[0]
         raise ValueError(f"cannot read agent checkpoint {path}: {type(err).__name__}: {first}") from None
@@ -157,14 +169,24 @@ def read_checkpoint(path) -> dict:
                                  f"zero-centred): train it again")
     if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT:
         raise ValueError(f"{path} is not an OHPL agent checkpoint (format {FORMAT})")
+    for key, kind in _CHECKPOINT_KEYS.items():
+        if not isinstance(ckpt.get(key), kind):
+            raise ValueError(f"{path} is a damaged OHPL agent checkpoint: no valid {key!r}")
     return ckpt
 
 
 def load_agent(path) -> Agent:
     ckpt = read_checkpoint(path)
-    config = DQNConfig.from_dict(ckpt["config"])
+    try:
+        config = DQNConfig.from_dict(ckpt["config"])
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"{path} holds an invalid DQN config: {err}") from None
     net = QNetwork(config.arch)
-    net.load_state_dict(ckpt["state_dict"])
+    try:
+        net.load_state_dict(ckpt["state_dict"])
+    except (RuntimeError, TypeError, KeyError) as err:
+        first = (str(err).strip().splitlines() or [""])[0]
+        raise ValueError(f"{path}: its weights do not fit the {config.arch} network ({first})") from None
     return Agent(net, config, {**ckpt["metadata"], "task": ckpt["task"], "progress": ckpt["progress"]})
 
 
@@ -267,7 +289,8 @@ def run_dqn(env, task: dict, config: DQNConfig, out, *, resume: bool = False, pr
     elif source.exists() and not resume:
         raise ValueError(f"{source} exists: pass resume=True (--resume) to go on, or choose another path")
 
-    metadata = {**provenance(asdict(config), getattr(env, "renderer", None)), **(extra_metadata or {})}
+    metadata = {**provenance(asdict(config), getattr(env, "renderer", None)), **(extra_metadata or {}),
+                "filter_impl": q.filter.impl if q.filter is not None else None}
 
     def save(complete: bool):
         ckpt = {"format": FORMAT, "config": asdict(config), "state_dict": q.state_dict(), "metadata": metadata,

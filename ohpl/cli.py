@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 
 
 class _Parser(argparse.ArgumentParser):
@@ -67,10 +68,15 @@ def run_train(args) -> int:
     from ohpl.agent import DQNConfig, load_agent, train
     from ohpl.env import TRAIN_MARGIN
     from ohpl.images import check_box, load_image, parse_box
+    from ohpl.manifest import check_writable_dir
     from ohpl.network import parameter_counts
 
     image = load_image(args.image)
     box = check_box(parse_box(args.box), image.shape)
+    out = Path(args.out)
+    if out.is_dir():
+        raise ValueError(f"--out {out} is a folder: give the agent file to write (e.g. {out / 'agent.pt'})")
+    check_writable_dir(out.parent, "--out folder")
     config = DQNConfig(arch=args.arch, seed=args.seed)
     if args.episodes is not None:
         config = replace(config, episodes=args.episodes)
@@ -91,9 +97,12 @@ def run_localise(args) -> int:
     from ohpl.env import LocalisationEnv
     from ohpl.evaluate import localise, make_policy, rollout, start_boxes
     from ohpl.images import check_box, load_image, parse_box
+    from ohpl.viz import check_gif_path
 
     image = load_image(args.image)
     box = check_box(parse_box(args.box), image.shape)
+    if args.gif:
+        check_gif_path(args.gif)
     policy = load_agent(args.agent) if args.agent else args.policy
     if args.policy is not None:
         make_policy(args.policy, LocalisationEnv(image, box), args.seed)  # validates the name

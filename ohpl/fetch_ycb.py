@@ -2,32 +2,44 @@
 
 from __future__ import annotations
 
+import gzip
+import hashlib
+import http.client
 import os
-import posixpath
 import shlex
+import shutil
+import sys
 import tarfile
 import tempfile
 import urllib.error
+import urllib.parse
 import urllib.request
+import zlib
 from pathlib import Path, PurePosixPath
 
 from tqdm import tqdm
 
+from ohpl.manifest import check_writable_dir
 from ohpl.objects import ENV_VAR, PAPER_OBJECTS
 
-DEFAULT_BASE_URL = "http://ycb-benchmarks.s3-website-us-east-1.amazonaws.com/data/google/"
+DEFAULT_BASE_URL = "https://ycb-benchmarks.s3.amazonaws.com/data/google/"
+# SHA-256 of official archives, checked when listed; every download prints its digest to pin here.
+ARCHIVE_SHA256: dict[str, str] = {}
+MAX_DOWNLOAD_BYTES = 1 << 30  # the 16k archives are tens of MB
+MAX_UNPACKED_BYTES = 2 << 30
+TIMEOUT_S = 60.0  # a read that waits longer is a stalled download
 
 
 def fetch_ycb(dest, objects=None, base_url=DEFAULT_BASE_URL, progress=True) -> list[Path]:
     """Download and unpack ``<id>_google_16k.tgz`` for each object (short name or YCB id).
 
     Objects already unpacked in ``dest`` are skipped. Returns the object folders, ``dest/<id>``.
+    An archive is used only when complete (its Content-Length reached, its SHA-256 the one in
+    ``ARCHIVE_SHA256`` where listed) and holds regular files and folders under ``<id>/`` alone.
     """
     ids = [_ycb_id(name) for name in (objects or PAPER_OBJECTS)]
-    dest = Path(dest).expanduser()
-    dest.mkdir(parents=True, exist_ok=True)
-    if not os.access(dest, os.W_OK):
-        raise ValueError(f"cannot write into {dest}: pick another folder with --dest")
+    dest = check_writable_dir(dest, "--dest")
+    _check_url(base_url)
     folders = []
     for ycb_id in ids:
         folder = dest / ycb_id
@@ -36,7 +48,8 @@ def fetch_ycb(dest, objects=None, base_url=DEFAULT_BASE_URL, progress=True) -> l
         else:
             archive = _download(f"{base_url.rstrip('/')}/{ycb_id}_google_16k.tgz", dest, progress)
             try:
-                _extract(archive, dest)
+                _check_digest(archive, ycb_id)
+                _extract(archive, dest, ycb_id)
             finally:
                 archive.unlink()
         folders.append(folder)
@@ -71,54 +84,118 @@ def _ycb_id(name: str) -> str:
     raise ValueError(f"unknown YCB object {name!r}; valid: {valid}")
 
 
+def _check_url(base_url: str) -> None:
+    url = urllib.parse.urlsplit(base_url)
+    if url.scheme not in ("https", "http", "file"):
+        raise ValueError(f"--base-url must be an https:// (or http://, file://) URL, got {base_url!r}")
+    if url.scheme == "http" and url.hostname not in ("127.0.0.1", "localhost", "::1"):
+        print(f"ohpl: warning: {base_url} is plain http: archives without a pinned SHA-256 are not "
+              f"authenticated", file=sys.stderr)
+
+
+def _check_digest(archive: Path, ycb_id: str) -> None:
+    digest = hashlib.sha256()
+    with open(archive, "rb") as f:
+        while chunk := f.read(1 << 20):
+            digest.update(chunk)
+    expected = ARCHIVE_SHA256.get(ycb_id)
+    if expected and digest.hexdigest() != expected:
+        raise ValueError(f"{archive.name}: SHA-256 {digest.hexdigest()} is not the official {expected}; refused")
+    print(f"{archive.name}: sha256 {digest.hexdigest()}" + (" (verified)" if expected else ""))
+
+
 def _download(url: str, dest: Path, progress: bool) -> Path:
-    """Fetch ``url`` into ``dest`` through a temporary file; a finished download is reused."""
+    """Fetch ``url`` into ``dest`` through a temporary file renamed only once complete; a finished
+    download is reused."""
     target = dest / url.rsplit("/", 1)[1]
     if target.is_file():
         return target
     fd, tmp = tempfile.mkstemp(dir=dest, prefix=f".{target.name}.", suffix=".part")
     try:
-        with os.fdopen(fd, "wb") as out, urllib.request.urlopen(url, timeout=60) as response:
+        with os.fdopen(fd, "wb") as out, urllib.request.urlopen(url, timeout=TIMEOUT_S) as response:
             total = int(response.headers.get("Content-Length") or 0) or None
+            if (total or 0) > MAX_DOWNLOAD_BYTES:
+                raise ValueError(f"{url} is {total} bytes, over the {MAX_DOWNLOAD_BYTES} byte limit; refused")
+            got = 0
             with tqdm(total=total, unit="B", unit_scale=True, desc=target.name, disable=not progress) as bar:
                 while chunk := response.read(1 << 20):
+                    got += len(chunk)
+                    if got > MAX_DOWNLOAD_BYTES:
+                        raise ValueError(f"{url} exceeds the {MAX_DOWNLOAD_BYTES} byte limit; refused")
                     out.write(chunk)
                     bar.update(len(chunk))
+            if total is not None and got != total:
+                raise ValueError(f"download of {url} truncated: {got} of {total} bytes; run fetch-ycb again")
         os.replace(tmp, target)
     except urllib.error.URLError as error:
-        raise ValueError(f"could not download {url}: {getattr(error, 'reason', error)}; check --base-url") from error
+        reason = getattr(error, "reason", error)
+        if isinstance(reason, TimeoutError):
+            raise ValueError(f"download of {url} stalled (no data for {TIMEOUT_S:g} s); run fetch-ycb again") from None
+        raise ValueError(f"could not download {url}: {reason}; check --base-url") from None
+    except TimeoutError:
+        raise ValueError(f"download of {url} stalled (no data for {TIMEOUT_S:g} s); run fetch-ycb again") from None
+    except (http.client.HTTPException, ConnectionError) as error:
+        raise ValueError(f"download of {url} broke off ({type(error).__name__}); run fetch-ycb again") from None
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
     return target
 
 
-def _extract(archive: Path, dest: Path) -> None:
-    """Unpack ``archive`` into ``dest`` after checking every member; on a bad member, unpack nothing."""
-    try:
-        with tarfile.open(archive) as tar:
-            members = tar.getmembers()
-            for member in members:
-                _check_member(member, archive)
-            # Unpack beside dest, then move in by renames, so no half object is ever "present".
-            with tempfile.TemporaryDirectory(dir=dest, prefix=".extract-") as tmp:
-                tar.extractall(tmp, members=members, filter="data")
-                _merge(Path(tmp), dest)
-    except tarfile.TarError as error:
-        raise ValueError(f"{archive.name} is not a valid archive: {error}") from error
+def _extract(archive: Path, dest: Path, ycb_id: str) -> None:
+    """Unpack ``archive`` into ``dest/<ycb_id>`` after checking every member; on a bad member,
+    unpack nothing. Only regular files and folders under ``<ycb_id>/`` are written, at most
+    ``MAX_UNPACKED_BYTES`` in all, by this code (no tarfile extraction: no link is ever made)."""
+    # Unpack beside dest, then move in by renames, so no half object is ever "present".
+    with tempfile.TemporaryDirectory(dir=dest, prefix=".extract-") as tmp:
+        root = Path(tmp).resolve()
+        try:
+            with tarfile.open(archive) as tar:
+                total = 0
+                for member in tar:  # headers one by one: a bomb is refused before it is inflated
+                    _check_member(member, archive, ycb_id)
+                    total += member.size
+                    if total > MAX_UNPACKED_BYTES:
+                        raise ValueError(f"{archive.name} unpacks to over {MAX_UNPACKED_BYTES} bytes; refused")
+                    _write_member(tar, member, root)
+        except (tarfile.TarError, EOFError, zlib.error, gzip.BadGzipFile) as error:
+            raise ValueError(f"{archive.name} is not a valid archive (truncated or corrupt: {error}); "
+                             f"nothing extracted") from None
+        except OSError as error:
+            raise ValueError(f"cannot unpack {archive.name} into {dest}: {error.strerror or error}") from None
+        if not (root / ycb_id / "google_16k" / "textured.obj").is_file():
+            raise ValueError(f"{archive.name} holds no {ycb_id}/google_16k/textured.obj; nothing extracted")
+        _merge(root / ycb_id, dest / ycb_id)
+
+
+def _write_member(tar: tarfile.TarFile, member: tarfile.TarInfo, root: Path) -> None:
+    path = root.joinpath(*PurePosixPath(member.name).parts)
+    if not path.resolve().is_relative_to(root):  # a folder made earlier cannot be a link, but check
+        raise ValueError(f"member {member.name!r} resolves outside the destination")
+    if member.isdir():
+        path.mkdir(parents=True, exist_ok=True)
+        return
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0), 0o644)
+    with os.fdopen(fd, "wb") as out, tar.extractfile(member) as data:
+        shutil.copyfileobj(data, out)
 
 
 def _merge(src: Path, dst: Path) -> None:
-    """Move the entries of ``src`` into ``dst``, keeping what ``dst`` holds already (e.g. other YCB models)."""
+    """Move the entries of ``src`` into ``dst``, keeping what ``dst`` holds already."""
+    if dst.is_symlink():
+        raise ValueError(f"{dst} is a symbolic link: refusing to unpack into it")
+    if not dst.is_dir():
+        os.replace(src, dst)
+        return
     for entry in src.iterdir():
-        target = dst / entry.name
-        if entry.is_dir() and target.is_dir():
-            _merge(entry, target)
+        if entry.is_dir():
+            _merge(entry, dst / entry.name)
         else:
-            os.replace(entry, target)
+            os.replace(entry, dst / entry.name)
 
 
-def _check_member(member: tarfile.TarInfo, archive: Path) -> None:
+def _check_member(member: tarfile.TarInfo, archive: Path, ycb_id: str) -> None:
     def refuse(why: str):
         raise ValueError(f"{archive.name}: refusing member {member.name!r} ({why}); nothing extracted")
 
@@ -127,11 +204,9 @@ def _check_member(member: tarfile.TarInfo, archive: Path) -> None:
         refuse("absolute path")
     if ".." in name.parts:
         refuse("path with '..'")
-    if member.isdev():
-        refuse("device or fifo")
     if member.issym() or member.islnk():
-        # Symlinks resolve from the member's folder, hard links from the archive root.
-        base = str(name.parent) if member.issym() else ""
-        resolved = posixpath.normpath(posixpath.join(base, member.linkname))
-        if posixpath.isabs(member.linkname) or resolved == ".." or resolved.startswith("../"):
-            refuse(f"link to {member.linkname!r} outside the destination")
+        refuse("a link: YCB archives hold none")
+    if not (member.isfile() or member.isdir()):
+        refuse("device, fifo or other special file")
+    if name.parts[:1] != (ycb_id,) or (member.isfile() and len(name.parts) < 2):
+        refuse(f"outside the object's folder {ycb_id}/")

@@ -1,8 +1,8 @@
 /* The dynamic filter on the CPU, forward and backward (driven by ohpl/fused_filter.py).
 
    y = x * sigmoid(out(relu(conv4(relu(conv3(relu(conv2(relu(conv1(x))))))))))
-   with conv1..4 3x3, 3 -> 3 maps, dilations 1, 2, 4, 1, and out a 1x1 conv: the math of
-   DynamicFilter in ohpl/network.py. With 3 channels the work is too thin for a GEMM; here one pass
+   with conv1..4 3x3, 3 -> 3 maps, dilations OHPL_DILATIONS (set by fused_filter.py from
+   network.FILTER_DILATIONS), and out a 1x1 conv: the math of DynamicFilter in ohpl/network.py. With 3 channels the work is too thin for a GEMM; here one pass
    computes the 3 output maps of 4 rows x 16 pixels at once, in registers.
 
    Each image's activations live in a per-thread scratch that stays in cache, as zero-bordered
@@ -14,7 +14,11 @@
 
 enum { C = 3, K = 3, PAD = 4, LEFT = 16, BLOCK = 16, ROWS = 4, LAYERS = 4, SLOTS = LAYERS + 1, MAX_THREADS = 64 };
 enum { TAPS = C * K * K, CONV_WEIGHTS = C * TAPS, CONV_PARAMS = CONV_WEIGHTS + C, N_PARAMS = LAYERS * CONV_PARAMS + C * C + C };
-static const int DILATION[LAYERS] = {1, 2, 4, 1};
+#ifndef OHPL_DILATIONS
+#error "build with -DOHPL_DILATIONS=d1,d2,d3,d4 (ohpl/fused_filter.py does)"
+#endif
+static const int DILATION[] = {OHPL_DILATIONS};
+_Static_assert(sizeof DILATION / sizeof DILATION[0] == LAYERS, "OHPL_DILATIONS needs one dilation per layer");
 enum { RELU, RELU_MASK, LINEAR };
 
 typedef struct { int h, w, pw, plane; } Geometry;
@@ -29,6 +33,37 @@ static Geometry geometry(int h, int w) {
 /* For the caller: the parameter count and the thread limit. */
 int ohpl_filter_n_params(void) { return N_PARAMS; }
 int ohpl_filter_max_threads(void) { return MAX_THREADS; }
+
+/* The instruction sets the compiler was allowed to use (for the provenance). */
+const char *ohpl_filter_target(void) {
+  return ""
+#if defined(__x86_64__)
+         "x86-64"
+#elif defined(__aarch64__)
+         "aarch64"
+#else
+         "other"
+#endif
+#ifdef __SSE4_2__
+         " sse4.2"
+#endif
+#ifdef __AVX__
+         " avx"
+#endif
+#ifdef __AVX2__
+         " avx2"
+#endif
+#ifdef __FMA__
+         " fma"
+#endif
+#ifdef __AVX512F__
+         " avx512f"
+#endif
+#ifdef __ARM_NEON
+         " neon"
+#endif
+      ;
+}
 
 /* Pixel (i, j) of a padded plane. */
 static float *at(float *plane, Geometry g, int i, int j) { return plane + (i + PAD) * g.pw + j + LEFT; }

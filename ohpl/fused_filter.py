@@ -1,11 +1,17 @@
 """The dynamic filter as one C kernel (``filter_kernel.c``), built on first use with the system's
-C compiler (``CC``, default ``cc``; about a second) and cached under ``~/.cache/ohpl``
-(``OHPL_CACHE_DIR``), keyed by source, compiler, CPU and OpenMP runtime. It is linked to the
-OpenMP runtime PyTorch loaded, so it runs on PyTorch's threads (a second pool would fight them).
+C compiler (``CC``, default ``cc``; about a second) and cached in the private folder
+``<cache>/kernels`` (``ohpl.manifest.cache_root``), named by a hash of the source, compiler, flags,
+dilations and OpenMP runtime. A cached library is loaded only if it is a regular file of this
+user that nobody else can write; any build or load failure leaves ``available()`` false with the
+reason, and ``ohpl.network`` falls back to PyTorch's convs with a warning.
+
+The build is portable: the compiler's default instruction set and no fused multiply-add
+contraction (``-ffp-contract=off``), so every x86-64 CPU computes the same bits;
+``OHPL_KERNEL_MARCH=native`` (or any ``-march`` value) builds for the host, with the same numbers.
+It is linked to the OpenMP runtime bundled with PyTorch, so it runs on PyTorch's threads.
 
 ``dynamic_filter(x, params)`` is ``DynamicFilter``'s math (four dilated 3x3 convs with ReLU, a 1x1
-conv, sigmoid, product with x) with its own backward. ``available()`` says whether the kernel could
-be built, and if not why; ``ohpl.network`` then falls back to PyTorch's convs with a warning.
+conv, sigmoid, product with x) with its own backward.
 """
 
 from __future__ import annotations
@@ -14,6 +20,7 @@ import ctypes
 import functools
 import hashlib
 import os
+import stat
 import subprocess
 import tempfile
 import threading
@@ -22,61 +29,100 @@ from pathlib import Path
 import torch
 
 SOURCE = Path(__file__).with_name("filter_kernel.c")
-FLAGS = ["-O3", "-march=native", "-fPIC"]
+FLAGS = ("-O3", "-fPIC", "-ffp-contract=off")
+MARCH_VAR = "OHPL_KERNEL_MARCH"
+_SYMBOLS = ("ohpl_filter_n_params", "ohpl_filter_max_threads", "ohpl_filter_target", "ohpl_filter_scratch",
+            "ohpl_filter_forward", "ohpl_filter_backward")
 
 
-def _openmp_runtime() -> str | None:
-    """The OpenMP library PyTorch loaded (libgomp or libiomp), so that the kernel shares its threads."""
+def openmp_runtime() -> Path | None:
+    """The OpenMP library bundled with PyTorch (libgomp or libiomp, in torch/lib or torch.libs)."""
+    torch_dir = Path(torch.__file__).resolve().parent
+    for folder in (torch_dir / "lib", torch_dir.with_name("torch.libs")):
+        found = sorted(folder.glob("libgomp*.so*")) + sorted(folder.glob("libiomp*.so*"))
+        if found:
+            return found[0]
+    return None
+
+
+def build_flags(march: str | None = None) -> list[str]:
+    """Compiler flags: the portable ones, plus ``-march=<march>`` (default: ``$OHPL_KERNEL_MARCH``)."""
+    from ohpl.network import FILTER_DILATIONS
+
+    march = os.environ.get(MARCH_VAR) if march is None else march
+    return [*FLAGS, *([f"-march={march}"] if march else []), f"-DOHPL_DILATIONS={','.join(map(str, FILTER_DILATIONS))}"]
+
+
+def library_path(folder: Path, march: str | None = None) -> Path:
+    compiler = os.environ.get("CC", "cc")
+    key = "\n".join([compiler, *build_flags(march), str(openmp_runtime())]).encode()
+    return folder / f"filter_kernel-{hashlib.sha256(SOURCE.read_bytes() + key).hexdigest()[:16]}.so"
+
+
+def build(folder: Path, march: str | None = None) -> Path:
+    """The kernel library in ``folder``, compiled unless already there (raises OSError or
+    CalledProcessError)."""
+    compiler, openmp = os.environ.get("CC", "cc"), openmp_runtime()  # no OpenMP: one thread
+    path = library_path(folder, march)
+    if not path.exists():
+        with tempfile.TemporaryDirectory(dir=folder) as tmp:  # build aside, then rename: safe for parallel runs
+            obj, built = Path(tmp) / "kernel.o", Path(tmp) / path.name
+            omp_compile = ["-fopenmp"] if openmp else []
+            omp_link = [str(openmp), f"-Wl,-rpath,{openmp.parent}"] if openmp else []
+            for command in ([compiler, *build_flags(march), *omp_compile, "-c", str(SOURCE), "-o", str(obj)],
+                            [compiler, "-shared", str(obj), *omp_link, "-o", str(built)]):
+                subprocess.run(command, check=True, capture_output=True, text=True)
+            built.chmod(0o700)
+            os.replace(built, path)
+    return path
+
+
+def load(path: Path) -> ctypes.CDLL | str:
+    """The library at ``path`` after checking it (regular file, this user's, writable by nobody
+    else) and its symbols, or a one-line reason it was refused."""
+    info = path.lstat()
+    if not stat.S_ISREG(info.st_mode) or info.st_uid != os.geteuid() or info.st_mode & 0o022:
+        return (f"refusing the cached kernel {path}: it must be a regular file of this user that nobody "
+                f"else can write (uid {info.st_uid}, mode {stat.S_IMODE(info.st_mode):o})")
     try:
-        maps = Path("/proc/self/maps").read_text().splitlines()
-    except OSError:
-        return None
-    paths = (line.split(maxsplit=5)[-1] for line in maps if line.count(" ") >= 5)
-    return next((p for p in paths if Path(p).name.startswith(("libgomp", "libiomp")) and ".so" in p), None)
-
-
-def _cpu_id() -> str:
-    try:
-        lines = Path("/proc/cpuinfo").read_text().splitlines()
-    except OSError:
-        return os.uname().machine
-    return next((line for line in lines if line.startswith(("flags", "Features"))), os.uname().machine)
-
-
-def _cache_dir() -> Path:
-    return Path(os.environ.get("OHPL_CACHE_DIR") or Path.home() / ".cache" / "ohpl")
+        lib = ctypes.CDLL(str(path))
+        for name in _SYMBOLS:
+            getattr(lib, name)
+    except (OSError, AttributeError) as e:
+        return f"cannot load the fused filter kernel {path}: {str(e).splitlines()[0]}"
+    ptr, i32 = ctypes.c_void_p, ctypes.c_int
+    lib.ohpl_filter_target.restype = ctypes.c_char_p
+    lib.ohpl_filter_scratch.argtypes, lib.ohpl_filter_scratch.restype = [i32, i32, i32], ctypes.c_long
+    lib.ohpl_filter_forward.argtypes = [ptr] * 4 + [i32] * 4
+    lib.ohpl_filter_backward.argtypes = [ptr] * 6 + [i32] * 4
+    return lib
 
 
 @functools.lru_cache(maxsize=None)
 def _library() -> ctypes.CDLL | str:
     """The loaded kernel, or a one-line reason it is not available."""
+    from ohpl.manifest import cache_root, private_dir
+
     compiler = os.environ.get("CC", "cc")
-    openmp = _openmp_runtime()  # None: the kernel runs on one thread
-    key = "\n".join([compiler, *FLAGS, str(openmp), _cpu_id()]).encode()
-    path = _cache_dir() / f"filter_kernel-{hashlib.sha256(SOURCE.read_bytes() + key).hexdigest()[:16]}.so"
-    if not path.exists():
-        try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            with tempfile.TemporaryDirectory(dir=path.parent) as tmp:  # build aside, then rename: safe for parallel runs
-                obj, built = Path(tmp) / "kernel.o", Path(tmp) / path.name
-                omp_compile = ["-fopenmp"] if openmp else []
-                omp_link = [openmp, f"-Wl,-rpath,{Path(openmp).parent}"] if openmp else []
-                for command in ([compiler, *FLAGS, *omp_compile, "-c", str(SOURCE), "-o", str(obj)],
-                                [compiler, "-shared", str(obj), *omp_link, "-o", str(built)]):
-                    subprocess.run(command, check=True, capture_output=True, text=True)
-                os.replace(built, path)
-        except (OSError, subprocess.CalledProcessError) as e:
-            detail = (getattr(e, "stderr", None) or str(e)).strip().splitlines()
-            return f"cannot build the fused filter kernel with {compiler!r}: {detail[-1] if detail else e}"
     try:
-        lib = ctypes.CDLL(str(path))
-    except OSError as e:
-        return f"cannot load the fused filter kernel {path}: {e}"
-    ptr, i32 = ctypes.c_void_p, ctypes.c_int
-    lib.ohpl_filter_scratch.argtypes, lib.ohpl_filter_scratch.restype = [i32, i32, i32], ctypes.c_long
-    lib.ohpl_filter_forward.argtypes = [ptr] * 4 + [i32] * 4
-    lib.ohpl_filter_backward.argtypes = [ptr] * 6 + [i32] * 4
-    return lib
+        path = build(private_dir(cache_root() / "kernels"))
+    except ValueError as e:
+        return f"cannot use the kernel cache: {e}"
+    except (OSError, subprocess.CalledProcessError) as e:
+        detail = (getattr(e, "stderr", None) or str(e)).strip().splitlines()
+        return f"cannot build the fused filter kernel with {compiler!r}: {detail[-1] if detail else e}"
+    return load(path)
+
+
+def build_info() -> dict:
+    """What the kernel was built for: compiler, flags, the instruction sets the compiler targeted,
+    and the OpenMP runtime; or why it is not available."""
+    lib = _library()
+    if isinstance(lib, str):
+        return {"available": False, "reason": lib}
+    openmp = openmp_runtime()
+    return {"available": True, "compiler": os.environ.get("CC", "cc"), "flags": build_flags(),
+            "target": lib.ohpl_filter_target().decode(), "openmp": openmp.name if openmp else None}
 
 
 def available() -> tuple[bool, str]:

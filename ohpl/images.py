@@ -14,7 +14,10 @@ MIN_BOX = 20  # smallest RoI side (pixels)
 
 
 def check_image(image) -> np.ndarray:
-    """Return ``image`` as a contiguous HxWx3 uint8 array, or raise ValueError saying why not."""
+    """Return ``image`` as a contiguous HxWx3 uint8 array, or raise ValueError saying why not.
+
+    Sides range from ``MIN_BOX`` to ``IMAGE_SIZE`` (360, the hand-eye image): the RoI is never
+    wider than 360 px, so a start box on a larger image could not move."""
     arr = np.asarray(image)
     if arr.dtype != np.uint8:
         raise ValueError(f"image must be uint8, got {arr.dtype}")
@@ -22,6 +25,9 @@ def check_image(image) -> np.ndarray:
         raise ValueError(f"image must be HxWx3 RGB, got shape {arr.shape}")
     if min(arr.shape[:2]) < MIN_BOX:
         raise ValueError(f"image must be at least {MIN_BOX}x{MIN_BOX} pixels, got {arr.shape[1]}x{arr.shape[0]}")
+    if max(arr.shape[:2]) > IMAGE_SIZE:
+        raise ValueError(f"image must be at most {IMAGE_SIZE}x{IMAGE_SIZE} pixels (the RoI's largest side), "
+                         f"got {arr.shape[1]}x{arr.shape[0]}: resize it first")
     return np.ascontiguousarray(arr)
 
 
@@ -53,21 +59,25 @@ def save_image(path: str | os.PathLike, image: np.ndarray) -> Path:
     return atomic_write(path, lambda tmp: Path(tmp).write_bytes(buf.tobytes()))
 
 
+def _box_int(name: str, value) -> int:
+    """A box coordinate: a Python or NumPy integer, not a bool, float, string or None."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+        raise ValueError(f"box {name} must be an integer, got {value!r}")
+    return int(value)
+
+
 def check_box(box, image_shape=(IMAGE_SIZE, IMAGE_SIZE), margin: int = 0) -> tuple[int, int, int]:
-    """Validate a square box ``(x, y, w)`` (top-left pixel and side) inside an image of ``image_shape``
-    grown by ``margin`` pixels on each side."""
+    """Validate a square box ``(x, y, w)`` (top-left pixel and side, integers) inside an image of
+    ``image_shape`` grown by ``margin`` pixels on each side."""
+    if isinstance(box, (str, bytes, dict)):
+        raise ValueError(f"box must be (x, y, w), got {box!r}")
     try:
         values = list(box)
     except TypeError:
         raise ValueError(f"box must be (x, y, w), got {box!r}") from None
     if len(values) != 3:
         raise ValueError(f"box must have 3 values (x, y, w), got {len(values)}")
-    out = []
-    for name, v in zip("xyw", values):
-        if isinstance(v, (bool, np.bool_)) or not float(v).is_integer():
-            raise ValueError(f"box {name} must be an integer, got {v!r}")
-        out.append(int(v))
-    x, y, w = out
+    x, y, w = (_box_int(name, v) for name, v in zip("xyw", values))
     h_img, w_img = image_shape[:2]
     if x < -margin or y < -margin:
         bound = f"at least {-margin}" if margin else "non-negative"
@@ -81,22 +91,28 @@ def check_box(box, image_shape=(IMAGE_SIZE, IMAGE_SIZE), margin: int = 0) -> tup
 
 
 def parse_box(text: str) -> tuple[int, int, int]:
-    """Parse ``"x,y,w"`` or a path to a JSON file ``{"x": .., "y": .., "w": ..}``."""
+    """Parse ``"x,y,w"`` (integers) or a path to a JSON file ``{"x": .., "y": .., "w": ..}`` of
+    JSON integers."""
     import json
 
     if Path(text).suffix == ".json":
         try:
             data = json.loads(Path(text).read_text())
-            return tuple(data[k] for k in "xyw")  # type: ignore[return-value]
-        except (OSError, json.JSONDecodeError, KeyError, TypeError) as err:
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
             raise ValueError(f"cannot read box from {text}: {err}") from None
+        if not isinstance(data, dict) or any(k not in data for k in "xyw"):
+            raise ValueError(f"{text} must hold one JSON object with integer keys x, y and w")
+        try:
+            return tuple(_box_int(k, data[k]) for k in "xyw")  # type: ignore[return-value]
+        except ValueError as err:
+            raise ValueError(f"{text}: {err}") from None
     parts = text.split(",")
     if len(parts) != 3:
         raise ValueError(f"box must be 'x,y,w', got {text!r}")
     try:
-        return tuple(float(p) for p in parts)  # type: ignore[return-value]
+        return tuple(int(p) for p in parts)  # type: ignore[return-value]
     except ValueError:
-        raise ValueError(f"box must be three numbers 'x,y,w', got {text!r}") from None
+        raise ValueError(f"box must be three integers 'x,y,w', got {text!r}") from None
 
 
 def jaccard(a, b) -> float:

@@ -2,9 +2,15 @@
 
 from __future__ import annotations
 
+import atexit
+import glob
 import json
 import os
+import shutil
 import platform
+import re
+import secrets
+import stat
 import subprocess
 import sys
 import tempfile
@@ -42,35 +48,137 @@ def package_versions() -> dict[str, str]:
 
 
 def provenance(params: dict | None = None, renderer: str | None = None) -> dict:
-    """Parameters, git commit, package versions, renderer, PyTorch's thread count and time of a
-    stage output. Training with another thread count sums in another order and, over hundreds
+    """Parameters, git commit, package versions, renderer, PyTorch's thread count, the dynamic
+    filter's implementation (``ohpl.network.filter_provenance``) and time of a stage output. Training with another thread count sums in another order and, over hundreds
     of episodes, gives another agent: the same seed gives the same numbers for the same count."""
     torch = sys.modules.get("torch")  # not imported for torch-free outputs (captures)
+    filter_info = None
+    if torch:
+        from ohpl.network import filter_provenance
+
+        filter_info = filter_provenance()
     return {
         "params": params or {},
         "git_commit": git_commit(),
         "versions": package_versions(),
         "renderer": renderer,
         "torch_threads": torch.get_num_threads() if torch else None,
+        "dynamic_filter": filter_info,
         "host": platform.node(),
         "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
     }
 
 
+TEMP_SUFFIX = ".ohpl-tmp"  # ignored by git (.gitignore)
+_TEMP_NAME = re.compile(r"^\.(?P<name>.+)\.(?P<pid>[0-9]+)-[0-9a-f]{8}" + re.escape(TEMP_SUFFIX) + "$")
+
+
 def atomic_write(path: str | os.PathLike, write) -> Path:
-    """Call ``write(tmp_path)`` then rename onto ``path``: readers never see a half file."""
+    """Call ``write(tmp_path)`` then rename onto ``path``: readers never see a half file.
+
+    The temp file ``.<name>.<pid>-<random>.ohpl-tmp`` is created with the mode the umask gives;
+    those a killed writer left for the same ``path`` (their PID no longer running) are removed first.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
+    clean_stale_temps(path)
+    while True:
+        tmp = path.with_name(f".{path.name}.{os.getpid()}-{secrets.token_hex(4)}{TEMP_SUFFIX}")
+        try:
+            os.close(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
+            break
+        except FileExistsError:
+            continue
     try:
         write(tmp)
         os.replace(tmp, path)
     except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+        tmp.unlink(missing_ok=True)
         raise
     return path
+
+
+def clean_stale_temps(path: str | os.PathLike) -> list[Path]:
+    """Remove the temp files of interrupted ``atomic_write``s of ``path`` whose writer is gone."""
+    path = Path(path)
+    removed = []
+    for tmp in path.parent.glob(f".{glob.escape(path.name)}.*{TEMP_SUFFIX}"):
+        match = _TEMP_NAME.match(tmp.name)
+        if match and match["name"] == path.name and not _running(int(match["pid"])):
+            tmp.unlink(missing_ok=True)
+            removed.append(tmp)
+    return removed
+
+
+def _running(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:  # exists, owned by someone else
+        return True
+    return True
+
+
+def check_writable_dir(folder: str | os.PathLike, what: str = "--out") -> Path:
+    """Make ``folder`` if needed and prove it writable with a test file, or raise ValueError."""
+    folder = Path(folder).expanduser()
+    if folder.exists() and not folder.is_dir():
+        raise ValueError(f"{what} {folder} is a file, not a folder")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=folder):
+            pass
+    except OSError as err:
+        raise ValueError(f"cannot write into {folder} ({err.strerror or err}): pick another {what}") from None
+    return folder
+
+
+def cache_root() -> Path:
+    """``$OHPL_CACHE_DIR``, else ``$XDG_CACHE_HOME/ohpl``, else ``~/.cache/ohpl``."""
+    if os.environ.get("OHPL_CACHE_DIR"):
+        return Path(os.environ["OHPL_CACHE_DIR"]).expanduser()
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache").expanduser() / "ohpl"
+
+
+def private_dir(folder: str | os.PathLike) -> Path:
+    """``folder`` made with mode 0700 if missing; refused (ValueError) unless it is a real folder
+    of this user that nobody else can write into."""
+    folder = Path(folder)
+    try:
+        folder.mkdir(mode=0o700, parents=True, exist_ok=True)
+        info = folder.lstat()
+    except OSError as err:
+        raise ValueError(f"cannot make the private folder {folder}: {err.strerror or err}") from None
+    if not stat.S_ISDIR(info.st_mode):
+        raise ValueError(f"{folder} is not a folder (a link or a file): refused as a private folder")
+    if info.st_uid != os.geteuid():
+        raise ValueError(f"{folder} belongs to another user (uid {info.st_uid}): refused as a private folder")
+    if info.st_mode & 0o022:
+        raise ValueError(f"{folder} is writable by others (mode {stat.S_IMODE(info.st_mode):o}): "
+                         f"refused as a private folder")
+    return folder
+
+
+def user_cache(name: str) -> Path:
+    """The private folder ``cache_root()/name``; where that cannot be had, a fresh private temp
+    folder of this process (``tempfile.mkdtemp``), never a fixed shared path."""
+    try:
+        return private_dir(cache_root() / name)
+    except ValueError:
+        return _process_temp(name)
+
+
+_process_temps: dict[str, Path] = {}
+
+
+def _process_temp(name: str) -> Path:
+    if name not in _process_temps:
+        _process_temps[name] = Path(tempfile.mkdtemp(prefix=f"ohpl-{name}-"))
+        atexit.register(shutil.rmtree, _process_temps[name], ignore_errors=True)
+    return _process_temps[name]
 
 
 def write_text(path, text: str) -> Path:

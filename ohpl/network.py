@@ -11,7 +11,7 @@ from torch.nn import functional as F
 from ohpl import N_ACTIONS, STATE_SIZE, fused_filter
 
 ARCHS = ("base", "full")
-FILTER_DILATIONS = (1, 2, 4, 1)
+FILTER_DILATIONS = (1, 2, 4, 1)  # also compiled into the fused kernel (fused_filter.build_flags)
 FILTER_IMPLS = ("reference", "channels_last", "fused")  # slowest first; see ``ohpl bench``
 INPUT_CENTRE = 0.5  # subtracted from the [0, 1] pixels (QNetwork.prepare)
 
@@ -22,6 +22,15 @@ def default_filter_impl() -> str:
     if not ok:
         warnings.warn(f"{reason}; the dynamic filter falls back to PyTorch's convs (slower, same math)", stacklevel=3)
     return "fused" if ok else "channels_last"
+
+
+def filter_provenance() -> dict:
+    """Which filter implementation a default network runs, and what the C kernel was built for
+    (compiler, flags, instruction sets, OpenMP runtime) or why it is not available. The fallback
+    sums in another order than the kernel: the same seed gives another agent."""
+    ok, _ = fused_filter.available()
+    return {"impl": "fused" if ok else "channels_last", "dilations": list(FILTER_DILATIONS),
+            "kernel": fused_filter.build_info()}
 
 
 class DynamicFilter(nn.Module):

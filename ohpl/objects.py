@@ -10,15 +10,14 @@ from __future__ import annotations
 import hashlib
 import os
 import re
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from ohpl.bullet import p, pybullet_data
+from ohpl.bullet import p, pybullet_data, quiet
 
-from ohpl.manifest import write_text
+from ohpl.manifest import user_cache, write_text
 
 ENV_VAR = "OHPL_YCB_DIR"
 FETCH_HINT = f"get the YCB objects with `ohpl fetch-ycb --dest DIR` then `export {ENV_VAR}=DIR`"
@@ -124,18 +123,13 @@ def resolve_object(name_or_path: str) -> ObjectSpec:
 
 
 def load_object(client: int, spec: ObjectSpec, position, orientation=(0, 0, 0, 1), fixed=True, scale=1.0) -> int:
-    """Load ``spec`` into a PyBullet client with the bottom centre of its bounding box at ``position``."""
-    if spec.urdf is not None:
-        body = p.loadURDF(str(spec.urdf), position, orientation, useFixedBase=fixed,
-                          globalScaling=scale, physicsClientId=client)
-    else:
-        mesh = dict(shapeType=p.GEOM_MESH, fileName=str(spec.obj), meshScale=[scale] * 3, physicsClientId=client)
-        body = p.createMultiBody(
-            baseMass=0 if fixed else _MASS,
-            baseCollisionShapeIndex=p.createCollisionShape(**mesh),
-            baseVisualShapeIndex=p.createVisualShape(**mesh),  # the .mtl texture comes with the mesh
-            basePosition=position, baseOrientation=orientation, physicsClientId=client,
-        )
+    """Load ``spec`` into a PyBullet client with the bottom centre of its bounding box at ``position``.
+    A file PyBullet cannot load (broken URDF, missing or unreadable mesh) raises ValueError."""
+    source = spec.urdf if spec.urdf is not None else spec.obj
+    try:
+        body = _load_body(client, spec, position, orientation, fixed, scale)
+    except p.error as err:
+        raise ValueError(f"cannot load object {spec.name} from {source}: {err} (check the file and its mesh paths)") from None
     links = range(-1, p.getNumJoints(body, physicsClientId=client))
     boxes = np.array([p.getAABB(body, link, physicsClientId=client) for link in links])
     low, high = boxes[:, 0].min(axis=0), boxes[:, 1].max(axis=0)
@@ -146,6 +140,21 @@ def load_object(client: int, spec: ObjectSpec, position, orientation=(0, 0, 0, 1
     return body
 
 
+def _load_body(client: int, spec: ObjectSpec, position, orientation, fixed: bool, scale: float) -> int:
+    if spec.urdf is not None:
+        with quiet():
+            return p.loadURDF(str(spec.urdf), position, orientation, useFixedBase=fixed,
+                              globalScaling=scale, physicsClientId=client)
+    _obj_bounds(spec.obj)  # PyBullet loads a garbage OBJ as an empty shape
+    mesh = dict(shapeType=p.GEOM_MESH, fileName=str(spec.obj), meshScale=[scale] * 3, physicsClientId=client)
+    return p.createMultiBody(
+        baseMass=0 if fixed else _MASS,
+        baseCollisionShapeIndex=p.createCollisionShape(**mesh),
+        baseVisualShapeIndex=p.createVisualShape(**mesh),  # the .mtl texture comes with the mesh
+        basePosition=position, baseOrientation=orientation, physicsClientId=client,
+    )
+
+
 def _ycb_obj(root: Path, ycb_id: str) -> Path:
     return root / ycb_id / "google_16k" / "textured.obj"
 
@@ -153,17 +162,15 @@ def _ycb_obj(root: Path, ycb_id: str) -> Path:
 def _generated_urdf(ycb_id: str, obj: Path) -> Path:
     """A cached URDF for an official-layout object: the mesh centred in x, y and resting on z = 0.
 
-    It goes to the user's cache folder (a temp folder if that is not writable), never into the YCB
-    folder, which may be shared or read-only.
+    It goes to the user's private cache folder (else a private temp folder of this process,
+    ``manifest.user_cache``), never into the YCB folder, which may be shared or read-only.
     """
     stat = obj.stat()
     key = hashlib.sha1(f"{obj.resolve()}:{stat.st_mtime_ns}:{stat.st_size}".encode()).hexdigest()[:12]
     name = f"{ycb_id}-{key}.urdf"
-    caches = (Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "ohpl" / "urdf",
-              Path(tempfile.gettempdir()) / "ohpl_urdf")
-    for cache in caches:
-        if (cache / name).is_file():
-            return cache / name
+    cache = user_cache("urdf")
+    if (cache / name).is_file():
+        return cache / name
 
     low, high = _obj_bounds(obj)
     origin = -np.array([(low[0] + high[0]) / 2, (low[1] + high[1]) / 2, low[2]])
@@ -190,14 +197,20 @@ def _generated_urdf(ycb_id: str, obj: Path) -> Path:
   </link>
 </robot>
 """
-    try:
-        return write_text(caches[0] / name, text)
-    except OSError:
-        return write_text(caches[1] / name, text)
+    return write_text(cache / name, text)
 
 
 def _obj_bounds(obj: Path) -> tuple[np.ndarray, np.ndarray]:
-    """Min and max corner of the vertices of an OBJ file."""
-    with open(obj) as f:
-        vertices = np.array([line.split()[1:4] for line in f if line.startswith("v ")], dtype=float)
+    """Min and max corner of the vertices of an OBJ file (ValueError if it has no valid ones)."""
+    try:
+        with open(obj, errors="replace") as f:
+            rows = [line.split()[1:4] for line in f if line.startswith("v ")]
+    except OSError as err:
+        raise ValueError(f"cannot read {obj}: {err.strerror or err}") from None
+    try:
+        vertices = np.array(rows, dtype=float) if rows and all(len(r) == 3 for r in rows) else None
+    except ValueError:
+        vertices = None
+    if vertices is None or not np.isfinite(vertices).all():
+        raise ValueError(f"{obj} is not a mesh OHPL can read: it needs 'v x y z' vertex lines of finite numbers")
     return vertices.min(axis=0), vertices.max(axis=0)

@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 
 from ohpl.env import draw_boxes
-from ohpl.manifest import atomic_write
+from ohpl.manifest import atomic_write, check_writable_dir
 
 
 def time_colours(n: int) -> list[tuple[int, int, int]]:
@@ -35,9 +35,26 @@ def episode_frames(image: np.ndarray, boxes, states, strip: int = 8) -> list[np.
     return frames
 
 
+def check_gif_path(path) -> Path:
+    """``path`` if a GIF may be written there: a ``.gif`` name in a writable folder, and no
+    existing file there other than a GIF (a ``--gif agent.pt`` would destroy the agent)."""
+    path = Path(path)
+    if path.suffix.lower() != ".gif":
+        raise ValueError(f"GIF path {path} must end in .gif")
+    if path.is_dir():
+        raise ValueError(f"GIF path {path} is a folder")
+    if path.exists():
+        with open(path, "rb") as f:
+            if f.read(6) not in (b"GIF87a", b"GIF89a"):
+                raise ValueError(f"{path} exists and is not a GIF: refusing to overwrite it")
+    check_writable_dir(path.parent, "GIF folder")
+    return path
+
+
 def save_gif(path, frames, fps: float = 4.0) -> Path:
     import imageio.v3 as iio
 
+    path = check_gif_path(path)
     if not frames:
         raise ValueError("no frames to write")
     return atomic_write(path, lambda tmp: iio.imwrite(tmp, np.stack(frames), extension=".gif",

@@ -2,6 +2,7 @@ import argparse
 import functools
 import http.server
 import io
+import os
 import tarfile
 import threading
 from pathlib import Path
@@ -10,7 +11,7 @@ import pytest
 
 from ohpl import fetch_ycb as fy
 
-SHARED_YCB = Path(__file__).resolve().parents[2] / "shared" / "assets" / "ycb"
+SHARED_YCB = Path(os.environ.get("OHPL_YCB_DIR") or Path(__file__).resolve().parents[2] / "shared" / "assets" / "ycb")
 needs_ycb = pytest.mark.skipif(not SHARED_YCB.is_dir(), reason=f"no YCB test data at {SHARED_YCB}")
 
 
@@ -94,10 +95,13 @@ def test_path_traversal_is_refused(tmp_path, google):
 
 @pytest.mark.parametrize("name, fields, why", [
     ("/tmp/evil", {}, "absolute"),
-    ("025_mug/link", {"type": tarfile.SYMTYPE, "linkname": "../../evil"}, "outside"),
-    ("025_mug/link", {"type": tarfile.SYMTYPE, "linkname": "/etc/passwd"}, "outside"),
-    ("025_mug/hard", {"type": tarfile.LNKTYPE, "linkname": "../evil"}, "outside"),
+    ("025_mug/link", {"type": tarfile.SYMTYPE, "linkname": "../../evil"}, "a link"),
+    ("025_mug/link", {"type": tarfile.SYMTYPE, "linkname": "/etc/passwd"}, "a link"),
+    ("025_mug/hard", {"type": tarfile.LNKTYPE, "linkname": "../evil"}, "a link"),
     ("025_mug/dev", {"type": tarfile.CHRTYPE}, "device"),
+    ("025_mug/fifo", {"type": tarfile.FIFOTYPE}, "fifo"),
+    ("003_cracker_box/google_16k/textured.obj", {}, "outside the object's folder 025_mug/"),
+    ("mug.urdf", {}, "outside the object's folder"),
 ])
 def test_bad_members_are_refused(tmp_path, name, fields, why):
     archive = tmp_path / "bad.tgz"
@@ -107,17 +111,18 @@ def test_bad_members_are_refused(tmp_path, name, fields, why):
     dest = tmp_path / "ycb"
     dest.mkdir()
     with pytest.raises(ValueError, match=why):
-        fy._extract(archive, dest)
+        fy._extract(archive, dest, "025_mug")
     assert list(dest.iterdir()) == []
 
 
-def test_link_inside_dest_is_fine(tmp_path):
+def test_even_a_link_inside_the_object_is_refused(tmp_path):
     archive = tmp_path / "ok.tgz"
     with tarfile.open(archive, "w:gz") as tar:
         add_bytes(tar, "025_mug/google_16k/textured.obj", b"v 0 0 0\n")
         add_bytes(tar, "025_mug/google_16k/alias.obj", b"", type=tarfile.SYMTYPE, linkname="textured.obj")
-    fy._extract(archive, tmp_path)
-    assert (tmp_path / "025_mug" / "google_16k" / "alias.obj").read_text() == "v 0 0 0\n"
+    with pytest.raises(ValueError, match="a link"):
+        fy._extract(archive, tmp_path, "025_mug")
+    assert not (tmp_path / "025_mug").exists()
 
 
 def test_unknown_object_and_missing_archive(tmp_path, google):

@@ -1,3 +1,5 @@
+from pathlib import Path
+
 import pytest
 import torch
 from torch.nn import functional as F
@@ -128,3 +130,39 @@ def test_fused_filter_rejects_what_it_cannot_compute():
         fused_filter.dynamic_filter(torch.zeros(1, 4, 8, 8), torch.zeros(348))
     with pytest.raises(ValueError, match="takes 348 parameters, got 10"):
         fused_filter.dynamic_filter(torch.zeros(1, 3, 8, 8), torch.zeros(10))
+
+
+def _run_with(lib, monkeypatch, net, x):
+    monkeypatch.setattr(fused_filter, "_library", lambda: lib)
+    for p in net.parameters():
+        p.grad = None
+    return _filter_grads(net, x)
+
+
+def test_portable_and_native_kernels_give_the_same_bits(tmp_path, monkeypatch):
+    """The default build (no -march) and a build for this CPU (wider vectors, maybe FMA units)."""
+    folder = tmp_path / "kernels"
+    folder.mkdir()
+    portable, native = (fused_filter.load(fused_filter.build(folder, march)) for march in ("", "native"))
+    assert "-march=native" in fused_filter.build_flags("native")
+    assert not any(f.startswith("-march") for f in fused_filter.build_flags(""))
+    torch.manual_seed(4)
+    net = QNetwork("full", filter_impl="fused")
+    x = torch.rand(3, 3, 37, 53)
+    (y, gx, gp), (y2, gx2, gp2) = (_run_with(lib, monkeypatch, net, x) for lib in (portable, native))
+    assert torch.equal(y, y2) and torch.equal(gx, gx2)
+    assert all(torch.equal(a, b) for a, b in zip(gp, gp2))
+
+
+def test_kernel_dilations_come_from_the_network():
+    from ohpl.network import FILTER_DILATIONS
+
+    assert f"-DOHPL_DILATIONS={','.join(map(str, FILTER_DILATIONS))}" in fused_filter.build_flags()
+    assert "{1, 2, 4, 1}" not in fused_filter.SOURCE.read_text()
+
+
+def test_openmp_is_the_runtime_bundled_with_torch():
+    runtime = fused_filter.openmp_runtime()
+    if runtime is not None:
+        assert runtime.name.startswith(("libgomp", "libiomp")) and "torch" in str(runtime.parent)
+    assert "/proc/self/maps" not in Path(fused_filter.__file__).read_text()

@@ -18,13 +18,13 @@ from __future__ import annotations
 import hashlib
 import os
 import re
-import tempfile
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import airo_models
 import numpy as np
 
+from ohpl.manifest import user_cache, write_text
 from ohpl.robot.sim import p, quiet
 
 CAMERA_LINK = "hand_eye_camera"
@@ -158,10 +158,8 @@ def build_urdf(robot_urdf: str | os.PathLike | None = None, gripper_link: str | 
     _camera_link(root, gripper_link)
     text = ET.tostring(root, encoding="unicode")
     digest = hashlib.sha1((source + text).encode()).hexdigest()[:12]
-    out = Path(tempfile.gettempdir()) / "ohpl-robot" / f"robot-{digest}.urdf"
-    if not out.exists():
-        from ohpl.manifest import write_text
-
+    out = user_cache("robot") / f"robot-{digest}.urdf"  # private: a URDF planted by others is never read
+    if not out.is_file():
         write_text(out, text)
     return out, gripper_link
 
@@ -172,9 +170,12 @@ class Arm:
     def __init__(self, client: int, robot_urdf=None, gripper_link=None, base_position=(0, 0, 0)):
         self.client = client
         urdf, gripper_link = build_urdf(robot_urdf, gripper_link)
-        with quiet():
-            self.body = p.loadURDF(str(urdf), base_position, useFixedBase=True,
-                                   flags=p.URDF_ENABLE_CACHED_GRAPHICS_SHAPES, physicsClientId=client)
+        try:
+            with quiet():
+                self.body = p.loadURDF(str(urdf), base_position, useFixedBase=True,
+                                       flags=p.URDF_ENABLE_CACHED_GRAPHICS_SHAPES, physicsClientId=client)
+        except p.error as err:
+            raise ValueError(f"cannot load robot URDF {robot_urdf}: {err} (check the file and its mesh paths)") from None
         names, self.joints = {}, []
         for j in range(p.getNumJoints(self.body, physicsClientId=client)):
             info = p.getJointInfo(self.body, j, physicsClientId=client)

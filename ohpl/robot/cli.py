@@ -40,9 +40,11 @@ def _check(args) -> None:
 
 
 def run_capture(args) -> int:
+    from ohpl.manifest import check_writable_dir
     from ohpl.robot.capture import capture
 
     _check(args)
+    check_writable_dir(args.out)
     res = capture(args.object, args.out, args.light, args.renderer, args.robot_urdf)
     x, y, w = res["box"]
     print(f"wrote {res['image']} (renderer {res['renderer']}), target box x={x} y={y} w={w}, "
@@ -57,6 +59,12 @@ def run_reach(args) -> int:
     _check(args)
     if args.trials < 1:
         raise ValueError(f"--trials must be at least 1, got {args.trials}")
+    if args.seed < 0:
+        raise ValueError(f"--seed must be non-negative, got {args.seed}")
+    if args.gif:
+        from ohpl.viz import check_gif_path
+
+        check_gif_path(args.gif)
     if not Path(args.agent).is_file():
         raise ValueError(f"agent file not found: {args.agent}")
     agent = load_agent(args.agent)
