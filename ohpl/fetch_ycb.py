@@ -158,14 +158,14 @@ def _extract(archive: Path, dest: Path, ycb_id: str) -> None:
                     if total > MAX_UNPACKED_BYTES:
                         raise ValueError(f"{archive.name} unpacks to over {MAX_UNPACKED_BYTES} bytes; refused")
                     _write_member(tar, member, root)
+            if not (root / ycb_id / "google_16k" / "textured.obj").is_file():
+                raise ValueError(f"{archive.name} holds no {ycb_id}/google_16k/textured.obj; nothing extracted")
+            _merge(root / ycb_id, dest / ycb_id)
         except (tarfile.TarError, EOFError, zlib.error, gzip.BadGzipFile) as error:
             raise ValueError(f"{archive.name} is not a valid archive (truncated or corrupt: {error}); "
                              f"nothing extracted") from None
         except OSError as error:
             raise ValueError(f"cannot unpack {archive.name} into {dest}: {error.strerror or error}") from None
-        if not (root / ycb_id / "google_16k" / "textured.obj").is_file():
-            raise ValueError(f"{archive.name} holds no {ycb_id}/google_16k/textured.obj; nothing extracted")
-        _merge(root / ycb_id, dest / ycb_id)
 
 
 def _write_member(tar: tarfile.TarFile, member: tarfile.TarInfo, root: Path) -> None:
@@ -176,7 +176,7 @@ def _write_member(tar: tarfile.TarFile, member: tarfile.TarInfo, root: Path) -> 
         path.mkdir(parents=True, exist_ok=True)
         return
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0), 0o644)
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0), 0o666)
     with os.fdopen(fd, "wb") as out, tar.extractfile(member) as data:
         shutil.copyfileobj(data, out)
 

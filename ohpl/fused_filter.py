@@ -53,9 +53,19 @@ def build_flags(march: str | None = None) -> list[str]:
     return [*FLAGS, *([f"-march={march}"] if march else []), f"-DOHPL_DILATIONS={','.join(map(str, FILTER_DILATIONS))}"]
 
 
+def _host_cpu() -> str:
+    """The host CPU's feature flags: part of the cache key of a build for a given ``-march``."""
+    try:
+        lines = Path("/proc/cpuinfo").read_text().splitlines()
+    except OSError:
+        return os.uname().machine
+    return next((line for line in lines if line.startswith(("flags", "Features"))), os.uname().machine)
+
+
 def library_path(folder: Path, march: str | None = None) -> Path:
-    compiler = os.environ.get("CC", "cc")
-    key = "\n".join([compiler, *build_flags(march), str(openmp_runtime())]).encode()
+    compiler, flags = os.environ.get("CC", "cc"), build_flags(march)
+    host = _host_cpu() if any(f.startswith("-march") for f in flags) else "portable"
+    key = "\n".join([compiler, *flags, str(openmp_runtime()), host]).encode()
     return folder / f"filter_kernel-{hashlib.sha256(SOURCE.read_bytes() + key).hexdigest()[:16]}.so"
 
 

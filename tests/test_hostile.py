@@ -338,7 +338,7 @@ def test_no_fixed_paths_in_the_shared_temp_folder(tmp_path, monkeypatch):
     robot = tmp_path / "shared-cache" / "robot"
     robot.mkdir(parents=True)
     robot.chmod(0o777)  # not private: refused, a per-process temp folder is used instead
-    manifest._process_temps.clear()
+    monkeypatch.setattr(manifest, "_process_temps", {})
     urdf, _ = build_urdf()
     (robot / urdf.name).write_text("<robot name='planted'/>")
     again, _ = build_urdf()
