@@ -158,10 +158,10 @@ def read_checkpoint(path) -> dict:
         raise ValueError(f"agent checkpoint not found: {path}")
     try:
         ckpt = torch.load(path, map_location="cpu", weights_only=True)
-    except pickle.UnpicklingError:
-        raise ValueError(f"{path} holds Python objects an OHPL agent never contains: refused, nothing in it "
-                         f"was run") from None
     except Exception as err:  # torch raises many types for a bad file
+        if isinstance(err, pickle.UnpicklingError) and str(err).startswith("Weights only load failed"):
+            raise ValueError(f"cannot read agent checkpoint {path}: it holds Python objects an OHPL agent never "
+                             f"contains: refused, nothing in it was run") from None
         first = (str(err).strip().splitlines() or [""])[0]
         raise ValueError(f"cannot read agent checkpoint {path}: {type(err).__name__}: {first}") from None
     if isinstance(ckpt, dict) and ckpt.get("format") == "ohpl-agent/1":

@@ -112,7 +112,7 @@ def parse_box(text: str) -> tuple[int, int, int]:
     try:
         return tuple(int(p) for p in parts)  # type: ignore[return-value]
     except ValueError:
-        raise ValueError(f"box must be three integers 'x,y,w', got {text!r}") from None
+        raise ValueError(f"box must be three numbers 'x,y,w', all integers, got {text!r}") from None
 
 
 def jaccard(a, b) -> float:

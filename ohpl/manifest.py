@@ -69,14 +69,14 @@ def provenance(params: dict | None = None, renderer: str | None = None) -> dict:
     }
 
 
-TEMP_SUFFIX = ".ohpl-tmp"  # ignored by git (.gitignore)
+TEMP_SUFFIX = ".ohpl.tmp"  # ignored by git (.gitignore)
 _TEMP_NAME = re.compile(r"^\.(?P<name>.+)\.(?P<pid>[0-9]+)-[0-9a-f]{8}" + re.escape(TEMP_SUFFIX) + "$")
 
 
 def atomic_write(path: str | os.PathLike, write) -> Path:
     """Call ``write(tmp_path)`` then rename onto ``path``: readers never see a half file.
 
-    The temp file ``.<name>.<pid>-<random>.ohpl-tmp`` is created with the mode the umask gives;
+    The temp file ``.<name>.<pid>-<random>.ohpl.tmp`` is created with the mode the umask gives;
     those a killed writer left for the same ``path`` (their PID no longer running) are removed first.
     """
     path = Path(path)

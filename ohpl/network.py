@@ -20,7 +20,8 @@ def default_filter_impl() -> str:
     """"fused" (the C kernel) where it builds, else "channels_last", with a warning saying why."""
     ok, reason = fused_filter.available()
     if not ok:
-        warnings.warn(f"{reason}; the dynamic filter falls back to PyTorch's convs (slower, same math)", stacklevel=3)
+        warnings.warn(f"{reason}; the dynamic filter falls back to PyTorch's convs (slower; same math, other "
+                      f"rounding: the same seed trains another agent)", stacklevel=3)
     return "fused" if ok else "channels_last"
 
 

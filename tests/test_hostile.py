@@ -268,11 +268,11 @@ def test_a_killed_write_leaves_a_temp_that_the_next_write_removes(tmp_path):
               f"def write(tmp):\n    open(tmp, 'wb').write(b'x' * 1000); os.kill(os.getpid(), signal.SIGKILL)\n"
               f"atomic_write({str(target)!r}, write)\n")
     subprocess.run([sys.executable, "-c", script], env={**os.environ, "PYTHONPATH": str(REPO)}, timeout=60)
-    orphans = list(tmp_path.glob(".agent.partial.pt.*.ohpl-tmp"))
+    orphans = list(tmp_path.glob(".agent.partial.pt.*.ohpl.tmp"))
     assert len(orphans) == 1 and not target.exists()
-    live = tmp_path / f".agent.partial.pt.{os.getpid()}-0123abcd.ohpl-tmp"  # a writer still running
+    live = tmp_path / f".agent.partial.pt.{os.getpid()}-0123abcd.ohpl.tmp"  # a writer still running
     foreign = tmp_path / ".agent.partial.pt.12345.tmp"  # not this package's pattern
-    other = tmp_path / ".other.pt.99999999-0123abcd.ohpl-tmp"  # another file's temp
+    other = tmp_path / ".other.pt.99999999-0123abcd.ohpl.tmp"  # another file's temp
     for path in (live, foreign, other):
         path.write_text("keep")
     manifest.write_text(target, "done")
@@ -283,7 +283,7 @@ def test_a_killed_write_leaves_a_temp_that_the_next_write_removes(tmp_path):
 def test_temp_files_are_ignored_by_git():
     if not (REPO / ".git").exists():
         pytest.skip("not a git checkout")
-    for name in ("notebooks/.a.pt.123-0123abcd.ohpl-tmp", ".manifest.json.9-0123abcd.ohpl-tmp"):
+    for name in ("notebooks/.a.pt.123-0123abcd.ohpl.tmp", ".manifest.json.9-0123abcd.ohpl.tmp"):
         assert subprocess.run(["git", "-C", str(REPO), "check-ignore", "-q", name]).returncode == 0, name
 
 
