@@ -1,7 +1,6 @@
 """Hostile inputs: crafted archives and servers, planted libraries and files, interrupted writes,
 racing studies and malformed files. Everything is made here; servers bind 127.0.0.1 only."""
 
-import functools
 import http.server
 import io
 import json
@@ -150,7 +149,7 @@ def test_planted_kernel_in_a_shared_cache_never_runs(tmp_path, kernel_cache):
     kernels.mkdir(parents=True)
     kernels.chmod(0o777)  # a world-writable cache folder
     marker = tmp_path / "ran"
-    _evil_library(fused_filter.library_path(kernels), marker, with_symbols=True)
+    _evil_library(fused_filter.library_path(kernels, fused_filter.marches()[0]), marker, with_symbols=True)
     with pytest.warns(UserWarning, match="writable by others.*falls back to PyTorch's convs"):
         from ohpl.network import QNetwork
 
@@ -163,7 +162,7 @@ def test_planted_kernel_in_a_shared_cache_never_runs(tmp_path, kernel_cache):
 def test_planted_kernel_in_the_private_cache_is_refused(tmp_path, kernel_cache, monkeypatch, mode, owner, why):
     kernels = manifest.private_dir(kernel_cache / "kernels")
     marker = tmp_path / "ran"
-    lib = fused_filter.library_path(kernels)
+    lib = fused_filter.library_path(kernels, fused_filter.marches()[0])
     _evil_library(lib, marker, with_symbols=True)
     lib.chmod(mode)
     if owner is not None:  # the file's owner is not the user running ohpl
@@ -176,7 +175,7 @@ def test_planted_kernel_in_the_private_cache_is_refused(tmp_path, kernel_cache, 
 
 def test_a_library_without_the_kernel_symbols_falls_back(tmp_path, kernel_cache):
     kernels = manifest.private_dir(kernel_cache / "kernels")
-    lib = fused_filter.library_path(kernels)
+    lib = fused_filter.library_path(kernels, fused_filter.marches()[0])
     _evil_library(lib, tmp_path / "ran")
     lib.chmod(0o700)
     ok, reason = fused_filter.available()
@@ -301,7 +300,7 @@ def test_checkpoints_and_provenance_record_the_filter(tmp_path, scene):
     if kernel["available"]:
         assert kernel["target"].split()[0] in ("x86-64", "aarch64", "other")
         assert "-ffp-contract=off" in kernel["flags"]
-        assert any(f.startswith("-march") for f in kernel["flags"]) == bool(os.environ.get(fused_filter.MARCH_VAR))
+        assert "-march=native" not in kernel["flags"] or os.environ.get(fused_filter.MARCH_VAR) == "native"
 
 
 def test_the_fallback_is_recorded(tmp_path, kernel_cache, monkeypatch):
@@ -316,10 +315,10 @@ def test_the_fallback_is_recorded(tmp_path, kernel_cache, monkeypatch):
 def test_images_larger_than_360_are_refused(tmp_path, capsys):
     with pytest.raises(ValueError, match="at most 360x360 pixels .* got 400x361"):
         check_image(np.zeros((361, 400, 3), np.uint8))
-    save_image(tmp_path / "ok.png", np.zeros((360, 360, 3), np.uint8))
-    big = tmp_path / "big.png"
     import cv2
 
+    assert check_image(np.zeros((360, 300, 3), np.uint8)).shape == (360, 300, 3)
+    big = tmp_path / "big.png"
     cv2.imwrite(str(big), np.zeros((800, 800, 3), np.uint8))
     assert main(["localise", "--policy", "oracle", "--image", str(big), "--box", "0,0,100", "--trials", "1"]) == 2
     assert "at most 360x360" in one_error_line(capsys)
@@ -449,9 +448,10 @@ def test_bad_outs_and_seeds_give_one_line(tmp_path, small_task, capsys):
 
 
 def _checkpoint(tmp_path, **changes) -> Path:
+    from dataclasses import asdict
+
     from ohpl.agent import FORMAT, DQNConfig
     from ohpl.network import QNetwork
-    from dataclasses import asdict
 
     ckpt = {"format": FORMAT, "config": asdict(DQNConfig(arch="base")), "state_dict": QNetwork("base").state_dict(),
             "metadata": {}, "task": {}, "history": [], "progress": {"episode": 1, "step": 1, "complete": True}}

@@ -139,25 +139,30 @@ def _run_with(lib, monkeypatch, net, x):
     return _filter_grads(net, x)
 
 
-def test_portable_and_native_kernels_give_the_same_bits(tmp_path, monkeypatch):
-    """The default build (no -march) and a build for this CPU (wider vectors, maybe FMA units)."""
+def test_every_build_gives_the_same_bits(tmp_path, monkeypatch):
+    """The portable build (no -march), the levels this CPU has (default: the best) and a build
+    for this CPU (wider vectors, maybe FMA units) compute the same forward and backward bits."""
     folder = tmp_path / "kernels"
     folder.mkdir()
-    portable, native = (fused_filter.load(fused_filter.build(folder, march)) for march in ("", "native"))
+    marches = ["", *(m for m in fused_filter.marches() if m), "native"]
+    libs = [fused_filter.load(fused_filter.build(folder, march)) for march in marches]
     assert "-march=native" in fused_filter.build_flags("native")
     assert not any(f.startswith("-march") for f in fused_filter.build_flags(""))
+    monkeypatch.delenv(fused_filter.MARCH_VAR, raising=False)
+    assert fused_filter.marches()[-1] == "" and "native" not in fused_filter.marches()
     torch.manual_seed(4)
     net = QNetwork("full", filter_impl="fused")
     x = torch.rand(3, 3, 37, 53)
-    (y, gx, gp), (y2, gx2, gp2) = (_run_with(lib, monkeypatch, net, x) for lib in (portable, native))
-    assert torch.equal(y, y2) and torch.equal(gx, gx2)
-    assert all(torch.equal(a, b) for a, b in zip(gp, gp2))
+    (y, gx, gp), *others = (_run_with(lib, monkeypatch, net, x) for lib in libs)
+    for march, (y2, gx2, gp2) in zip(marches[1:], others):
+        assert torch.equal(y, y2) and torch.equal(gx, gx2), march
+        assert all(torch.equal(a, b) for a, b in zip(gp, gp2)), march
 
 
 def test_kernel_dilations_come_from_the_network():
     from ohpl.network import FILTER_DILATIONS
 
-    assert f"-DOHPL_DILATIONS={','.join(map(str, FILTER_DILATIONS))}" in fused_filter.build_flags()
+    assert f"-DOHPL_DILATIONS={','.join(map(str, FILTER_DILATIONS))}" in fused_filter.build_flags("")
     assert "{1, 2, 4, 1}" not in fused_filter.SOURCE.read_text()
 
 
