@@ -8,7 +8,7 @@ reason, and ``ohpl.network`` falls back to PyTorch's convs with a warning.
 Every build computes the same bits: no fused multiply-add contraction (``-ffp-contract=off``) and
 no reassociation, so wider vectors change the speed, never the numbers (the tests compare a
 portable build with one for the host). By default the best of a few fixed instruction-set levels
-the CPU has is used (``x86-64-v4``: AVX-512, 5x faster than the baseline; ``x86-64-v3``; the
+the CPU has is used (``x86-64-v4``: AVX-512, several times faster than the baseline; ``x86-64-v3``; the
 compiler's baseline); ``OHPL_KERNEL_MARCH`` picks one (``portable``, ``native`` or any ``-march``
 value). It is linked to the OpenMP runtime bundled with PyTorch, so it runs on PyTorch's threads.
 
