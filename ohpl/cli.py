@@ -71,6 +71,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_study_command(sub)
     for name in ("train", "localise", "bench", "reach"):
         add_threads_option(sub.choices[name])
+    add_device_option(sub.choices["reach"])
     return parser
 
 

@@ -22,7 +22,6 @@ from __future__ import annotations
 import difflib
 import hashlib
 import json
-import os
 import shutil
 import sys
 import time
@@ -234,6 +233,7 @@ def run_study(params_file, stages=None, out=None, notebooks_dir=NOTEBOOKS, force
     Returns ``{stage: {"status": "ran"|"skipped", "wall_s", "notebook"}}``; raises ValueError for bad
     parameters and StageFailed when a notebook fails."""
     from ohpl import jobs
+    from ohpl.manifest import check_writable_dir
     from ohpl.runlock import run_lock
 
     params = load_params(params_file)
@@ -248,7 +248,7 @@ def run_study(params_file, stages=None, out=None, notebooks_dir=NOTEBOOKS, force
             if dep not in selected and not stage_complete(run_dir, dep, hashes[dep]):
                 raise ValueError(f"stage {s} reads the outputs of {dep}, which are not complete in {run_dir} "
                                  f"for these parameters: add {dep} to --stages")
-    _check_writable(run_dir)
+    check_writable_dir(run_dir / "notebooks", "run folder")
     with run_lock(run_dir):
         if address or workers > 1:
             log(f"ray: {jobs.connect(address, workers)}")
@@ -262,17 +262,6 @@ def run_study(params_file, stages=None, out=None, notebooks_dir=NOTEBOOKS, force
             log(f"published {publish(run_dir, dest)} files to {dest}")
         _write_timings(run_dir)
     return report
-
-
-def _check_writable(run_dir: Path) -> None:
-    if run_dir.exists() and not run_dir.is_dir():
-        raise ValueError(f"run folder {run_dir} is a file")
-    try:
-        (run_dir / "notebooks").mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise ValueError(f"cannot create run folder {run_dir}: {err.strerror}") from None
-    if not os.access(run_dir, os.W_OK):
-        raise ValueError(f"run folder {run_dir} is not writable")
 
 
 def _run_stages(run_dir, selected, per_stage, hashes, notebooks_dir, force, progress, log) -> dict:

@@ -154,7 +154,10 @@ def _stale_reason(out: Path, config, task: dict | None = None) -> tuple[str | No
 def _set_aside(out: Path, why: str, log) -> None:
     from ohpl.agent import history_csv_path, partial_path
 
-    stale = out.with_suffix(".stale.pt")
+    stale, n = out.with_suffix(".stale.pt"), 1
+    while any(p.exists() for p in (stale, partial_path(stale))):  # an earlier stale agent is kept too
+        n += 1
+        stale = out.with_suffix(f".stale{n}.pt")
     for src, dst in ((out, stale), (partial_path(out), partial_path(stale))):
         for path, aside in ((src, dst), (history_csv_path(src), history_csv_path(dst))):
             if path.exists():

@@ -295,6 +295,9 @@ def test_interrupted_training_resumes_from_its_checkpoint(tmp_path, monkeypatch)
     logs = []  # and so does another margin (the task, not the config)
     study.train_agent(image, box, replace(config, episodes=3), out, log=logs.append, margin=0)
     assert any("stale" in m for m in logs) and load_agent(out).metadata["task"]["margin"] == 0
+    # the first agent set aside is kept, not overwritten by the second
+    assert load_agent(out.with_suffix(".stale.pt")).config.episodes == 4
+    assert load_agent(out.with_suffix(".stale2.pt")).config.episodes == 3
     # an agent of the first checkpoint format (inputs not zero-centred) is refused, then retrained
     ckpt = torch.load(out, weights_only=True)
     torch.save({**ckpt, "format": "ohpl-agent/1"}, out)

@@ -67,7 +67,7 @@ def run_reach(args) -> int:
         check_gif_path(args.gif)
     if not Path(args.agent).is_file():
         raise ValueError(f"agent file not found: {args.agent}")
-    agent = load_agent(args.agent)
+    agent = load_agent(args.agent, device=args.device)
     res = reach(agent.act, args.object, args.start, args.light, args.moving, args.trials, args.seed,
                 args.renderer, args.robot_urdf, args.gif, progress=True)
     if args.json:
