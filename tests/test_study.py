@@ -468,3 +468,17 @@ def test_a_relative_run_dir_is_the_repositorys_and_reach_stages_read_only_their_
     assert runner.stage_depends("static_reach", {"methods": ["ohpl"]}) == ("train",)
     assert runner.stage_depends("moving_reach", {}) == ("train", "scratch", "static_reach")
     assert study.agent_path("r", "ohpl", "mug", "full", 3) == Path("r/train/mug_full_s3.pt")
+
+
+def test_a_second_study_on_a_run_folder_is_refused_before_any_stage(notebooks, tmp_path):
+    import os
+
+    from ohpl.runlock import run_lock
+
+    run = tmp_path / "run"
+    p = write_params(tmp_path / "p.yaml", preset="t")
+    with run_lock(run):  # another study holds the folder
+        with pytest.raises(ValueError, match=f"in use by another study \\(PID {os.getpid()}\\)"):
+            runner.run_study(p, notebooks_dir=notebooks, out=run, progress=False)
+    assert not (run / "capture").exists()  # nothing ran
+    assert runner.run_study(p, notebooks_dir=notebooks, out=run, progress=False)["capture"]["status"] == "ran"
