@@ -10,7 +10,7 @@ no reassociation, so wider vectors change the speed, never the numbers (the test
 portable build with one for the host). By default the best of a few fixed instruction-set levels
 the CPU has is used (``x86-64-v4``: AVX-512, several times faster than the baseline; ``x86-64-v3``; the
 compiler's baseline); ``OHPL_KERNEL_MARCH`` picks one (``portable``, ``native`` or any ``-march``
-value). It is linked to the OpenMP runtime bundled with PyTorch, so it runs on PyTorch's threads.
+value), or ``legacy``: the earlier host-dependent build, to reproduce the agents it trained. It is linked to the OpenMP runtime bundled with PyTorch, so it runs on PyTorch's threads.
 
 ``dynamic_filter(x, params)`` is ``DynamicFilter``'s math (four dilated 3x3 convs with ReLU, a 1x1
 conv, sigmoid, product with x) with its own backward.
@@ -52,12 +52,20 @@ LEVELS = (("x86-64-v4", ("avx512f", "avx512bw", "avx512cd", "avx512dq", "avx512v
           ("x86-64-v3", ("avx", "avx2", "fma", "bmi1", "bmi2", "f16c", "movbe", "abm")))
 
 
+LEGACY = "legacy"  # the build of the committed paper run: -march=native with the compiler's FMA contraction
+
+
 def build_flags(march: str) -> list[str]:
     """Compiler flags: the fixed ones, ``-march=<march>`` unless ``march`` is "" (the portable
-    baseline), and the network's dilations."""
+    baseline), and the network's dilations. ``legacy`` is the earlier build (``-O3 -march=native``,
+    contraction left to the compiler), whose numbers depend on the host CPU: it reproduces, on a
+    CPU like theirs, the agents that build trained."""
     from ohpl.network import FILTER_DILATIONS
 
-    return [*FLAGS, *([f"-march={march}"] if march else []), f"-DOHPL_DILATIONS={','.join(map(str, FILTER_DILATIONS))}"]
+    dilations = f"-DOHPL_DILATIONS={','.join(map(str, FILTER_DILATIONS))}"
+    if march == LEGACY:
+        return ["-O3", "-fPIC", "-march=native", dilations]
+    return [*FLAGS, *([f"-march={march}"] if march else []), dilations]
 
 
 def _host_cpu() -> str:
