@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from ohpl.robot.scene import STARTS, T_MAX
+from ohpl.robot.scene import MOVE_SPEED, START_OFFSET, STARTS, T_MAX, check_motion
 from ohpl.robot.sim import LIGHTS, RENDERERS, check_choice
 
 
@@ -24,6 +24,10 @@ def add_commands(subparsers) -> None:
     rea.add_argument("--start", default="M", help=f"one of {', '.join(STARTS)}")
     rea.add_argument("--light", default="left", help=f"one of {', '.join(LIGHTS)}")
     rea.add_argument("--moving", action="store_true", help="floating object with random velocity")
+    rea.add_argument("--start-offset", type=float, default=START_OFFSET,
+                     help=f"off-axis distance (m) of the 8 outer starts (default {START_OFFSET})")
+    rea.add_argument("--move-speed", type=float, default=MOVE_SPEED,
+                     help=f"floating object's largest speed per axis (m per step, default {MOVE_SPEED})")
     rea.add_argument("--trials", type=int, default=1)
     rea.add_argument("--seed", type=int, default=0)
     rea.add_argument("--renderer", default="auto", help=f"one of {', '.join(RENDERERS)}")
@@ -55,13 +59,15 @@ def run_reach(args) -> int:
     from ohpl.robot.deploy import reach
 
     _check(args)
+    check_motion(args.start_offset, args.move_speed)
     if args.trials < 1:
         raise ValueError(f"--trials must be at least 1, got {args.trials}")
     if not Path(args.agent).is_file():
         raise ValueError(f"agent file not found: {args.agent}")
     agent = load_agent(args.agent)
     res = reach(agent.act, args.object, args.start, args.light, args.moving, args.trials, args.seed,
-                args.renderer, args.robot_urdf, args.gif, progress=True)
+                args.renderer, args.robot_urdf, args.gif, progress=True, start_offset=args.start_offset,
+                move_speed=args.move_speed)
     if args.json:
         print(json.dumps(res))
     else:

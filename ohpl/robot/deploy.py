@@ -32,12 +32,14 @@ def run_episode(env: ReachEnv, policy, seed=None, options=None, frames=None) -> 
 
 
 def reach(policy, object="mug", start="M", light="left", moving=False, trials=1, seed=0,
-          renderer="auto", robot_urdf=None, gif=None, env: ReachEnv | None = None, progress: bool = False) -> dict:
-    """``trials`` episodes from one start and light; ``gif`` saves the first one."""
+          renderer="auto", robot_urdf=None, gif=None, env: ReachEnv | None = None, progress: bool = False,
+          **motion) -> dict:
+    """``trials`` episodes from one start and light; ``gif`` saves the first one; ``motion`` as in
+    ``reach_runs``."""
     from tqdm.auto import tqdm
 
     own = env is None
-    env = env or ReachEnv(object, "moving" if moving else "static", start, light, renderer, robot_urdf)
+    env = env or ReachEnv(object, "moving" if moving else "static", start, light, renderer, robot_urdf, **motion)
     try:
         episodes, frames = [], [] if gif else None
         for k in tqdm(range(int(trials)), desc="reach", unit="episode", disable=not progress):
@@ -56,12 +58,14 @@ def reach(policy, object="mug", start="M", light="left", moving=False, trials=1,
 
 
 def reach_runs(policy, obj, moving=False, trials=1, seed=0, renderer="auto", robot_urdf=None,
-               t_max=T_MAX, lights=None, starts=None, progress=None):
+               t_max=T_MAX, lights=None, starts=None, progress=None, **motion):
     """Every (light, start, trial) episode of ``policy`` reaching ``obj``: one DataFrame row each
-    (the runs the reports pool, ``ohpl.report.pooled``); ``progress()`` is called after each."""
+    (the runs the reports pool, ``ohpl.report.pooled``); ``progress()`` is called after each.
+    ``motion``: ``start_offset``, ``move_speed``, ``move_range`` of ``ReachEnv`` (defaults: the scene's)."""
     import pandas as pd
 
-    env = ReachEnv(obj, "moving" if moving else "static", renderer=renderer, robot_urdf=robot_urdf, max_steps=t_max)
+    env = ReachEnv(obj, "moving" if moving else "static", renderer=renderer, robot_urdf=robot_urdf, max_steps=t_max,
+                   **motion)
     rows = []
     try:
         for light in lights or tuple(LIGHTS):

@@ -7,7 +7,9 @@ the reachable region leaves the robot where it is, as the proxy keeps a box that
 Reward and success: the proxy's (``ohpl.task.reward`` and ``is_success``), with the view Jaccard
 ``J`` (see ``scene``): +1 if J > 0.8, 0.5 (J - 1) if 0 < J <= 0.8, -1 if J = 0. Terminated on
 success (the camera in the target area; ``info["is_success"]``, alias ``info["success"]``),
-truncated at ``T_MAX`` = 50 steps.
+truncated at ``T_MAX`` = 50 steps. ``start_offset`` (m, the off-axis distance of the 8 outer starts)
+and ``move_speed`` / ``move_range`` (m per step, m: the floating object's motion) are the sweeps'
+parameters (``ohpl.robot.scene.check_motion`` gives their limits).
 """
 
 from __future__ import annotations
@@ -35,15 +37,18 @@ class ReachEnv(gym.Env):
 
     def __init__(self, object="mug", mode="static", start="M", light="left", renderer="auto",
                  robot_urdf=None, gripper_link=None, max_steps: int = T_MAX, render_mode=None,
-                 intrinsics: Intrinsics = Intrinsics()):
+                 intrinsics: Intrinsics = Intrinsics(), start_offset: float = sc.START_OFFSET,
+                 move_speed: float = sc.MOVE_SPEED, move_range=sc.MOVE_RANGE):
         check_choice("mode", mode, sc.MODES)
+        sc.check_motion(start_offset, move_speed, move_range)  # before a simulator starts
         check_choice("light", light, tuple(LIGHTS))
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"unknown render_mode {render_mode!r}; valid: rgb_array")
         self.render_mode, self.mode, self.light, self.max_steps = render_mode, mode, light, int(max_steps)
         self.sim = Sim(renderer)
         try:
-            self.scene = sc.Scene(self.sim, object, mode, robot_urdf, gripper_link, intrinsics)
+            self.scene = sc.Scene(self.sim, object, mode, robot_urdf, gripper_link, intrinsics,
+                                  start_offset, move_speed, move_range)
             self.start = start
             self.scene.start_position(start)  # refuses unknown or unreachable starts now
         except Exception:

@@ -16,7 +16,8 @@ camera's right is -y. All numbers are in metres; one action moves the camera 0.0
   (-0.25, -0.35) on the floor, the arm's base filled up to 13 % of the view from MR, TR and BR).
 - Start poses (``ohpl.task.STARTS``): 30 steps (0.60 m) behind the goal; M on the goal's axis,
   the others offset by 0.08 m (4 steps) to the camera's left/right and up/down: ML, MR, T, TL,
-  TR, B, BL, BR (``START_OFFSETS``).
+  TR, B, BL, BR (``START_OFFSETS``). The offset is a parameter (``start_offset``, up to
+  ``MAX_START_OFFSET`` = 0.12 m), and the region's sides grow with it (``REGION_SIDE_MARGIN``).
   From M the object is 0.90 m away and the goal view is the centred box of side
   360 * 0.30 / 0.90 = 120 px in ``I``; every start sees the object (offsets of at most 0.08 m
   move it at most 34 px from the centre of a 0.84 m wide view).
@@ -37,7 +38,8 @@ camera's right is -y. All numbers are in metres; one action moves the camera 0.0
   ``MIN_CLEARANCE`` of the region's front is refused: deeper than 0.41 m static, 0.34 m moving.
 - Moving mode: the object floats at the same height (no platform); every step it moves by a
   velocity drawn afresh in x, y and z, up to 0.01 m per step per axis, kept within 0.04 m
-  (x) and 0.06 m (y, z) of where it started, so its goal pose stays inside the region.
+  (x) and 0.06 m (y, z) of where it started, so its goal pose stays inside the region
+  (``move_speed`` and ``move_range``, checked by ``check_motion``; speed 0 floats it in place).
 """
 
 from __future__ import annotations
@@ -61,7 +63,14 @@ OBJECT_CENTRE_Z = 0.44
 ROBOT_BASE = (-0.35, -0.40, 0.20)
 PEDESTAL_SIDE = 0.16
 REGION_MARGIN = 0.04
-REGION_HALF_WIDTH = 0.14
+REGION_SIDE_MARGIN = 0.06  # the region reaches this far beyond the outer starts, in y and z
+REGION_HALF_WIDTH = START_OFFSET + REGION_SIDE_MARGIN  # 0.14 at the default offset
+# The largest start offset: with the region grown to offset + REGION_SIDE_MARGIN, every start is
+# reached from REST_POSE and every corner of the region by 0.02 m steps from every start with an IK
+# error of at most 0.2 mm and the orientation held (1e-3), both robots, the clearance to a cracker
+# box unchanged (0.216 m) and no robot pixel in view. Steps of 0.01 m: the shared UR5 reaches the
+# region of 0.12 m; at 0.13 m its corner errs 4.8 mm (the UR5e's: at 0.16 m, 8 mm at 0.18 m).
+MAX_START_OFFSET = 0.12
 MOVE_SPEED = 0.01
 MOVE_RANGE = (0.04, 0.06, 0.06)
 MIN_CLEARANCE = 0.05  # m between the region's front and the object's (or platform's) front face
@@ -69,10 +78,34 @@ MIN_CLEARANCE = 0.05  # m between the region's front and the object's (or platfo
 # Camera rotation in the world: columns x right = -y, y down = -z, z forward = +x.
 CAMERA_ROTATION = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
 
-# Start offsets (right, up) in the camera frame, metres, keyed by the start names (M, ML, MR, T, ...).
-START_OFFSETS = {name: (START_OFFSET * r, START_OFFSET * u) for name, (r, u) in zip(
-    STARTS, ((0.0, 0.0), (-1.0, 0.0), (1.0, 0.0), (0.0, 1.0), (-1.0, 1.0), (1.0, 1.0), (0.0, -1.0), (-1.0, -1.0), (1.0, -1.0)))}
+START_DIRECTIONS = ((0.0, 0.0), (-1.0, 0.0), (1.0, 0.0), (0.0, 1.0), (-1.0, 1.0), (1.0, 1.0), (0.0, -1.0),
+                    (-1.0, -1.0), (1.0, -1.0))  # (right, up) of the starts, in the order of STARTS
+
+
+def start_offsets(offset: float = START_OFFSET) -> dict:
+    """Start offsets (right, up) in the camera frame, metres, keyed by the start names (M, ML, ...)."""
+    return {name: (offset * r, offset * u) for name, (r, u) in zip(STARTS, START_DIRECTIONS)}
+
+
+START_OFFSETS = start_offsets()
 MODES = ("static", "moving")
+
+
+def check_motion(start_offset: float = START_OFFSET, move_speed: float = MOVE_SPEED, move_range=MOVE_RANGE):
+    """``(start_offset, move_speed, move_range)`` as floats, or a one-line ValueError naming the limit."""
+    offset, speed = float(start_offset), float(move_speed)
+    rng = tuple(float(v) for v in move_range)
+    if not 0.0 <= offset <= MAX_START_OFFSET:
+        raise ValueError(f"start_offset must be in [0, {MAX_START_OFFSET}] m (the largest offset the robots reach "
+                         f"with the orientation held), got {start_offset}")
+    half = offset + REGION_SIDE_MARGIN
+    if len(rng) != 3 or not (0.0 <= rng[0] <= REGION_MARGIN and all(0.0 <= v <= half for v in rng[1:])):
+        raise ValueError(f"move_range must be 3 values (x, y, z) in [0, {REGION_MARGIN}] x [0, {half:.2f}]^2 m "
+                         f"(the goal pose stays in the region), got {move_range}")
+    if not 0.0 <= speed <= min(rng):
+        raise ValueError(f"move_speed must be in [0, {min(rng)}] m per step (at most the smallest move_range), "
+                         f"got {move_speed}")
+    return offset, speed, rng
 
 
 def camera_offset(right: float, up: float, forward: float) -> np.ndarray:
@@ -116,11 +149,15 @@ class Scene:
     """Floor, platform (static mode), object and robot in one client, with the task geometry."""
 
     def __init__(self, sim, object="mug", mode="static", robot_urdf=None, gripper_link=None,
-                 intrinsics: Intrinsics = Intrinsics()):
+                 intrinsics: Intrinsics = Intrinsics(), start_offset: float = START_OFFSET,
+                 move_speed: float = MOVE_SPEED, move_range=MOVE_RANGE):
         from ohpl.objects import load_object, resolve_object
 
         if mode not in MODES:
             raise ValueError(f"unknown mode {mode!r}; valid: {', '.join(MODES)}")
+        self.start_offset, self.move_speed, self.move_range = check_motion(start_offset, move_speed, move_range)
+        self.start_offsets = start_offsets(self.start_offset)
+        self.region_half_width = self.start_offset + REGION_SIDE_MARGIN
         self.sim, self.mode, self.intrinsics = sim, mode, intrinsics
         self.bullet = b = BulletClient(sim.client)
         self.spec = resolve_object(str(object))
@@ -144,8 +181,9 @@ class Scene:
         self.arm = Arm(b.id, robot_urdf, gripper_link, ROBOT_BASE)
         self.home_centre = self.object_centre()
         self.home_goal = self.home_centre - GOAL_DEPTH * CAMERA_ROTATION[:, 2]
-        lo = camera_offset(-REGION_HALF_WIDTH, -REGION_HALF_WIDTH, -START_STEPS * STEP - REGION_MARGIN)
-        hi = camera_offset(REGION_HALF_WIDTH, REGION_HALF_WIDTH, REGION_MARGIN)
+        w = self.region_half_width
+        lo = camera_offset(-w, -w, -START_STEPS * STEP - REGION_MARGIN)
+        hi = camera_offset(w, w, REGION_MARGIN)
         self.region = (self.home_goal + np.minimum(lo, hi), self.home_goal + np.maximum(lo, hi))
         self._check_clearance()
 
@@ -177,14 +215,14 @@ class Scene:
     def start_position(self, start) -> np.ndarray:
         """Camera position of a named start, or of ``(right, up)`` offsets in metres."""
         if isinstance(start, str):
-            if start not in START_OFFSETS:
+            if start not in self.start_offsets:
                 raise ValueError(f"unknown start {start!r}; valid: {', '.join(STARTS)}")
-            start = START_OFFSETS[start]
+            start = self.start_offsets[start]
         right, up = (float(v) for v in start)
         pos = self.home_goal + camera_offset(right, up, -START_STEPS * STEP)
         if not self.in_region(pos):
             raise ValueError(f"start {start} is outside the reachable region "
-                             f"(+-{REGION_HALF_WIDTH} m right/up around the goal axis)")
+                             f"(+-{self.region_half_width:.2f} m right/up around the goal axis)")
         return pos
 
     def in_region(self, position) -> bool:
@@ -208,7 +246,7 @@ class Scene:
     def _check_clearance(self) -> None:
         """Refuse an object so deep that the robot, at the region's front, could touch it."""
         depth = self.footprint()[0]
-        nearest = PLATFORM_MARGIN if self.mode == "static" else MOVE_RANGE[0]  # platform's margin, or drift
+        nearest = PLATFORM_MARGIN if self.mode == "static" else self.move_range[0]  # platform's margin, or drift
         deepest = 2 * (self.home_centre[0] - nearest - self.region[1][0] - MIN_CLEARANCE)
         if depth > deepest:
             raise ValueError(f"object {self.spec.name!r} is {depth:.2f} m deep along the camera axis; in "
@@ -221,9 +259,9 @@ class Scene:
 
     def move_object(self, rng: np.random.Generator) -> np.ndarray:
         """One step of the floating object: fresh random velocity (m/step), kept in range."""
-        velocity = rng.uniform(-MOVE_SPEED, MOVE_SPEED, 3)
+        velocity = rng.uniform(-self.move_speed, self.move_speed, 3)
         centre = self.object_centre() + velocity
-        centre = np.clip(centre, self.home_centre - MOVE_RANGE, self.home_centre + MOVE_RANGE)
+        centre = np.clip(centre, self.home_centre - self.move_range, self.home_centre + self.move_range)
         self._place_object(centre)
         return velocity
 
