@@ -38,6 +38,7 @@ STAGES = {  # stage name -> notebook stem, in running order
     "scratch": "04_scratch",
     "static_reach": "05_static_reach",
     "moving_reach": "06_moving_reach",
+    "sweeps": "07_sweeps",
 }
 DEPENDS = {  # the stages whose outputs each stage reads
     "capture": (),
@@ -46,6 +47,7 @@ DEPENDS = {  # the stages whose outputs each stage reads
     "scratch": (),
     "static_reach": ("train", "scratch"),
     "moving_reach": ("train", "scratch", "static_reach"),  # its claims table reads both reach stages
+    "sweeps": ("train", "scratch"),
 }
 RESERVED = ("preset", "publish", "publish_dir", "run_dir", "description", "stages", "ray")
 INJECTED = ("run_dir", "preset", "progress")  # the runner always passes these (when a notebook declares them)

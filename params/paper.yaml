@@ -39,3 +39,9 @@ stages:
     methods: [scratch, ohpl]
     trials: 3
     workers: 2
+  sweeps:  # success against start offset (static) and object speed (moving), every model over its seeds
+    methods: [scratch, ohpl]  # Scratch is evaluated as trained (offset 0.08 m, speed 0.01), not retrained per value
+    offsets: [0.04, 0.06, 0.08, 0.10, 0.12]  # m; 0.12 is the largest the robots reach (scene.MAX_START_OFFSET)
+    speeds: [0.0, 0.01, 0.02, 0.03, 0.04]  # m per step per axis: static-floating, then the default up to 4x
+    trials: 1  # 216 runs per model and value (8 objects x 9 starts x 3 lights)
+    workers: 2

@@ -33,3 +33,9 @@ stages:
   moving_reach:
     trials: 1
     workers: 2
+  sweeps:  # smoke scale: two values of each sweep, short episodes
+    offsets: [0.04, 0.12]
+    speeds: [0.0, 0.04]
+    trials: 1
+    t_max: 10
+    workers: 2

@@ -24,6 +24,7 @@ def tiny_params(run_dir) -> dict:
             "scratch": {"episodes": 2, "random_steps": 20, "scratch_config": {"learning_starts": 20, "t_max": 5}},
             "static_reach": {"trials": 1, "t_max": 2},
             "moving_reach": {"trials": 1, "t_max": 2},
+            "sweeps": {"offsets": [0.12], "speeds": [0.04], "trials": 1, "t_max": 2},
         },
     }
 

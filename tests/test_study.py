@@ -203,7 +203,7 @@ def test_skip_rerun_on_change_and_failure_report(notebooks, tmp_path):
     rep = runner.run_study(p, notebooks_dir=notebooks, out=run, progress=False)
     status = {s: r["status"] for s, r in rep.items()}
     assert status == {"capture": "skipped", "train": "ran", "corruption": "ran", "scratch": "skipped",
-                      "static_reach": "ran", "moving_reach": "ran"}
+                      "static_reach": "ran", "moving_reach": "ran", "sweeps": "ran"}
     # a missing output makes a stage incomplete
     (run / "scratch" / "out.txt").unlink()
     rep = runner.run_study(p, stages=["scratch"], notebooks_dir=notebooks, out=run, progress=False)

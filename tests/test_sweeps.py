@@ -91,3 +91,60 @@ def test_cli_refuses_bad_offsets_and_speeds_with_exit_2(tmp_path, capsys, option
     assert main(["reach", "--agent", str(agent), "--object", OBJECT, option, value]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and limit in err[0] and option[2:].replace("-", "_") in err[0]
+
+
+def sweep_frame() -> "pd.DataFrame":
+    """Synthetic runs: OHPL-full fails more from the bottom row as the offset grows, two seeds."""
+    import pandas as pd
+
+    from ohpl import sweeps
+    from ohpl.task import STARTS
+
+    rows = []
+    for seed in (0, 1):
+        for value in (0.04, 0.12):
+            for start in STARTS:
+                for trial in range(4):
+                    fail = sweeps.ROW_OF[start] == "bottom" and value == 0.12 and trial < 2 + seed
+                    rows.append({"sweep": "offset", "value": value, "method": "ohpl", "arch": "full", "seed": seed,
+                                 "object": "mug", "start": start, "row": sweeps.ROW_OF[start], "trial": trial,
+                                 "success": int(not fail), "renderer": "tiny"})
+        for value in (0.0, 0.04):
+            rows += [{"sweep": "speed", "value": value, "method": "scratch", "arch": "base", "seed": seed,
+                      "object": "mug", "start": "M", "row": "middle", "trial": t, "success": int(value == 0 or t < 1),
+                      "renderer": "tiny"} for t in range(4)]
+    return pd.DataFrame(rows)
+
+
+def test_curve_tables_are_means_over_agents_per_row_and_value(tmp_path):
+    from ohpl import sweeps
+
+    runs = sweep_frame()
+    off = sweeps.curve_table(runs, "offset", resamples=200)
+    bottom = off[(off["row"] == "bottom") & (off["value"] == 0.12)].iloc[0]
+    assert bottom["agents"] == 2 and bottom["mean"] == pytest.approx(100 * (6 / 12 + 3 / 12) / 2)
+    assert bottom["low"] <= bottom["mean"] <= bottom["high"] < 100
+    assert (off[off["row"] != "bottom"]["mean"] == 100).all()
+    assert list(off["row"][:3]) == ["top", "middle", "bottom"]
+    speed = sweeps.curve_table(runs, "speed", resamples=200)
+    assert list(speed["mean"]) == [100.0, 25.0] and "row" not in speed
+    md = sweeps.curve_markdown(off, "offset")
+    assert "| ohpl | full | bottom | 100.0 [100.0, 100.0] | 37.5 [" in md
+    outputs, texts = sweeps.write_outputs(runs, tmp_path, "test", ["mug"], resamples=200)
+    names = {p.name for p in outputs}
+    assert {"sweep_offset.csv", "sweep_offset.md", "fig_sweep_offset.png", "sweep_speed.md", "fig_sweep_speed.pdf"} <= names
+    assert "not retrained" in (tmp_path / "tables" / "sweep_speed.md").read_text()
+
+
+def test_sweep_values_are_checked_against_the_scene():
+    from ohpl import sweeps
+
+    assert sweeps.check_values([0.12, 0.04], [0.02, 0]) == ([0.04, 0.12], [0.0, 0.02])
+    with pytest.raises(ValueError, match=f"start_offset must be in \\[0, {sc.MAX_START_OFFSET}\\]"):
+        sweeps.check_values([0.2], [])
+    with pytest.raises(ValueError, match="move_speed must be in"):
+        sweeps.check_values([], [0.1])
+    with pytest.raises(ValueError, match="repeat"):
+        sweeps.check_values([0.04, 0.04], [])
+    jobs = sweeps.sweep_jobs([("ohpl", "full", "mug", 0)], [0.04], [0.0, 0.01])
+    assert [j[:2] for j in jobs] == [("offset", 0.04), ("speed", 0.0), ("speed", 0.01)]

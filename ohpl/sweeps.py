@@ -1,0 +1,191 @@
+"""The sweeps (stage ``sweeps``, notebook 07): success against the start offset and against the
+floating object's speed, per model, with intervals over agents (``ohpl.stats``).
+
+- Offset sweep: static task, every model from the 9 starts x 3 lights x ``trials`` at each
+  ``start_offset`` (``ohpl.robot.scene``: the off-axis distance of the 8 outer starts); success per
+  start row (top T/TL/TR, middle M/ML/MR, bottom B/BL/BR).
+- Speed sweep: moving task at the default offset, each ``move_speed`` (m per step per axis; 0:
+  the object floats in place, no platform under it), the same grid.
+
+Agents are the train and scratch stages' (``study.agent_path``): Scratch is evaluated as trained
+(at the default offset and speed), never retrained per offset or speed. Each (model, sweep, value)
+is one job (``ohpl.jobs.run_jobs``) whose runs are cached under a key of its agent file and code,
+so an interrupted sweep resumes job by job.
+"""
+
+from __future__ import annotations
+
+from functools import partial
+from pathlib import Path
+
+from ohpl import report, stats, study
+from ohpl.objects import object_label
+from ohpl.robot.scene import MOVE_SPEED, START_OFFSET, check_motion
+from ohpl.task import T_MAX
+
+ROWS = {"top": ("T", "TL", "TR"), "middle": ("M", "ML", "MR"), "bottom": ("B", "BL", "BR")}
+ROW_OF = {start: row for row, starts in ROWS.items() for start in starts}
+SWEEPS = {"offset": ("start_offset", "static", "start offset (m)"),
+          "speed": ("move_speed", "moving", "object speed (m per step per axis)")}
+PAPER_BOTTOM = (4.2, 54.2)  # the paper's OHPL-full from B, BL, BR: 37.5, 54.2, 4.2 % (Table I)
+PAPER_SCRATCH_MOVING = 69.0  # the paper's Scratch on moving objects (Table II, about 69 %)
+SCRATCH_NOTE = (f"Scratch evaluated as trained (offset {START_OFFSET} m, speed {MOVE_SPEED} m/step), "
+                "not retrained per offset or speed.")
+
+
+def check_values(offsets, speeds) -> tuple[list[float], list[float]]:
+    """The sweep's values as floats, each within the scene's limits (``check_motion``), sorted."""
+    offsets, speeds = [float(v) for v in offsets or []], [float(v) for v in speeds or []]
+    if not offsets and not speeds:
+        raise ValueError("the sweeps need at least one offset or one speed")
+    for v in offsets:
+        check_motion(start_offset=v)
+    for v in speeds:
+        check_motion(move_speed=v)
+    if len(set(offsets)) != len(offsets) or len(set(speeds)) != len(speeds):
+        raise ValueError(f"offsets and speeds must not repeat a value, got {offsets} and {speeds}")
+    return sorted(offsets), sorted(speeds)
+
+
+def sweep_jobs(models, offsets, speeds) -> list[tuple]:
+    """One job per (sweep, value, model); ``models`` as ``study.agents_of`` gives them."""
+    return ([("offset", v, m) for v in offsets for m in models]
+            + [("speed", v, m) for v in speeds for m in models])
+
+
+def _sweep_job(run_dir, trials, eval_seed, renderer, robot_urdf, t_max, device, job):
+    from ohpl.agent import load_agent
+    from ohpl.code_digest import module_digest
+    from ohpl.robot.deploy import reach_runs
+
+    sweep, value, (method, arch, obj, seed) = job
+    param, mode, _ = SWEEPS[sweep]
+    path = study.agent_path(run_dir, method, obj, arch, seed)
+    key = {"agent": study.file_digest(path), "sweep": sweep, "value": value, "trials": trials, "seed": eval_seed,
+           "renderer": renderer, "robot_urdf": robot_urdf, "t_max": t_max,
+           "code": module_digest("ohpl.robot.deploy", "ohpl.agent")}
+    name = f"{sweep}_{value:g}_{method}_{arch}_{object_label(obj)}_s{seed}.csv"
+
+    def compute():
+        agent = load_agent(path, device)
+        return reach_runs(agent.act, obj, mode == "moving", trials, eval_seed, renderer, robot_urdf, t_max,
+                          **{param: value})
+
+    frame = study.cached_frame(study.stage_dir(run_dir, "sweeps") / "runs" / name, key, compute)
+    return frame.assign(sweep=sweep, value=value, method=method, arch=arch, seed=seed)
+
+
+def sweep_runs(run_dir, objects, archs, methods, seeds, scratch_seeds, offsets, speeds, trials: int,
+               eval_seed: int = 0, renderer="auto", robot_urdf=None, t_max=T_MAX, workers: int = 1,
+               progress=False, device="cpu"):
+    """Every model over both sweeps, ``workers`` jobs at a time: one row a run, with ``sweep``,
+    ``value`` and the start's ``row``."""
+    import pandas as pd
+
+    from ohpl.jobs import run_jobs
+
+    offsets, speeds = check_values(offsets, speeds)
+    models = [m for m in study.agents_of(methods, archs, objects, seeds, scratch_seeds)
+              if not (m[0] == "scratch" and m[1] == "aug")]  # augmentation is OHPL's proxy training
+    for method, arch, obj, seed in models:
+        study.require(study.agent_path(run_dir, method, obj, arch, seed), "train" if method == "ohpl" else "scratch")
+    run = partial(_sweep_job, run_dir, trials, eval_seed, renderer, robot_urdf, t_max, device)
+    frames = run_jobs(run, sweep_jobs(models, offsets, speeds), workers, "sweeps", "job", progress)
+    runs = pd.concat(frames, ignore_index=True)
+    runs["row"] = runs["start"].map(ROW_OF)
+    return runs
+
+
+def curve_table(runs, sweep: str, resamples: int = stats.RESAMPLES, seed: int = 0):
+    """Success (%) over agents per model and value (offset sweep: and per start row), with the
+    95 % interval over agents and the pooled binomial SE; one row a cell."""
+    rows = runs[runs["sweep"] == sweep]
+    if len(rows) == 0:
+        raise ValueError(f"no {sweep} runs")
+    by = ["method", "arch", "value"] + (["row"] if sweep == "offset" else [])
+    table = stats.cell_stats(rows.drop(columns=["sweep"]), by, resamples, seed)
+    for col in ("mean", "low", "high", "iqm", "iqm_low", "iqm_high", "pooled", "binomial_se"):
+        table[col] = 100 * table[col]
+    order = {"row": {r: i for i, r in enumerate(ROWS)}}
+    table = table.sort_values(by, key=lambda c: c.map(order[c.name]) if c.name in order else c, ignore_index=True)
+    return table[[*by, "agents", "seeds", "runs", "mean", "low", "high", "pooled", "binomial_se", "flag"]]
+
+
+def curve_markdown(table, sweep: str) -> str:
+    """One line per model (and row), one column per value: mean % [low, high] over agents."""
+    keys = ["method", "arch"] + (["row"] if sweep == "offset" else [])
+    values = sorted(table["value"].unique())
+    lines = ["| " + " | ".join(k.capitalize() for k in keys) + " | " + " | ".join(f"{v:g}" for v in values) + " |",
+             "|" + "---|" * (len(keys) + len(values))]
+    for key, g in table.groupby(keys, sort=False):
+        cells = g.set_index("value")
+        lines.append("| " + " | ".join(map(str, key)) + " | " + " | ".join(
+            f"{cells.loc[v, 'mean']:.1f} [{cells.loc[v, 'low']:.1f}, {cells.loc[v, 'high']:.1f}]"
+            if v in cells.index else "—" for v in values) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def _label(method, arch) -> str:
+    return f"{report.METHOD_NAMES.get(method, method)}-{arch}"
+
+
+def curve_figure(table, sweep: str):
+    """Success against the sweep's value, one line per model with its interval band over agents;
+    the offset sweep has one panel per start row, with the paper's bottom-row range and the
+    default offset marked; the speed sweep marks the paper's Scratch moving success."""
+    import matplotlib.pyplot as plt
+
+    panels = list(ROWS) if sweep == "offset" else [None]
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels) + 1.5, 3.6), sharey=True, squeeze=False)
+    for ax, row in zip(axes[0], panels):
+        cells = table if row is None else table[table["row"] == row]
+        for (method, arch), g in cells.groupby(["method", "arch"], sort=False):
+            line, = ax.plot(g["value"], g["mean"], "o-", label=_label(method, arch), lw=1.5, ms=4)
+            ax.fill_between(g["value"], g["low"], g["high"], color=line.get_color(), alpha=0.15)
+        if row == "bottom":
+            ax.axhspan(*PAPER_BOTTOM, color="0.5", alpha=0.12, label="paper OHPL-full, B/BL/BR")
+        if sweep == "speed":
+            ax.axhline(PAPER_SCRATCH_MOVING, color="0.4", ls=":", label="paper Scratch, moving")
+        ax.axvline(START_OFFSET if sweep == "offset" else MOVE_SPEED, color="0.6", ls="--", lw=0.8,
+                   label="default (Tables I, II)")
+        ax.set_title(f"{row} starts" if row else "moving object, 9 starts x 3 lights")
+        ax.set_xlabel(SWEEPS[sweep][2])
+        ax.set_ylim(-2, 102)
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel("success % (mean over agents, 95 % interval)")
+    axes[0][-1].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
+    fig.tight_layout()
+    fig.suptitle(f"Success against {SWEEPS[sweep][2].split(' (')[0]}. {SCRATCH_NOTE}", fontsize=9, y=1.09)
+    return fig
+
+
+def write_outputs(runs, run_dir, preset: str, objects, resamples: int = stats.RESAMPLES) -> tuple[list, dict]:
+    """Per sweep present: ``tables/sweep_<sweep>.csv/.md`` and ``figures/fig_sweep_<sweep>``;
+    returns (the files, the Markdown of each table)."""
+    outputs, texts = [], {}
+    for sweep in [s for s in SWEEPS if (runs["sweep"] == s).any()]:
+        table = curve_table(runs, sweep, resamples)
+        texts[sweep] = curve_markdown(table, sweep)
+        n_agents = runs[runs["sweep"] == sweep].groupby(["method", "arch"])["seed"].nunique()
+        note = (f"{len(objects)} object(s) ({', '.join(object_label(o) for o in objects)}), agents per model: "
+                f"{', '.join(f'{_label(*k)} {v}' for k, v in n_agents.items())}, preset {preset}. Cells: mean success % "
+                f"over agents [95 % interval: two-level bootstrap over agents and runs]. {SCRATCH_NOTE}")
+        outputs += report.write_table(table, texts[sweep], Path(run_dir) / "tables", f"sweep_{sweep}",
+                                      f"Success against {SWEEPS[sweep][2]}", note, caption="")
+        outputs += report.save_figure(curve_figure(table, sweep), run_dir, f"fig_sweep_{sweep}", preset, objects)
+    return outputs, texts
+
+
+def sweep_stage(run_dir, objects, archs, methods, seeds, scratch_seeds, offsets, speeds, trials: int, eval_seed: int,
+                renderer, robot_urdf, t_max, workers: int, preset: str, progress=False, device="cpu"):
+    """What notebook 07 computes: the runs (``sweeps/runs.csv``), tables and figures; returns
+    (runs, the tables' Markdown, the outputs)."""
+    from ohpl.manifest import atomic_write
+
+    runs = sweep_runs(run_dir, objects, archs, methods, seeds, scratch_seeds, offsets, speeds, trials, eval_seed,
+                      renderer, robot_urdf, t_max, workers, progress, device)
+    runs_csv = study.stage_dir(run_dir, "sweeps") / "runs.csv"
+    atomic_write(runs_csv, lambda tmp: runs.to_csv(tmp, index=False))
+    outputs, texts = write_outputs(runs, run_dir, preset, objects)
+    return runs, texts, outputs + [runs_csv]
+
