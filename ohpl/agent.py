@@ -224,23 +224,27 @@ def _write_history(path: Path, rows: list[dict]):
     write_text(path, "\n".join(lines) + "\n")
 
 
-def localisation_task(image: np.ndarray, target_box, margin: int) -> dict:
+def localisation_task(image: np.ndarray, target_box, margin: int, augment=None) -> dict:
     """What a proxy agent learns, and the digest of the code that trains it: stored in its
-    checkpoint, compared on resume."""
+    checkpoint, compared on resume. An augmented agent's task holds its augmentation's settings."""
+    from ohpl.augment import settings
     from ohpl.code_digest import module_digest
 
-    return {"kind": "localisation", "image_sha256": image_digest(image), "image_shape": list(image.shape),
+    task = {"kind": "localisation", "image_sha256": image_digest(image), "image_shape": list(image.shape),
             "target_box": [int(v) for v in target_box], "margin": int(margin), "code": module_digest("ohpl.agent")}
+    aug = settings(augment)
+    return task if aug is None else {**task, "augment": aug}
 
 
 def train(image: np.ndarray, target_box, config: DQNConfig, out, resume: bool = False,
           progress: bool = True, extra_metadata: dict | None = None, margin: int = TRAIN_MARGIN,
-          device="cpu") -> Agent:
+          device="cpu", augment=None) -> Agent:
     """Train a DQN on the proxy task over ``image``; checkpoints go to ``out`` (resumable).
     ``margin``: how far (px) the RoI may leave the image (``ohpl.env``); 0 is the paper's proxy.
-    ``device``: where the networks train (``resolve_device``)."""
-    env = LocalisationEnv(image, target_box, t_max=config.t_max, margin=margin)
-    task = localisation_task(env.image, env.target, env.margin)
+    ``device``: where the networks train (``resolve_device``). ``augment``: OHPL-aug's settings
+    (``ohpl.augment.settings``: True for the defaults), None for plain training."""
+    env = LocalisationEnv(image, target_box, t_max=config.t_max, margin=margin, augment=augment)
+    task = localisation_task(env.image, env.target, env.margin, env.augment)
     return run_dqn(env, task, config, out, resume=resume, progress=progress, extra_metadata=extra_metadata,
                    device=device)
 

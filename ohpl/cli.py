@@ -39,6 +39,8 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--checkpoint-every", type=int, default=None, help="episodes between checkpoints")
     tr.add_argument("--out", required=True, help="agent file to write (agent.pt)")
     tr.add_argument("--resume", action="store_true", help="go on from the last checkpoint (--out's .partial.pt)")
+    tr.add_argument("--augment", action="store_true",
+                    help="OHPL-aug: paint the surround of the box in I during training (ohpl.augment)")
     add_device_option(tr)
     tr.set_defaults(func=run_train)
 
@@ -101,7 +103,7 @@ def run_train(args) -> int:
     DQNConfig(**vars(config))  # re-validate after replace
     margin = TRAIN_MARGIN if args.margin is None else args.margin
     train(image, box, config, args.out, resume=args.resume, extra_metadata={"image": str(args.image)}, margin=margin,
-          device=args.device)
+          device=args.device, augment=args.augment or None)
     agent = load_agent(args.out)
     done, share = agent.metadata["progress"], parameter_counts(agent.net)
     print(f"wrote {args.out}: {config.arch}, {done['episode']} episodes, {done['step']} steps; "

@@ -9,6 +9,8 @@ With ``margin`` m > 0 the RoI may leave ``I`` by up to m pixels on each side (an
 RoIs: a start 0.08 m to the side shifts ``I`` by 34 px, the region's back wall zooms it out to 376.
 Reward and success: ``ohpl.task`` (+1 if J > 0.8; 0.5 (J - 1) if 0 < J <= 0.8; -1 if J = 0).
 Terminated at J > 0.8, truncated at ``t_max`` steps (``T_MAX`` = 50).
+``augment`` (training only): each episode's image is ``I`` or, by the env's RNG, ``I`` with its
+surround painted over (``ohpl.augment``); states are cut from that episode's image.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ import numpy as np
 from gymnasium import spaces
 
 from ohpl import IMAGE_SIZE, N_ACTIONS, STATE_SIZE
+from ohpl.augment import episode_image, settings
 from ohpl.images import MIN_BOX, check_box, check_image, jaccard, to_state
 from ohpl.task import SUCCESS_JACCARD, T_MAX, is_success, reward
 
@@ -87,14 +90,14 @@ class LocalisationEnv(gym.Env):
 
     def __init__(self, image, target_box, t_max: int = T_MAX, sigma_range=SIGMA_RANGE,
                  success_iou: float = SUCCESS_JACCARD, terminate_on_success: bool = True,
-                 render_mode: str | None = None, margin: int = TRAIN_MARGIN):
+                 render_mode: str | None = None, margin: int = TRAIN_MARGIN, augment=None):
         self.image = check_image(image)
         self.target = check_box(target_box, self.image.shape)
         if isinstance(margin, bool) or not float(margin).is_integer() or not 0 <= margin <= min(self.image.shape[:2]) - 1:
             raise ValueError(f"margin must be an integer in [0, {min(self.image.shape[:2]) - 1}] pixels, got {margin!r}")
-        self.margin = m = int(margin)
-        self._grown = cv2.copyMakeBorder(self.image, m, m, m, m, cv2.BORDER_REFLECT_101) if m else self.image
-        self._grown_f32 = self._grown.astype(np.float32)
+        self.margin = int(margin)
+        self.augment = settings(augment)
+        self._use(self.image)
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"unknown render_mode {render_mode!r}; valid: rgb_array")
         if t_max < 1:
@@ -105,11 +108,19 @@ class LocalisationEnv(gym.Env):
         self.t_max, self.sigma_range, self.success_iou = t_max, (lo, hi), success_iou
         self.terminate_on_success = terminate_on_success
         self.render_mode = render_mode
-        self.max_w = min(IMAGE_SIZE, *self.image.shape[:2]) + 2 * m
+        self.max_w = min(IMAGE_SIZE, *self.image.shape[:2]) + 2 * self.margin
         self.observation_space = spaces.Box(0, 255, (STATE_SIZE, STATE_SIZE, 3), np.uint8)
         self.action_space = spaces.Discrete(N_ACTIONS)
         self.box = self.target
         self.t = 0
+
+    def _use(self, image: np.ndarray) -> None:
+        """States are cut from ``image`` (``I`` or an augmented copy), grown by the margin."""
+        if image is getattr(self, "_source", None):
+            return
+        self._source, m = image, self.margin
+        self._grown = cv2.copyMakeBorder(image, m, m, m, m, cv2.BORDER_REFLECT_101) if m else image
+        self._grown_f32 = self._grown.astype(np.float32)
 
     def _info(self, iou: float) -> dict:
         return {"box": self.box, "jaccard": iou, "t": self.t, "is_success": is_success(iou, self.success_iou)}
@@ -120,6 +131,8 @@ class LocalisationEnv(gym.Env):
 
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)
+        if self.augment is not None:
+            self._use(episode_image(self.image, self.target, self.augment, self.np_random))
         box, m = (options or {}).get("box"), self.margin
         self.box = check_box(box, self.image.shape, m) if box is not None else random_box_containing(
             self.target, self.image.shape, self.np_random, self.success_iou, m)

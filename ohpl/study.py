@@ -19,6 +19,7 @@ from ohpl.runner import REPO, STAGES
 from ohpl.task import T_MAX
 
 SCRATCH_IMPL = "ohpl.scratch:train_scratch"
+AUG_ARCH = "aug"  # an OHPL agent of this arch: the full network trained with augmentation (ohpl.augment)
 
 
 # -- objects, folders, manifests -------------------------------------------------------------------
@@ -162,9 +163,10 @@ def _set_aside(out: Path, why: str, log) -> None:
     log(f"{out.name}: made {why}, moved to {stale.name}; training afresh")
 
 
-def train_agent(image, box, config, out, progress=False, log=print, margin: int | None = None, device="cpu"):
+def train_agent(image, box, config, out, progress=False, log=print, margin: int | None = None, device="cpu",
+                augment=None):
     """``ohpl.agent.train`` with ``resume=True``; an agent file made for other parameters (image,
-    box, margin, config or code) is moved aside to ``*.stale.pt`` and trained afresh."""
+    box, margin, augmentation, config or code) is moved aside to ``*.stale.pt`` and trained afresh."""
     from ohpl.agent import localisation_task, train
     from ohpl.env import TRAIN_MARGIN
     from ohpl.images import check_box, check_image
@@ -172,12 +174,13 @@ def train_agent(image, box, config, out, progress=False, log=print, margin: int 
     margin = TRAIN_MARGIN if margin is None else margin
     out = Path(out)
     image = check_image(image)
-    why, ckpt = _stale_reason(out, config, localisation_task(image, check_box(box, image.shape), margin))
+    why, ckpt = _stale_reason(out, config, localisation_task(image, check_box(box, image.shape), margin, augment))
     if why:
         _set_aside(out, why, log)
     elif ckpt and not ckpt["progress"]["complete"]:
         log(f"{out.name}: resuming at episode {ckpt['progress']['episode']} of {config.episodes}")
-    return train(image, box, config, out, resume=True, progress=progress, margin=margin, device=device)
+    return train(image, box, config, out, resume=True, progress=progress, margin=margin, device=device,
+                 augment=augment)
 
 
 def _proxy_job(job: dict) -> dict:
@@ -188,19 +191,20 @@ def _proxy_job(job: dict) -> dict:
     from ohpl.evaluate import localise
 
     agent = train_agent(job["image"], job["box"], job["config"], job["out"], progress=job["progress"],
-                        margin=job["margin"], device=job["device"])
+                        margin=job["margin"], device=job["device"], augment=job["augment"])
     hist = pd.read_csv(history_csv_path(job["out"]))
     res = localise(agent, job["image"], job["box"], trials=job["eval_trials"], seed=job["eval_seed"] + 12345)
-    return {"object": job["label"], "arch": job["config"].arch, "seed": job["config"].seed, "episodes": len(hist),
+    return {"object": job["label"], "arch": job["arch"], "seed": job["config"].seed, "episodes": len(hist),
             "train_steps": int(hist["steps"].sum()), "train_wall_s": round(float(hist["wall_s"].iloc[-1]), 1),
             **{f"success J>={t}": round(100 * v["success"], 1) for t, v in res["success"].items()},
             "mean_steps_to_J>0.8": res["mean_steps_to_success"]}
 
 
 def train_agents(run_dir, captures: dict, archs, seeds, episodes: int, margin: int, train_config: dict,
-                 eval_trials: int, eval_seed: int = 0, workers: int = 1, progress=False, device="cpu"):
+                 eval_trials: int, eval_seed: int = 0, workers: int = 1, progress=False, device="cpu", augment=None):
     """Every OHPL agent (object x arch x seed) trained and evaluated on the proxy, ``workers`` at a
-    time; returns the proxy table (one row an agent) and the agents' files."""
+    time; returns the proxy table (one row an agent) and the agents' files. Arch ``aug``: the full
+    network trained with the augmentation ``augment`` (``ohpl.augment.settings``; None: its defaults)."""
     import pandas as pd
 
     from ohpl.agent import DQNConfig, history_csv_path
@@ -209,8 +213,11 @@ def train_agents(run_dir, captures: dict, archs, seeds, episodes: int, margin: i
     for obj, cap in captures.items():
         for arch in archs:
             for seed in seeds:
-                config = DQNConfig.from_dict({**train_config, "arch": arch, "episodes": episodes, "seed": seed})
+                net = "full" if arch == AUG_ARCH else arch
+                config = DQNConfig.from_dict({**train_config, "arch": net, "episodes": episodes, "seed": seed})
+                aug = (augment or True) if arch == AUG_ARCH else None
                 jobs.append({"image": cap["image"], "box": cap["box"], "config": config, "margin": margin,
+                             "arch": arch, "augment": aug,
                              "out": agent_path(run_dir, "ohpl", obj, arch, seed), "label": object_label(obj),
                              "eval_trials": eval_trials, "eval_seed": eval_seed, "progress": progress and workers == 1,
                              "device": device})
