@@ -119,7 +119,8 @@ def curve_markdown(table, sweep: str) -> str:
              "|" + "---|" * (len(keys) + len(values))]
     for key, g in table.groupby(keys, sort=False):
         cells = g.set_index("value")
-        lines.append("| " + " | ".join(map(str, key)) + " | " + " | ".join(
+        names = [report.METHOD_NAMES.get(key[0], key[0]), *key[1:]]
+        lines.append("| " + " | ".join(map(str, names)) + " | " + " | ".join(
             f"{cells.loc[v, 'mean']:.1f} [{cells.loc[v, 'low']:.1f}, {cells.loc[v, 'high']:.1f}]"
             if v in cells.index else "—" for v in values) + " |")
     return "\n".join(lines) + "\n"

@@ -129,7 +129,7 @@ def test_curve_tables_are_means_over_agents_per_row_and_value(tmp_path):
     speed = sweeps.curve_table(runs, "speed", resamples=200)
     assert list(speed["mean"]) == [100.0, 25.0] and "row" not in speed
     md = sweeps.curve_markdown(off, "offset")
-    assert "| ohpl | full | bottom | 100.0 [100.0, 100.0] | 37.5 [" in md
+    assert "| OHPL | full | bottom | 100.0 [100.0, 100.0] | 37.5 [" in md
     outputs, texts = sweeps.write_outputs(runs, tmp_path, "test", ["mug"], resamples=200)
     names = {p.name for p in outputs}
     assert {"sweep_offset.csv", "sweep_offset.md", "fig_sweep_offset.png", "sweep_speed.md", "fig_sweep_speed.pdf"} <= names
