@@ -158,9 +158,9 @@ def run_bench(args) -> int:
     if args.peer is not None:
         from ohpl.peer import check_peer
 
-        check_peer(args.peer)  # before the other figures: a missing library costs nothing
         if args.peer_episodes < 1:
             raise ValueError(f"--peer-episodes must be a positive integer, got {args.peer_episodes}")
+        check_peer(args.peer)  # before the other figures: a missing library costs nothing
     result = bench(robot=not args.no_robot, beside=args.beside_load, parts=args.parts, peer=args.peer,
                    peer_episodes=args.peer_episodes)
     if args.json:
