@@ -14,7 +14,7 @@ import numpy as np
 from ohpl import N_ACTIONS
 from ohpl.env import SIGMA_RANGE, LocalisationEnv, random_box_containing, transition
 from ohpl.images import jaccard
-from ohpl.task import T_MAX, is_success, standard_error, success_stats  # noqa: F401 (standard_error: importable here too)
+from ohpl.task import T_MAX, is_success, success_stats
 
 THRESHOLDS = (0.5, 0.6, 0.7, 0.8, 0.9)
 POLICIES = ("oracle", "random")

@@ -101,7 +101,7 @@ def table(runs, column: str, columns, paper: dict):
                 for c in columns]
         ref = [_cell(g.loc[c, "paper_success"], g.loc[c, "paper_se"]) for c in columns]
         lines.append(f"| {method} | {arch} | ours | " + " | ".join(ours) + " |")
-        lines.append(f"| | | paper | " + " | ".join(ref) + " |")
+        lines.append("| | | paper | " + " | ".join(ref) + " |")
     return long, "\n".join(lines) + "\n"
 
 

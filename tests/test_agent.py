@@ -12,7 +12,8 @@ from conftest import TARGET
 
 from ohpl.agent import DQNConfig, history_csv_path, load_agent, partial_path, read_checkpoint, run_dqn, train
 from ohpl.env import LocalisationEnv
-from ohpl.evaluate import localise, standard_error
+from ohpl.evaluate import localise
+from ohpl.task import standard_error
 from ohpl.images import save_image
 
 TINY = dict(episodes=4, learning_starts=32, checkpoint_every=2, t_max=20)

@@ -9,7 +9,7 @@ import pandas as pd
 import pytest
 import yaml
 
-from ohpl import runner, study
+from ohpl import runner
 
 pytestmark = pytest.mark.slow
 

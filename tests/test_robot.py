@@ -12,6 +12,7 @@ from ohpl.images import jaccard, to_state
 from ohpl.robot import ReachEnv
 from ohpl.robot import scene as sc
 from ohpl.robot.arm import REST_POSE
+from ohpl.task import T_MAX
 from ohpl.robot.capture import capture, mask_jaccard, object_mask, silhouette_depth, target_box
 from ohpl.robot.deploy import reach, success_stats
 
@@ -50,7 +51,7 @@ def test_scene_builds_and_gripper_is_rigid(robot_urdf):
         arm = e.scene.arm
         ref = arm.gripper_in_flange()
         drift, errors = 0.0, []
-        for k in range(sc.T_MAX):  # a zig-zag episode over the region
+        for k in range(T_MAX):  # a zig-zag episode over the region
             _, _, term, trunc, info = e.step([A["move_forward"], A["move_left"], A["move_up"]][k % 3])
             drift = max(drift, float(np.linalg.norm(arm.gripper_in_flange() - ref)))
             errors.append(info["ik_error"])

@@ -2,7 +2,6 @@
 failure paths. The runner tests drive small stand-in notebooks (one kernel start each), so they
 stay fast; the real notebooks run in test_notebooks.py."""
 
-import json
 import math
 import shutil
 import subprocess
@@ -19,7 +18,7 @@ import yaml
 
 from ohpl import report, runner, study
 from ohpl.agent import DQNConfig, history_csv_path, load_agent, partial_path
-from ohpl.evaluate import standard_error
+from ohpl.task import standard_error
 from ohpl.scratch import scratch_task
 
 

@@ -6,6 +6,5 @@ Split as in panda-gym: ``sim`` (client, renderer, lights), ``arm`` (robot, IK), 
 
 from ohpl.robot.env import ReachEnv
 from ohpl.robot.sim import LIGHTS, RENDERERS
-from ohpl.task import STARTS, T_MAX
 
-__all__ = ["ReachEnv", "STARTS", "T_MAX", "LIGHTS", "RENDERERS"]
+__all__ = ["ReachEnv", "LIGHTS", "RENDERERS"]

@@ -14,6 +14,7 @@ from ohpl.robot import scene as sc
 from ohpl.robot.camera import view_matrix
 from ohpl.robot.env import MOVES, ReachEnv
 from ohpl.robot.sim import LIGHTS
+from ohpl.task import T_MAX
 
 FORWARD, BACKWARD = 4, 5  # the action indices that move the camera along its axis
 
@@ -30,7 +31,7 @@ def reach_episode_s(env: ReachEnv) -> float:
     """Seconds for one full T_max episode of fixed moves (left, right, up, down in turn)."""
     t = time.perf_counter()
     env.reset(seed=0)
-    for k in range(sc.T_MAX):
+    for k in range(T_MAX):
         env.step(k % 4)
     return time.perf_counter() - t
 

@@ -5,7 +5,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from ohpl.robot.scene import MOVE_SPEED, START_OFFSET, STARTS, T_MAX, check_motion
+from ohpl.robot.scene import MOVE_SPEED, START_OFFSET, check_motion
+from ohpl.task import STARTS, T_MAX
 from ohpl.robot.sim import LIGHTS, RENDERERS, check_choice
 
 

@@ -50,7 +50,7 @@ from ohpl.bullet import BulletClient
 from ohpl.robot.arm import Arm
 from ohpl.robot.camera import Intrinsics, square_jaccard
 from ohpl.robot.sim import p, quiet
-from ohpl.task import STARTS, T_MAX, is_success  # noqa: F401 (T_MAX: importable here too)
+from ohpl.task import STARTS, is_success
 
 STEP = 0.02
 GOAL_DEPTH = 0.30
