@@ -3,7 +3,8 @@
 Every task asks for ``num_cpus`` slots and runs with a fixed thread count (``ohpl.threads``), so
 the same seed gives the same agent on any node with the same count. ``connect(address)`` joins a
 running cluster; with no address (and none in ``$OHPL_RAY_ADDRESS``) Ray starts on this machine
-with ``workers`` slots, listening on 127.0.0.1 only. The cluster's address is exported in
+with ``workers`` slots, its node address 127.0.0.1 and a random token (Ray's GCS still listens on
+every interface: the token keeps others out). The cluster's address is exported in
 ``$OHPL_RAY_ADDRESS``, so the notebooks' kernels that the study starts join the same cluster.
 
 Tasks write their outputs themselves, atomically, into the run folder: on several nodes that folder
