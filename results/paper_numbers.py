@@ -24,12 +24,17 @@ def reach(mode: str) -> pd.DataFrame:
     return pd.read_csv(RUN / f"{mode}_reach" / "runs.csv")
 
 
+def model_rows(runs: pd.DataFrame, table: pd.DataFrame, method: str, arch: str):
+    """One model's runs and its rows of the published table."""
+    return (runs[(runs["method"] == method) & (runs["arch"] == arch)],
+            table[(table["method"].str.lower() == method) & (table["arch"] == arch)])
+
+
 def table_one() -> None:
     runs, table = reach("static"), pd.read_csv(RUN / "tables" / "table1_static.csv")
     print("Table I (static): pooled success % over 8 objects x 3 lights x 9 starts; cells at or above the paper")
     for method, arch in MODELS:
-        r = runs[(runs["method"] == method) & (runs["arch"] == arch)]
-        t = table[(table["method"].str.lower() == method) & (table["arch"] == arch)]
+        r, t = model_rows(runs, table, method, arch)
         per_object = r.groupby("object")["success"].mean().reindex(OBJECTS) * 100
         print(f"  {method} {arch}: {100 * r['success'].mean():.1f} ({len(r)} runs), paper mean over starts "
               f"{t['paper_success'].mean():.1f}; at or above the paper in {(t['success'] >= t['paper_success']).sum()} "
@@ -47,8 +52,7 @@ def table_two() -> None:
     runs, table = reach("moving"), pd.read_csv(RUN / "tables" / "table2_moving.csv")
     print("Table II (moving): mean success % over the 8 objects (81 runs each); objects at or above the paper")
     for method, arch in MODELS:
-        r = runs[(runs["method"] == method) & (runs["arch"] == arch)]
-        t = table[(table["method"].str.lower() == method) & (table["arch"] == arch)]
+        r, t = model_rows(runs, table, method, arch)
         print(f"  {method} {arch}: {100 * r.groupby('object')['success'].mean().mean():.1f} "
               f"(paper {t['paper_success'].mean():.1f}); at or above the paper for "
               f"{(t['success'] >= t['paper_success']).sum()} of 8")
