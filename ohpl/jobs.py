@@ -54,6 +54,21 @@ def _free_ports(n: int) -> list[int]:
             sock.close()
 
 
+NODE_PORTS = ("--dashboard-agent-listen-port", "--dashboard-agent-grpc-port", "--runtime-env-agent-port",
+              "--metrics-export-port", "--node-manager-port", "--object-manager-port")
+
+
+def node_command(temp: str, cpus: int, head_port: int | None = None, address: str | None = None) -> list[str]:
+    """``ray start`` for a node on 127.0.0.1 with its own temp folder and every port fixed: a head
+    listening on ``head_port``, or a node joining the head at ``address``."""
+    cmd = [str(Path(sys.executable).with_name("ray")), "start", "--disable-usage-stats", "--node-ip-address",
+           "127.0.0.1", "--num-cpus", str(cpus), "--temp-dir", temp]
+    cmd += ["--head", "--port", str(head_port), "--include-dashboard", "false"] if head_port else ["--address", address]
+    for name, port in zip(NODE_PORTS, _free_ports(len(NODE_PORTS))):
+        cmd += [name, str(port)]
+    return cmd
+
+
 def start_local(workers: int, temp_dir: str | None = None, timeout_s: float = 180) -> str:
     """Start a one-node Ray cluster on 127.0.0.1 with ``workers`` CPU slots (``ray start --head
     --block`` in a process of its own, every port fixed: Ray's agents then need no port files, whose
@@ -62,14 +77,8 @@ def start_local(workers: int, temp_dir: str | None = None, timeout_s: float = 18
     if int(workers) < 1:
         raise ValueError(f"workers must be at least 1, got {workers!r}")
     temp = temp_dir or tempfile.mkdtemp(prefix="ohpl-ray-")
-    gcs, *ports = _free_ports(7)
-    names = ("--dashboard-agent-listen-port", "--dashboard-agent-grpc-port", "--runtime-env-agent-port",
-             "--metrics-export-port", "--node-manager-port", "--object-manager-port")
-    cmd = [str(Path(sys.executable).with_name("ray")), "start", "--head", "--block", "--disable-usage-stats",
-           "--node-ip-address", "127.0.0.1", "--port", str(gcs), "--num-cpus", str(int(workers)),
-           "--include-dashboard", "false", "--temp-dir", temp]
-    for name, port in zip(names, ports):
-        cmd += [name, str(port)]
+    gcs = _free_ports(1)[0]
+    cmd = node_command(temp, int(workers), head_port=gcs) + ["--block"]
     # a token of its own: only processes given it (the study's driver and kernels) may join
     os.environ.update({"RAY_AUTH_MODE": "token", "RAY_AUTH_TOKEN": secrets.token_hex(32)})
     log = open(Path(temp) / "ray-start.log", "wb")

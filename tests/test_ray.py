@@ -19,19 +19,6 @@ import yaml
 from ohpl import jobs, runner
 
 pytestmark = pytest.mark.slow
-RAY = str(Path(sys.executable).with_name("ray"))
-
-
-def _node(temp: str, cpus: int, head_port: int | None = None) -> list[str]:
-    ports = jobs._free_ports(6)
-    names = ("--dashboard-agent-listen-port", "--dashboard-agent-grpc-port", "--runtime-env-agent-port",
-             "--metrics-export-port", "--node-manager-port", "--object-manager-port")
-    cmd = [RAY, "start", "--disable-usage-stats", "--node-ip-address", "127.0.0.1", "--num-cpus", str(cpus),
-           "--temp-dir", temp]
-    cmd += ["--head", "--port", str(head_port), "--include-dashboard", "false"] if head_port else []
-    for name, port in zip(names, ports):
-        cmd += [name, str(port)]
-    return cmd
 
 
 @pytest.fixture
@@ -44,9 +31,8 @@ def cluster(monkeypatch):
     port = jobs._free_ports(1)[0]
     address = f"127.0.0.1:{port}"
     try:
-        subprocess.run(_node(temps[0], 1, port), check=True, capture_output=True, timeout=180)
-        worker = _node(temps[1], 1)
-        subprocess.run(worker[:2] + ["--address", address] + worker[2:], check=True, capture_output=True, timeout=180)
+        subprocess.run(jobs.node_command(temps[0], 1, head_port=port), check=True, capture_output=True, timeout=180)
+        subprocess.run(jobs.node_command(temps[1], 1, address=address), check=True, capture_output=True, timeout=180)
         yield {"address": address, "worker_temp": temps[1]}
     finally:
         for temp in reversed(temps):
