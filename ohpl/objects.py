@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ohpl.bullet import p, pybullet_data, quiet
+from ohpl.bullet import BulletClient, p, pybullet_data, quiet
 
 from ohpl.manifest import user_cache, write_text
 
@@ -122,36 +122,35 @@ def resolve_object(name_or_path: str) -> ObjectSpec:
     return ObjectSpec(names[ycb_id], urdf if urdf.is_file() else _generated_urdf(ycb_id, obj), obj, "ycb")
 
 
-def load_object(client: int, spec: ObjectSpec, position, orientation=(0, 0, 0, 1), fixed=True, scale=1.0) -> int:
-    """Load ``spec`` into a PyBullet client with the bottom centre of its bounding box at ``position``.
+def load_object(bullet: BulletClient, spec: ObjectSpec, position, orientation=(0, 0, 0, 1), fixed=True, scale=1.0) -> int:
+    """Load ``spec`` into a physics client with the bottom centre of its bounding box at ``position``.
     A file PyBullet cannot load (broken URDF, missing or unreadable mesh) raises ValueError."""
     source = spec.urdf if spec.urdf is not None else spec.obj
     try:
-        body = _load_body(client, spec, position, orientation, fixed, scale)
+        body = _load_body(bullet, spec, position, orientation, fixed, scale)
     except p.error as err:
         raise ValueError(f"cannot load object {spec.name} from {source}: {err} (check the file and its mesh paths)") from None
-    links = range(-1, p.getNumJoints(body, physicsClientId=client))
-    boxes = np.array([p.getAABB(body, link, physicsClientId=client) for link in links])
+    links = range(-1, bullet.getNumJoints(body))
+    boxes = np.array([bullet.getAABB(body, link) for link in links])
     low, high = boxes[:, 0].min(axis=0), boxes[:, 1].max(axis=0)
     bottom_centre = np.array([(low[0] + high[0]) / 2, (low[1] + high[1]) / 2, low[2]])
-    base, _ = p.getBasePositionAndOrientation(body, physicsClientId=client)
+    base, _ = bullet.getBasePositionAndOrientation(body)
     shifted = np.array(base) + np.asarray(position, dtype=float) - bottom_centre
-    p.resetBasePositionAndOrientation(body, shifted.tolist(), orientation, physicsClientId=client)
+    bullet.resetBasePositionAndOrientation(body, shifted.tolist(), orientation)
     return body
 
 
-def _load_body(client: int, spec: ObjectSpec, position, orientation, fixed: bool, scale: float) -> int:
+def _load_body(bullet: BulletClient, spec: ObjectSpec, position, orientation, fixed: bool, scale: float) -> int:
     if spec.urdf is not None:
         with quiet():
-            return p.loadURDF(str(spec.urdf), position, orientation, useFixedBase=fixed,
-                              globalScaling=scale, physicsClientId=client)
+            return bullet.loadURDF(str(spec.urdf), position, orientation, useFixedBase=fixed, globalScaling=scale)
     _obj_bounds(spec.obj)  # PyBullet loads a garbage OBJ as an empty shape
-    mesh = dict(shapeType=p.GEOM_MESH, fileName=str(spec.obj), meshScale=[scale] * 3, physicsClientId=client)
-    return p.createMultiBody(
+    mesh = dict(shapeType=p.GEOM_MESH, fileName=str(spec.obj), meshScale=[scale] * 3)
+    return bullet.createMultiBody(
         baseMass=0 if fixed else _MASS,
-        baseCollisionShapeIndex=p.createCollisionShape(**mesh),
-        baseVisualShapeIndex=p.createVisualShape(**mesh),  # the .mtl texture comes with the mesh
-        basePosition=position, baseOrientation=orientation, physicsClientId=client,
+        baseCollisionShapeIndex=bullet.createCollisionShape(**mesh),
+        baseVisualShapeIndex=bullet.createVisualShape(**mesh),  # the .mtl texture comes with the mesh
+        basePosition=position, baseOrientation=orientation,
     )
 
 

@@ -401,17 +401,17 @@ def test_target_json_values_must_be_integers(small_task, capsys, value):
 @pytest.mark.parametrize("content", ["<robot name='x'><link", "<robot name='x'><link name='b'><visual><geometry>"
                                      "<mesh filename='missing.obj'/></geometry></visual></link></robot>"])
 def test_broken_object_urdfs_give_one_line(tmp_path, content):
-    from ohpl.bullet import p
+    from ohpl.bullet import BulletClient, p
     from ohpl.objects import load_object, resolve_object
 
     urdf = tmp_path / "thing.urdf"
     urdf.write_text(content)
-    client = p.connect(p.DIRECT)
+    client = BulletClient(p.connect(p.DIRECT))
     try:
         with pytest.raises(ValueError, match="cannot load object thing from .*thing.urdf"):
             load_object(client, resolve_object(str(urdf)), (0, 0, 0))
     finally:
-        p.disconnect(client)
+        client.disconnect()
 
 
 def test_garbage_obj_and_robot_urdf_give_one_line(tmp_path, capsys):

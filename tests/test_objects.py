@@ -8,6 +8,7 @@ import pybullet as p
 import pytest
 
 from ohpl import objects
+from ohpl.bullet import BulletClient
 from ohpl.objects import load_object, resolve_object
 
 # The test data: the shared assets beside the checkout, else $OHPL_YCB_DIR (same layout: URDFs at its root).
@@ -25,9 +26,9 @@ def cache_home(tmp_path, monkeypatch):
 
 @pytest.fixture
 def client():
-    cid = p.connect(p.DIRECT)
-    yield cid
-    p.disconnect(cid)
+    bullet = BulletClient(p.connect(p.DIRECT))
+    yield bullet
+    bullet.disconnect()
 
 
 def official_layout(root: Path, ycb_id: str) -> Path:
@@ -42,16 +43,16 @@ def official_layout(root: Path, ycb_id: str) -> Path:
 
 
 def bottom_z(client, body) -> float:
-    return min(p.getAABB(body, link, physicsClientId=client)[0][2] for link in range(-1, p.getNumJoints(body, physicsClientId=client)))
+    return min(client.getAABB(body, link)[0][2] for link in range(-1, client.getNumJoints(body)))
 
 
 def saturation(client, body) -> float:
     """Mean colour saturation of the object's pixels in a close-up render (0 for grey)."""
-    low, high = np.array(p.getAABB(body, physicsClientId=client))
+    low, high = np.array(client.getAABB(body))
     centre, size = (low + high) / 2, np.linalg.norm(high - low)
     view = p.computeViewMatrix(centre + size * np.array([0.8, -1.2, 0.8]), centre, [0, 0, 1])
     proj = p.computeProjectionMatrixFOV(45, 1, 0.01, 10)
-    _, _, rgb, _, seg = p.getCameraImage(96, 96, view, proj, renderer=p.ER_TINY_RENDERER, physicsClientId=client)
+    _, _, rgb, _, seg = client.getCameraImage(96, 96, view, proj, renderer=p.ER_TINY_RENDERER)
     rgb = np.asarray(rgb, dtype=float).reshape(96, 96, 4)[..., :3][np.asarray(seg).reshape(96, 96) == body]
     assert len(rgb) > 200, "object not in view"
     return float(((rgb.max(axis=1) - rgb.min(axis=1)) / np.maximum(rgb.max(axis=1), 1)).mean())
@@ -69,7 +70,7 @@ def test_ycb_with_root_urdfs(monkeypatch, client):
         body = load_object(client, spec, (0.3 * i, 0.0, 0.12))
         assert bottom_z(client, body) == pytest.approx(0.12, abs=2e-3)
     assert resolve_object("025_mug").name == "mug"
-    low, high = p.getAABB(body, physicsClientId=client)  # the cracker box, at real size
+    low, high = client.getAABB(body)  # the cracker box, at real size
     assert 0.20 < high[2] - low[2] < 0.24
 
 
@@ -112,7 +113,7 @@ def test_fallback_when_unset(monkeypatch, client):
         assert spec.source == "pybullet_data" and spec.urdf.is_file()
         body = load_object(client, spec, (0.3 * i, 0.0, 0.2))
         assert bottom_z(client, body) == pytest.approx(0.2, abs=2e-3)
-        low, high = p.getAABB(body, physicsClientId=client)
+        low, high = client.getAABB(body)
         assert 0.02 < max(np.subtract(high, low)) < 0.2  # table-top size
     assert saturation(client, load_object(client, resolve_object("duck"), (0, 1, 0))) > 0.3
 

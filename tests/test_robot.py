@@ -86,7 +86,7 @@ def test_scene_with_ycb_objects(name):
         assert e.scene.spec.source == "ycb"
         assert object_mask(e).sum() > 100  # the object is in view from M
         # the platform: the object's footprint plus the margin, under it, its top at the object's bottom
-        lo, hi = (np.array(v) for v in p.getAABB(e.scene.platform, physicsClientId=e.sim.client))
+        lo, hi = (np.array(v) for v in e.sim.bullet.getAABB(e.scene.platform))
         obj_lo, obj_hi = e.scene._aabb()
         np.testing.assert_allclose((hi - lo)[:2], obj_hi[:2] - obj_lo[:2] + 2 * sc.PLATFORM_MARGIN, atol=2e-3)
         np.testing.assert_allclose((hi + lo)[:2] / 2, (obj_hi + obj_lo)[:2] / 2, atol=1e-3)
@@ -317,3 +317,12 @@ def test_bullet_client_binds_its_physics_client(env):
     for bad in (-1, 1.0, True, "0"):
         with pytest.raises(ValueError, match="physics client id"):
             BulletClient(bad)
+
+
+def test_only_the_bullet_client_passes_the_physics_client_id():
+    import ohpl
+
+    package = Path(ohpl.__file__).parent
+    by_hand = [str(f.relative_to(package)) for f in package.rglob("*.py")
+               if f.name != "bullet.py" and "physicsClientId" in f.read_text()]
+    assert by_hand == []

@@ -25,7 +25,7 @@ import airo_models
 import numpy as np
 
 from ohpl.manifest import user_cache, write_text
-from ohpl.robot.sim import p, quiet
+from ohpl.bullet import BulletClient, p, quiet
 
 CAMERA_LINK = "hand_eye_camera"
 # Camera in the gripper link's frame: 4.5 cm above the fingers (+x), at the fingertips (z).
@@ -167,18 +167,18 @@ def build_urdf(robot_urdf: str | os.PathLike | None = None, gripper_link: str | 
 class Arm:
     """The arm in a client: joint state, camera pose, IK moves and the gripper's rigidity."""
 
-    def __init__(self, client: int, robot_urdf=None, gripper_link=None, base_position=(0, 0, 0)):
-        self.client = client
+    def __init__(self, bullet: BulletClient, robot_urdf=None, gripper_link=None, base_position=(0, 0, 0)):
+        self.bullet = b = bullet
         urdf, gripper_link = build_urdf(robot_urdf, gripper_link)
         try:
             with quiet():
-                self.body = p.loadURDF(str(urdf), base_position, useFixedBase=True,
-                                       flags=p.URDF_ENABLE_CACHED_GRAPHICS_SHAPES, physicsClientId=client)
+                self.body = b.loadURDF(str(urdf), base_position, useFixedBase=True,
+                                       flags=p.URDF_ENABLE_CACHED_GRAPHICS_SHAPES)
         except p.error as err:
             raise ValueError(f"cannot load robot URDF {robot_urdf}: {err} (check the file and its mesh paths)") from None
         names, self.joints = {}, []
-        for j in range(p.getNumJoints(self.body, physicsClientId=client)):
-            info = p.getJointInfo(self.body, j, physicsClientId=client)
+        for j in range(b.getNumJoints(self.body)):
+            info = b.getJointInfo(self.body, j)
             names[info[12].decode()] = j
             if info[2] != p.JOINT_FIXED:
                 self.joints.append(j)
@@ -192,15 +192,15 @@ class Arm:
 
     # -- state -----------------------------------------------------------------------------
     def joint_positions(self) -> np.ndarray:
-        states = p.getJointStates(self.body, self.joints, physicsClientId=self.client)
+        states = self.bullet.getJointStates(self.body, self.joints)
         return np.array([s[0] for s in states])
 
     def set_joints(self, q) -> None:
         for j, v in zip(self.joints, q):
-            p.resetJointState(self.body, j, float(v), 0.0, physicsClientId=self.client)
+            self.bullet.resetJointState(self.body, j, float(v), 0.0)
 
     def link_pose(self, link: int) -> tuple[np.ndarray, np.ndarray]:
-        state = p.getLinkState(self.body, link, computeForwardKinematics=True, physicsClientId=self.client)
+        state = self.bullet.getLinkState(self.body, link, computeForwardKinematics=True)
         return np.array(state[4]), matrix_from_quat(state[5])
 
     def camera_pose(self) -> tuple[np.ndarray, np.ndarray]:
@@ -223,9 +223,9 @@ class Arm:
         position = np.asarray(position, dtype=float)
         err = np.inf
         for self.solves in range(1, refinements + 1):
-            q = p.calculateInverseKinematics(
+            q = self.bullet.calculateInverseKinematics(
                 self.body, self.camera_link, position.tolist(), orn,
-                maxNumIterations=50, residualThreshold=1e-5, physicsClientId=self.client,
+                maxNumIterations=50, residualThreshold=1e-5,
             )
             self.set_joints(q[: len(self.joints)])
             got, got_rot = self.camera_pose()

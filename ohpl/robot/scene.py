@@ -46,7 +46,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from ohpl.bullet import BulletClient
 from ohpl.robot.arm import Arm
 from ohpl.robot.camera import Intrinsics, square_jaccard
 from ohpl.robot.sim import p, quiet
@@ -159,11 +158,11 @@ class Scene:
         self.start_offsets = start_offsets(self.start_offset)
         self.region_half_width = self.start_offset + REGION_SIDE_MARGIN
         self.sim, self.mode, self.intrinsics = sim, mode, intrinsics
-        self.bullet = b = BulletClient(sim.client)
+        self.bullet = b = sim.bullet
         self.spec = resolve_object(str(object))
         self.floor = b.loadURDF("plane.urdf")
         with quiet():
-            self.object = load_object(b.id, self.spec, (*OBJECT_XY, 0.0), fixed=True)
+            self.object = load_object(b, self.spec, (*OBJECT_XY, 0.0), fixed=True)
         self.object_orientation = b.getBasePositionAndOrientation(self.object)[1]
         self._centre = self._measure_centre()
         # Every object's centre at OBJECT_CENTRE_Z: the same starts, goal and region for all.
@@ -178,7 +177,7 @@ class Scene:
             self.platform = self._box(half, (0.5, 0.5, 0.5, 1), (*self._centre[:2], top / 2))  # under the object
         pedestal = [PEDESTAL_SIDE / 2, PEDESTAL_SIDE / 2, ROBOT_BASE[2] / 2]
         self.pedestal = self._box(pedestal, (0.3, 0.3, 0.3, 1), (*ROBOT_BASE[:2], ROBOT_BASE[2] / 2))
-        self.arm = Arm(b.id, robot_urdf, gripper_link, ROBOT_BASE)
+        self.arm = Arm(b, robot_urdf, gripper_link, ROBOT_BASE)
         self.home_centre = self.object_centre()
         self.home_goal = self.home_centre - GOAL_DEPTH * CAMERA_ROTATION[:, 2]
         w = self.region_half_width

@@ -21,7 +21,7 @@ import warnings
 
 import numpy as np
 
-from ohpl.bullet import p, pybullet_data, quiet  # noqa: F401
+from ohpl.bullet import BulletClient, p, pybullet_data, quiet  # noqa: F401
 from ohpl.robot.egl_shadows import disable_shadow_map
 
 RENDERERS = ("auto", "egl", "tiny")
@@ -47,7 +47,8 @@ class Sim:
     def __init__(self, renderer: str = "auto"):
         check_choice("renderer", renderer, RENDERERS)
         self.client = p.connect(p.DIRECT)
-        p.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=self.client)
+        self.bullet = BulletClient(self.client)  # every call below and in the scene goes to this client
+        self.bullet.setAdditionalSearchPath(pybullet_data.getDataPath())
         self.renderer = "tiny"
         if renderer != "tiny":
             if self._load_egl():
@@ -63,7 +64,7 @@ class Sim:
         if loader is None or Sim._egl_client is not None:
             return False
         with quiet((1, 2)):  # the plugin reports its device on stderr
-            ok = p.loadPlugin(loader.get_filename(), "_eglRendererPlugin", physicsClientId=self.client) >= 0
+            ok = self.bullet.loadPlugin(loader.get_filename(), "_eglRendererPlugin") >= 0
         if ok:
             Sim._egl_client = self.client
             if not disable_shadow_map(loader.get_filename()):
@@ -76,11 +77,11 @@ class Sim:
         check_choice("light", light, tuple(LIGHTS))
         flags = 0 if segmentation else p.ER_NO_SEGMENTATION_MASK
         with quiet():
-            _, _, rgba, _, seg = p.getCameraImage(
+            _, _, rgba, _, seg = self.bullet.getCameraImage(
                 width, height, view, projection,
                 lightDirection=LIGHTS[light], shadow=0, flags=flags,
                 renderer=p.ER_BULLET_HARDWARE_OPENGL if self.renderer == "egl" else p.ER_TINY_RENDERER,
-                physicsClientId=self.client, **LIGHT_COEFFS,
+                **LIGHT_COEFFS,
             )
         rgb = np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)[:, :, :3].copy()
         if not segmentation:
@@ -88,9 +89,9 @@ class Sim:
         return rgb, np.asarray(seg, dtype=np.int32).reshape(height, width)
 
     def close(self) -> None:
-        if self.client is not None and p.isConnected(self.client):
+        if self.client is not None and self.bullet.isConnected():
             with quiet():
-                p.disconnect(self.client)
+                self.bullet.disconnect()
         if Sim._egl_client == self.client:
             Sim._egl_client = None
         self.client = None
