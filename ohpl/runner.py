@@ -189,7 +189,8 @@ def marker_path(run_dir, stage) -> Path:
 
 
 def stage_complete(run_dir, stage, digest) -> bool:
-    """True when ``stage`` finished for parameters of key ``digest`` and all its outputs exist."""
+    """True when ``stage`` finished for parameters of key ``digest`` and all its outputs exist, agent
+    files aside: those whose SHA-256 the stage recorded may be absent (not every one is in git)."""
     path = marker_path(run_dir, stage)
     if not path.is_file():
         return False
@@ -197,7 +198,9 @@ def stage_complete(run_dir, stage, digest) -> bool:
         mark = json.loads(path.read_text())
     except json.JSONDecodeError:
         return False
-    return mark.get("hash") == digest and all((Path(run_dir) / o).exists() for o in mark.get("outputs", []))
+    weights = mark.get("weights_sha256", {})  # agent files kept out of git may be absent
+    return mark.get("hash") == digest and all((Path(run_dir) / o).exists() or o in weights
+                                              for o in mark.get("outputs", []))
 
 
 def _failure(err, stage: str, executed: Path) -> StageFailed:
@@ -293,8 +296,10 @@ def _run_stages(run_dir, selected, per_stage, hashes, notebooks_dir, force, prog
         except Exception as err:  # papermill raises PapermillExecutionError, or kernel errors
             raise _failure(err, stage, executed) from None
         wall = time.perf_counter() - t0
+        manifest = _stage_manifest(run_dir, stage)
         write_json(marker_path(run_dir, stage), {"hash": hashes[stage], "params": parameters,
-                                                 "outputs": _manifest_outputs(run_dir, stage),
+                                                 "outputs": manifest.get("outputs", []),
+                                                 "weights_sha256": manifest.get("weights_sha256", {}),
                                                  "wall_s": round(wall, 1), "notebook": str(executed),
                                                  "finished": time.strftime("%Y-%m-%dT%H:%M:%S")})
         report[stage] = {"status": "ran", "wall_s": wall, "notebook": str(executed)}
@@ -302,12 +307,12 @@ def _run_stages(run_dir, selected, per_stage, hashes, notebooks_dir, force, prog
     return report
 
 
-def _manifest_outputs(run_dir: Path, stage: str) -> list[str]:
+def _stage_manifest(run_dir: Path, stage: str) -> dict:
     path = Path(run_dir) / stage / "manifest.json"
     if not path.is_file():
         raise StageFailed(f"stage {stage} finished without writing {path} (its notebook must call "
                           f"ohpl.study.finish_stage)")
-    return list(json.loads(path.read_text()).get("outputs", []))
+    return json.loads(path.read_text())
 
 
 def _write_timings(run_dir: Path):

@@ -58,13 +58,20 @@ def stage_dir(run_dir, stage) -> Path:
 def require(path, stage: str) -> Path:
     """``path`` (an earlier stage's output) or a clear error naming the stage that makes it."""
     path = Path(path)
-    if not path.exists():
-        raise FileNotFoundError(f"{path} is missing: run the {stage} stage ({STAGES[stage]}) first")
-    return path
+    if path.exists():
+        return path
+    manifest = path.parent / "manifest.json"
+    if path.suffix == ".pt" and manifest.is_file() and any(
+            o.endswith(f"/{path.name}") for o in json.loads(manifest.read_text()).get("weights_sha256", {})):
+        raise FileNotFoundError(f"{path} is not here (agent weights beyond the reference agents are kept out of "
+                                f"git; {manifest} records its SHA-256): run the {stage} stage again with --force "
+                                f"to retrain the missing agents")
+    raise FileNotFoundError(f"{path} is missing: run the {stage} stage ({STAGES[stage]}) first")
 
 
 def finish_stage(run_dir, stage, params: dict, outputs, renderer=None) -> Path:
-    """Write ``<run_dir>/<stage>/manifest.json``: provenance and the outputs (relative to run_dir)."""
+    """Write ``<run_dir>/<stage>/manifest.json``: provenance, the outputs (relative to run_dir) and the
+    SHA-256 of every agent file among them."""
     from ohpl.manifest import provenance, write_json
     from ohpl.objects import object_set
 
@@ -75,7 +82,10 @@ def finish_stage(run_dir, stage, params: dict, outputs, renderer=None) -> Path:
         if not o.exists():
             raise FileNotFoundError(f"stage output {o} was not written")
         rel.append(str(o.relative_to(run_dir)))
-    man = {**provenance(params, renderer), "stage": stage, "object_set": object_set(), "outputs": sorted(set(rel))}
+    rel = sorted(set(rel))
+    weights = {o: hashlib.sha256((run_dir / o).read_bytes()).hexdigest() for o in rel if o.endswith(".pt")}
+    man = {**provenance(params, renderer), "stage": stage, "object_set": object_set(), "outputs": rel,
+           "weights_sha256": weights}  # weights may be kept out of git: these identify them
     return write_json(stage_dir(run_dir, stage) / "manifest.json", man)
 
 

@@ -2,7 +2,7 @@
 
     python results/paper_numbers.py
 
-Reads ``results/paper/`` only (reach runs, corruption runs, training histories, tables, stage
+Reads ``results/paper_seed0/`` only (reach runs, corruption runs, training histories, tables, stage
 timings) and prints one block per claim, table and figure. Run from the repository root; needs
 only pandas.
 """
@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pandas as pd
 
-RUN = Path(__file__).resolve().parent / "paper"
+RUN = Path(__file__).resolve().parent / "paper_seed0"
 OBJECTS = ["baseball", "cup-H", "cup-J", "rubiks", "apple", "mug", "can", "cracker"]
 STARTS = ["M", "ML", "MR", "T", "TL", "TR", "B", "BL", "BR"]
 MODELS = [("scratch", "base"), ("scratch", "full"), ("ohpl", "base"), ("ohpl", "full")]

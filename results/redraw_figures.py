@@ -1,9 +1,9 @@
 """Fig. 4 and Fig. 5 of the committed paper run, drawn again from its data by today's plotting code
-(``ohpl.report``), into results/paper/figures/ and the published figures/:
+(``ohpl.report``), into results/paper_seed0/figures/ and the published figures/:
 
     OHPL_KERNEL_MARCH=legacy OHPL_YCB_DIR=... python results/redraw_figures.py
 
-Fig. 5 reads the corruption runs (results/paper/corruption/*.csv); Fig. 4 rolls out the committed
+Fig. 5 reads the corruption runs (results/paper_seed0/corruption/*.csv); Fig. 4 rolls out the committed
 baseball OHPL-full agent from the first evaluation start box, as notebook 02 does (the legacy
 kernel build is the one that agent was trained with, so the rollout is the run's own).
 """
@@ -19,7 +19,7 @@ from ohpl.env import LocalisationEnv
 from ohpl.evaluate import rollout, start_boxes
 
 HERE = Path(__file__).resolve().parent
-RUN = HERE / "paper"
+RUN = HERE / "paper_seed0"
 OBJECTS = ["baseball", "cup-H", "cup-J", "rubiks", "apple", "mug", "can", "cracker"]
 PANELS = {"Gaussian blur": ["original", "blur 7", "blur 15"], "Gaussian noise": ["original", "noise 10", "noise 20"],
           "Illumination": ["original", "light right", "light above"]}

@@ -2,6 +2,8 @@
 failure paths. The runner tests drive small stand-in notebooks (one kernel start each), so they
 stay fast; the real notebooks run in test_notebooks.py."""
 
+import hashlib
+import json
 import math
 import shutil
 import subprocess
@@ -18,6 +20,7 @@ import yaml
 
 from ohpl import report, runner, study
 from ohpl.agent import DQNConfig, history_csv_path, load_agent, partial_path
+from ohpl.manifest import write_json
 from ohpl.task import standard_error
 from ohpl.scratch import scratch_task
 
@@ -180,11 +183,31 @@ def test_git_keeps_the_paper_run_folder_but_not_unfinished_checkpoints():
     """A paper run spans sessions, each on a fresh checkout: its agents must be committable."""
     if not (runner.REPO / ".git").exists():
         pytest.skip("not a git checkout")
-    agent = study.agent_path(runner.load_params(runner.REPO / "params" / "paper.yaml")["run_dir"], "scratch", "mug", "full", 0)
-    paths = [agent, history_csv_path(agent), partial_path(agent), history_csv_path(partial_path(agent))]
+    run_dir = runner.load_params(runner.REPO / "params" / "paper.yaml")["run_dir"]
+    agent, other_seed = (study.agent_path(run_dir, "scratch", "mug", "full", s) for s in (0, 3))
+    paths = [agent, history_csv_path(agent), history_csv_path(other_seed),
+             partial_path(agent), history_csv_path(partial_path(agent)), other_seed, agent.with_suffix(".stale.pt")]
     check = subprocess.run(["git", "check-ignore", "--no-index", *map(str, paths)], cwd=runner.REPO,
                            capture_output=True, text=True)
-    assert check.stdout.split() == [str(p) for p in paths[2:]]  # only the partial files are ignored
+    # partial files, weights beyond seed 0 (their SHA-256 is in the manifest) and stale agents are ignored
+    assert check.stdout.split() == [str(p) for p in paths[3:]]
+
+
+def test_agent_weights_may_be_absent_when_their_sha256_is_recorded(tmp_path):
+    run = tmp_path / "run"
+    agent, log = study.stage_dir(run, "train") / "mug_full_s1.pt", run / "train" / "mug_full_s1.history.csv"
+    agent.write_bytes(b"weights")
+    log.write_text("episode\n")
+    man = json.loads(study.finish_stage(run, "train", {}, [agent, log]).read_text())
+    assert man["weights_sha256"] == {"train/mug_full_s1.pt": hashlib.sha256(b"weights").hexdigest()}
+    write_json(runner.marker_path(run, "train"), {"hash": "h", "outputs": man["outputs"],
+                                                          "weights_sha256": man["weights_sha256"]})
+    agent.unlink()
+    assert runner.stage_complete(run, "train", "h")  # the weights are not in git, their digest is
+    with pytest.raises(FileNotFoundError, match="kept out of git.*records its SHA-256.*again with --force"):
+        study.require(agent, "train")
+    log.unlink()
+    assert not runner.stage_complete(run, "train", "h")  # any other output must be there
 
 
 def test_skip_rerun_on_change_and_failure_report(notebooks, tmp_path):

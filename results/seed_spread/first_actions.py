@@ -3,9 +3,9 @@
 Three views per start (light left): the static view, the moving view (no platform) and the moving
 view with the static view's platform pixels pasted in. Writes ``first_actions.csv`` and prints, per
 agent, how many starts choose "zoom in" on each view beside its moving success (``summary.csv``).
-Seed 0 is the paper run's agents (``results/paper/train``); seeds 1-2 are not committed: make them
-into ``AGENTS`` with ``ohpl train --image results/paper/capture/OBJ/image.png --box
-results/paper/capture/OBJ/target.json --arch ARCH --seed N --out AGENTS/OBJ_ARCH_sN.pt`` (one thread,
+Seed 0 is the paper run's agents (``results/paper_seed0/train``); seeds 1-2 are not committed: make them
+into ``AGENTS`` with ``ohpl train --image results/paper_seed0/capture/OBJ/image.png --box
+results/paper_seed0/capture/OBJ/target.json --arch ARCH --seed N --out AGENTS/OBJ_ARCH_sN.pt`` (one thread,
 as ``manifest.json`` records). Run from the repository root with OHPL_YCB_DIR set.
 """
 import pandas as pd
@@ -29,7 +29,7 @@ for obj in OBJECTS:
         e.close()
     for arch in ("base", "full"):
         for seed in (0, 1, 2):
-            pt = f"results/paper/train/{obj}_{arch}.pt" if seed == 0 else f"{AGENTS}/{obj}_{arch}_s{seed}.pt"
+            pt = f"results/paper_seed0/train/{obj}_{arch}.pt" if seed == 0 else f"{AGENTS}/{obj}_{arch}_s{seed}.pt"
             ag = load_agent(pt)
             for s in sc.STARTS:
                 st, mv = views["static", s], views["moving", s]

@@ -1,7 +1,7 @@
 """The seed spread of the OHPL agents: ``summary.csv`` and the figures REPRODUCTION.md quotes.
 
 Reads the per-run CSVs (one row an episode): seed 0 from the paper run
-(``results/paper/{static,moving}_reach/runs.csv``, method ``ohpl``), every other seed from
+(``results/paper_seed0/{static,moving}_reach/runs.csv``, method ``ohpl``), every other seed from
 ``results/seed_spread/<object>_<arch>_s<seed>_<mode>.csv``. Writes ``summary.csv`` (one row per
 agent and mode) and prints the pooled, per-seed and paired figures, and the first-action figures
 from ``first_actions.csv``.
@@ -21,7 +21,7 @@ from pathlib import Path
 import pandas as pd
 
 HERE = Path(__file__).resolve().parent
-PAPER = HERE.parent / "paper"
+PAPER = HERE.parent / "paper_seed0"
 OBJECTS = ["baseball", "cup-H", "cup-J", "rubiks", "apple", "mug", "can", "cracker"]
 MODES = ["static", "moving"]
 BOTTOM = ["B", "BL", "BR"]
