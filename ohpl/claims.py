@@ -16,6 +16,7 @@ import pandas as pd
 
 from ohpl import stats
 from ohpl.report import PAPER_TABLE1, PAPER_TABLE2, markdown_table
+from ohpl.study import AUG_ARCH
 
 MIDDLE_TOP = ("M", "ML", "MR", "T", "TL", "TR")
 BOTTOM = ("B", "BL", "BR")
@@ -35,7 +36,12 @@ RULES = {
              "paper's share, otherwise contradicted",
     "band": "supported when the 95 % interval over agents lies inside the paper's range, contradicted when "
             "it lies wholly outside, otherwise not supported",
+    "pre-registered": "OHPL-aug's criteria as committed before its first run (docs/OHPL_AUG_PREREGISTRATION.md): "
+                      "met when the mean over agents reaches the criterion, otherwise not met; the interval "
+                      "is reported beside it",
 }
+AUG_MOVING_FLOOR = 80.0  # %: criterion 1, moving success on every object
+PREREGISTRATION = "docs/OHPL_AUG_PREREGISTRATION.md"
 COLUMNS = {
     "claim": "claim id", "statement": "the paper's words", "source": "where the paper says it",
     "contrast": "what is measured (pp: percentage points of success)",
@@ -149,7 +155,8 @@ def paper_numbers() -> dict:
 
 # -- claims ------------------------------------------------------------------------------------------------
 
-OHPL, STATIC, MOVING = {"method": "ohpl"}, {"task": "static"}, {"task": "moving"}
+PAPER_ARCHS = {"arch": ("base", "full")}  # the paper's claims are about its two archs, never OHPL-aug
+OHPL, STATIC, MOVING = {"method": "ohpl", **PAPER_ARCHS}, {"task": "static"}, {"task": "moving"}
 PAIR_ARCH = ("object", "arch", "seed")
 CONTRASTS = [
     ("a", "OHPL-full, with the additional dynamic filter, records better success rates than OHPL-base on average",
@@ -167,7 +174,7 @@ CONTRASTS = [
      stats.PAIR_ON, [(1, {**OHPL, **MOVING, "arch": "full"}), (-1, {**OHPL, **MOVING, "arch": "base"})]),
     ("c", "OHPL agents ... generally show good performance and are competitive to the Scratch agents",
      "Sec. IV-C, Table II", "moving success, OHPL - Scratch, both archs, paired by object, arch, seed (pp)",
-     "competitive", PAIR_ARCH, [(1, {**MOVING, "method": "ohpl"}), (-1, {**MOVING, "method": "scratch"})]),
+     "competitive", PAIR_ARCH, [(1, {**MOVING, **OHPL}), (-1, {**MOVING, "method": "scratch"})]),
     ("d", "Scratch models show significant performance decrease when they are deployed to the moving object "
           "reaching task", "Sec. IV-C, Tables I-II",
      "Scratch success, static - moving, both archs, paired by object, arch, seed (pp)",
@@ -260,7 +267,54 @@ def claims_table(runs: pd.DataFrame, proxy: pd.DataFrame | None = None, filter_s
     rows.append(_share_row(100 * filter_share))
     if proxy is not None:
         rows.append(_steps_row(proxy, steps_column, resamples, seed))
+    if stats.selects(runs, {"method": "ohpl", "arch": AUG_ARCH}):
+        rows += preregistered_aug_rows(runs, resamples, seed)
     return pd.DataFrame(rows, columns=list(COLUMNS))
+
+
+def _agents(runs: pd.DataFrame, where: dict) -> pd.DataFrame:
+    return stats.agent_scores(runs[stats.select(runs, where)])
+
+
+def preregistered_aug_rows(runs: pd.DataFrame, resamples: int = stats.RESAMPLES, seed: int = 0) -> list[dict]:
+    """OHPL-aug's pre-registered criteria: (h) moving success at least ``AUG_MOVING_FLOOR`` % on every
+    object (one row per object and one for all), (i) static success no lower than OHPL-full's
+    (different seeds: an unpaired difference)."""
+    aug = {"method": "ohpl", "arch": AUG_ARCH}
+    rows, met = [], []
+    moving = _agents(runs, {**aug, **MOVING})
+    for obj, g in moving.groupby("object", sort=False):
+        cell = stats.bootstrap_cell(g["k"], g["n"], resamples, seed)
+        ok = 100 * cell["mean"] >= AUG_MOVING_FLOOR
+        met.append(ok)
+        rows.append(_aug_row(f"h {obj}", f"OHPL-aug reaches the moving {obj} in at least {AUG_MOVING_FLOOR:g} % of runs",
+                             f"OHPL-aug moving success on the {obj} (%)", cell, int(g["seed"].nunique()), ok))
+    everything = {"ours": np.nan, "low": np.nan, "high": np.nan, "units": len(met), "seeds": 0, "unpaired": 0}
+    rows.append(_pre_row("h", f"OHPL-aug reaches every moving object in at least {AUG_MOVING_FLOOR:g} % of runs",
+                         f"objects meeting (h), of {len(met)}: {sum(met)}", everything,
+                         bool(met) and all(met), "per-object rows above"))
+    static, full = _agents(runs, {**aug, **STATIC}), _agents(runs, {**OHPL, **STATIC, "arch": "full"})
+    if len(static) and len(full):
+        diff = stats.unpaired_difference((static["k"], static["n"]), (full["k"], full["n"]), resamples, seed)
+        ours = {"ours": 100 * diff["mean"], "low": 100 * diff["low"], "high": 100 * diff["high"],
+                "units": diff["agents"][0], "seeds": int(static["seed"].nunique()), "unpaired": diff["agents"][1]}
+        rows.append(_pre_row("i", "OHPL-aug's static success is no lower than OHPL-full's",
+                             "static success, OHPL-aug - OHPL-full, unpaired (other seeds) (pp)", ours,
+                             diff["mean"] >= 0, f"unpaired: {diff['agents'][0]} OHPL-aug agents against "
+                                                f"{diff['agents'][1]} OHPL-full agents"))
+    return rows
+
+
+def _aug_row(claim, statement, contrast, cell: dict, seeds: int, ok: bool) -> dict:
+    ours = {"ours": 100 * cell["mean"], "low": 100 * cell["low"], "high": 100 * cell["high"],
+            "units": cell["agents"], "seeds": seeds, "unpaired": 0}
+    return _pre_row(claim, statement, contrast, ours, ok, stats.interval_flag(cell["agents"], seeds))
+
+
+def _pre_row(claim, statement, contrast, ours: dict, ok: bool, flag: str) -> dict:
+    return {"claim": claim, "statement": statement, "source": PREREGISTRATION, "contrast": contrast,
+            "paper": "— (beyond the paper)", **ours, "verdict": "met" if ok else "not met",
+            "kind": "pre-registered", "flag": flag}
 
 
 def claims_note(resamples: int = stats.RESAMPLES) -> str:
@@ -272,9 +326,12 @@ def claims_note(resamples: int = stats.RESAMPLES) -> str:
             "both sides have.\n\nVerdict rules:\n" + rules + "\n")
 
 
-def write_claims(table: pd.DataFrame, out_dir, name: str = "claims", resamples: int = stats.RESAMPLES) -> list[Path]:
+def write_claims(table: pd.DataFrame, out_dir, name: str = "claims", resamples: int = stats.RESAMPLES,
+                 preset: str = "paper") -> list[Path]:
     """``<out_dir>/<name>.csv`` and ``<name>.md`` (atomic): the Markdown says what each column is
-    above the table, quotes each claim and gives the note under it."""
+    above the table, quotes each claim and gives the note under it; a preset other than "paper"
+    is labelled a smoke run, whose verdicts test the pipeline, not the paper."""
+    from ohpl.report import stamp_text
     from ohpl.manifest import atomic_write, write_text
 
     out_dir = Path(out_dir)
@@ -283,7 +340,9 @@ def write_claims(table: pd.DataFrame, out_dir, name: str = "claims", resamples: 
     for c in ("ours", "low", "high"):
         shown[c] = shown[c].map(lambda v: "—" if pd.isna(v) else f"{v:+.2f}" if abs(v) >= 0.1 else f"{v:.3f}")
     columns = "\n".join(f"- `{c}`: {d}" for c, d in COLUMNS.items())
-    text = (f"# The paper's claims over agents\n\nColumns:\n{columns}\n\n" + markdown_table(shown) + "\n"
+    smoke = stamp_text(preset, [])[1]
+    banner = f"**{smoke}: these verdicts test the pipeline, not the paper.**\n\n" if smoke else ""
+    text = (f"# The paper's claims over agents\n\n{banner}Columns:\n{columns}\n\n" + markdown_table(shown) + "\n"
             + "\n".join(f"- ({r.claim}) \"{r.statement}\"" for r in table.itertuples()) + "\n\n"
             + claims_note(resamples))
     return [csv, write_text(out_dir / f"{name}.md", text)]

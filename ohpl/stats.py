@@ -90,7 +90,7 @@ def _resample(k: np.ndarray, n: np.ndarray, idx: np.ndarray, rng) -> np.ndarray:
     return rng.binomial(n[idx], k[idx] / n[idx]) / n[idx]
 
 
-def _flag(units: int, seeds: int, unit: str = "agent") -> str:
+def interval_flag(units: int, seeds: int, unit: str = "agent") -> str:
     if units == 1:
         return f"one {unit}: the interval is over runs only"
     if seeds == 1:
@@ -129,13 +129,28 @@ def cell_stats(runs: pd.DataFrame, by, resamples: int = RESAMPLES, seed: int = 0
     for key, g in (scores.groupby(by, sort=False) if by else [((), scores)]):
         stats = bootstrap_cell(g["k"].to_numpy(), g["n"].to_numpy(), resamples, seed, level)
         seeds = int(g["seed"].nunique()) if "seed" in g else 1
-        rows.append({**dict(zip(by, key)), "seeds": seeds, **stats, "flag": _flag(stats["agents"], seeds)})
+        rows.append({**dict(zip(by, key)), "seeds": seeds, **stats, "flag": interval_flag(stats["agents"], seeds)})
     return pd.DataFrame(rows)
+
+
+def unpaired_difference(a, b, resamples: int = RESAMPLES, seed: int = 0, level: float = LEVEL) -> dict:
+    """Mean over ``a``'s agents minus mean over ``b``'s (each ``(k, n)`` arrays of successes and runs),
+    for two groups with no agent in common (other seeds): both resampled on their own, two-level."""
+    (ka, na), (kb, nb) = ((np.asarray(k, dtype=np.int64), np.asarray(n, dtype=np.int64)) for k, n in (a, b))
+    for k, n in ((ka, na), (kb, nb)):
+        if k.size == 0 or k.shape != n.shape or (n < 1).any() or (k < 0).any() or (k > n).any():
+            raise ValueError("unpaired_difference needs agents with 0 <= k <= n and n >= 1 on both sides")
+    rng = np.random.default_rng(seed)
+    boot = [_resample(k, n, rng.integers(k.size, size=(resamples, k.size)), rng).mean(axis=1)
+            for k, n in ((ka, na), (kb, nb))]
+    low, high = _interval(boot[0] - boot[1], level)
+    return {"mean": round(float((ka / na).mean() - (kb / nb).mean()), 12), "low": low, "high": high,
+            "agents": (int(ka.size), int(kb.size))}
 
 
 # -- paired contrasts ----------------------------------------------------------------------------------
 
-def _select(runs: pd.DataFrame, where: dict) -> pd.Series:
+def select(runs: pd.DataFrame, where: dict) -> pd.Series:
     mask = pd.Series(True, index=runs.index)
     for col, val in where.items():
         if col not in runs.columns:
@@ -147,7 +162,7 @@ def _select(runs: pd.DataFrame, where: dict) -> pd.Series:
 
 def selects(runs: pd.DataFrame, where: dict) -> bool:
     """Whether any run matches ``where`` (``{column: value or values}``; a missing column matches none)."""
-    return all(c in runs.columns for c in where) and bool(_select(runs, where).any())
+    return all(c in runs.columns for c in where) and bool(select(runs, where).any())
 
 
 def pair_scores(runs: pd.DataFrame, terms, pair_on=PAIR_ON, by=()) -> tuple[pd.DataFrame, pd.DataFrame]:
@@ -163,7 +178,7 @@ def pair_scores(runs: pd.DataFrame, terms, pair_on=PAIR_ON, by=()) -> tuple[pd.D
     keys = by + pair_on
     parts = []
     for i, (weight, where) in enumerate(terms):
-        rows = runs[_select(runs, where)]
+        rows = runs[select(runs, where)]
         if len(rows) == 0:
             raise ValueError(f"contrast term {where} selects no runs")
         others = agent_keys(rows, keys)
@@ -217,7 +232,7 @@ def paired_contrast(runs: pd.DataFrame, terms, pair_on=PAIR_ON, by=(), resamples
         else:  # every unit of the group lacks a partner
             stats = {"pairs": 0, "mean": np.nan, "low": np.nan, "high": np.nan}
         seeds = int(g["seed"].nunique()) if "seed" in g else 1
-        flag = _flag(stats["pairs"], seeds, "pair") if len(g) else "no pair: nothing to compare"
+        flag = interval_flag(stats["pairs"], seeds, "pair") if len(g) else "no pair: nothing to compare"
         rows.append({**dict(zip(by, key)), **stats, "unpaired": len(lost), "seeds": seeds, "flag": flag})
     return pd.DataFrame(rows)
 

@@ -185,3 +185,36 @@ def test_table_over_agents_has_ours_and_the_papers(tmp_path):
     paths = seed_figures.write_tables(synth(paper_like), tmp_path, resamples=200)
     assert sorted(p.name for p in paths) == ["table1_over_agents.csv", "table1_over_agents.md",
                                               "table2_over_agents.csv", "table2_over_agents.md"]
+
+
+def with_aug(runs: pd.DataFrame, moving_success: dict, static_success: int, seeds=(100, 101, 102)) -> pd.DataFrame:
+    """``runs`` plus OHPL-aug agents: per object, moving runs succeed when the start index is below
+    ``moving_success[object]`` (of 9); static runs all succeed or all fail."""
+    rows = [{"task": task, "method": "ohpl", "arch": "aug", "object": o, "seed": s, "start": st, "light": "left",
+             "trial": 0, "success": int(i < moving_success[o]) if task == "moving" else static_success}
+            for task in ("static", "moving") for o in moving_success for s in seeds for i, st in enumerate(STARTS)]
+    return pd.concat([runs, pd.DataFrame(rows)], ignore_index=True)
+
+
+def test_preregistered_aug_criteria_are_rows_of_their_own():
+    base = synth(paper_like)
+    runs = with_aug(base, {"o1": 9, "o2": 9, "o3": 8, "o4": 7}, static_success=1)  # o4: 7/9 = 77.8 % < 80
+    t = table(runs)
+    assert t.loc[["h o1", "h o2", "h o3"], "verdict"].eq("met").all() and t.loc["h o4", "verdict"] == "not met"
+    assert t.loc["h o4", "ours"] == pytest.approx(100 * 7 / 9) and t.loc["h o4", "units"] == 3
+    assert t.loc["h", "verdict"] == "not met" and t.loc["h", "contrast"].endswith("3")
+    # static: aug 100 % against OHPL-full's 100 % under paper_like: the difference is 0, met
+    assert t.loc["i", "ours"] == pytest.approx(0.0) and t.loc["i", "verdict"] == "met"
+    assert (t.loc["i", "units"], t.loc["i", "unpaired"]) == (12, 12)
+    # the paper's claims ignore the aug agents
+    plain = table(base)
+    assert t.loc[DIFFERENCE_CLAIMS, "ours"].tolist() == pytest.approx(plain.loc[DIFFERENCE_CLAIMS, "ours"].tolist())
+    assert table(with_aug(base, {o: 9 for o in ("o1", "o2")}, static_success=0)).loc["i", "verdict"] == "not met"
+
+
+def test_a_smoke_runs_claims_are_labelled(tmp_path):
+    t = claims.claims_table(synth(paper_like), resamples=B, filter_share=0.0001)
+    smoke = claims.write_claims(t, tmp_path / "quick", resamples=B, preset="quick")[1].read_text()
+    paper = claims.write_claims(t, tmp_path / "paper", resamples=B)[1].read_text()
+    assert "QUICK SMOKE RUN — not paper scale: these verdicts test the pipeline" in smoke
+    assert "SMOKE" not in paper

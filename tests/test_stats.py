@@ -181,3 +181,14 @@ def test_a_group_without_any_pair_is_reported_not_dropped():
     assert d.loc["full", "pairs"] == 1 and d.loc["full", "mean"] == 0
     assert d.loc["aug", "pairs"] == 0 and d.loc["aug", "unpaired"] == 1 and np.isnan(d.loc["aug", "mean"])
     assert d.loc["aug", "flag"].startswith("no pair")
+
+
+def test_unpaired_difference_by_hand():
+    # side a: agents 2/4 and 4/4 (mean 0.75); side b: 1/4, 1/4, 1/4 (mean 0.25)
+    d = stats.unpaired_difference(([2, 4], [4, 4]), ([1, 1, 1], [4, 4, 4]), resamples=B)
+    assert d["mean"] == pytest.approx(0.5) and d["agents"] == (2, 3)
+    assert d["low"] < 0.5 < d["high"]
+    certain = stats.unpaired_difference(([3, 3], [3, 3]), ([0], [5]), resamples=B)
+    assert certain["mean"] == certain["low"] == certain["high"] == 1.0
+    with pytest.raises(ValueError, match="both sides"):
+        stats.unpaired_difference(([], []), ([1], [2]))
