@@ -12,9 +12,10 @@ Every key must be declared by a notebook's ``parameters`` cell: a mistyped one i
 it. ``seed: N`` is read as ``seeds: [N]``. Each stage's key hashes its parameters, its notebook, the
 code it runs (``ohpl.code_digest.notebook_digest``) and the keys of the stages it reads; when it finishes,
 ``<run_dir>/.study/<stage>.json`` records the key and the outputs listed in the stage's manifest.
-A re-run skips a stage whose marker matches and whose outputs all exist; an interrupted stage runs
-again, and its jobs resume (finished agents and models are reused, when the code that made them is
-unchanged). The study holds a lock on its run folder: a second study on it is refused.
+When the jobs run on Ray, each stage starts as soon as the stages it reads are done
+(``ohpl.stage_overlap``); otherwise one after another. A re-run skips a stage whose marker matches
+and whose outputs all exist; an interrupted stage runs again, and its jobs resume (finished agents
+and models are reused, when the code that made them is unchanged). The study holds a lock on its run folder: a second study on it is refused.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ import json
 import shutil
 import sys
 import time
+from functools import partial
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
@@ -259,7 +261,8 @@ def run_study(params_file, stages=None, out=None, notebooks_dir=NOTEBOOKS, force
             log(f"ray: {jobs.connect(address, workers)}")
             jobs.check_resources(1)  # every job asks for one CPU
         try:
-            report = _run_stages(run_dir, selected, per_stage, hashes, notebooks_dir, force, progress, log)
+            report = _run_stages(run_dir, selected, per_stage, hashes, notebooks_dir, force, progress, log,
+                                 overlap=bool(address or workers > 1))
         finally:
             jobs.shutdown()
         if params.get("publish"):
@@ -269,42 +272,63 @@ def run_study(params_file, stages=None, out=None, notebooks_dir=NOTEBOOKS, force
     return report
 
 
-def _run_stages(run_dir, selected, per_stage, hashes, notebooks_dir, force, progress, log) -> dict:
-    import papermill
+def _run_stages(run_dir, selected, per_stage, hashes, notebooks_dir, force, progress, log, overlap=False) -> dict:
+    """Run the selected stages: one after another, or with ``overlap`` (the jobs run on Ray) each as
+    soon as the stages it reads are done, so that independent stages share the cluster's slots and
+    a stage's last jobs leave none idle (Scratch beside training and corruption, the sweeps beside
+    the static reach)."""
     from tqdm.auto import tqdm
 
+    from ohpl import stage_overlap
+
+    run = partial(_run_stage, run_dir, per_stage, hashes, Path(notebooks_dir).resolve(), force, log)
+    bar = tqdm(total=len(selected), desc="study", unit="stage", disable=not progress, file=sys.stderr)
+    with bar:
+        if not overlap:
+            report = {}
+            for stage in selected:
+                bar.set_postfix_str(stage)
+                report[stage] = run(stage)
+                bar.update()
+            return report
+        report = stage_overlap.run_overlapped(run, selected, {s: [d for d in stage_depends(s, per_stage[s])
+                                                                  if d in selected] for s in selected}, run_dir, bar)
+    return {s: report[s] for s in selected}
+
+
+def _run_stage(run_dir, per_stage, hashes, notebooks_dir, force, log, stage, overlap=False) -> dict:
+    import papermill
+
+    from ohpl import stage_overlap
     from ohpl.manifest import write_json
 
-    report = {}
-    bar = tqdm(selected, desc="study", unit="stage", disable=not progress, file=sys.stderr)
-    for stage in bar:
-        bar.set_postfix_str(stage)
-        notebook = Path(notebooks_dir) / f"{STAGES[stage]}.ipynb"
-        executed = run_dir / "notebooks" / notebook.name
-        if not force and stage_complete(run_dir, stage, hashes[stage]):
-            report[stage] = {"status": "skipped", "wall_s": 0.0, "notebook": str(executed)}
-            log(f"{stage}: outputs complete for these parameters, skipped")
-            continue
-        marker_path(run_dir, stage).unlink(missing_ok=True)
-        declared = notebook_parameters(notebook)
-        parameters = {k: v for k, v in {**per_stage[stage], "run_dir": str(run_dir), "progress": False}.items()
-                      if k in declared}
-        t0 = time.perf_counter()
-        try:
-            papermill.execute_notebook(str(notebook), str(executed), parameters=parameters, kernel_name=KERNEL,
-                                       progress_bar=False, cwd=str(run_dir))
-        except Exception as err:  # papermill raises PapermillExecutionError, or kernel errors
-            raise _failure(err, stage, executed) from None
-        wall = time.perf_counter() - t0
-        manifest = _stage_manifest(run_dir, stage)
-        write_json(marker_path(run_dir, stage), {"hash": hashes[stage], "params": parameters,
-                                                 "outputs": manifest.get("outputs", []),
-                                                 "weights_sha256": manifest.get("weights_sha256", {}),
-                                                 "wall_s": round(wall, 1), "notebook": str(executed),
-                                                 "finished": time.strftime("%Y-%m-%dT%H:%M:%S")})
-        report[stage] = {"status": "ran", "wall_s": wall, "notebook": str(executed)}
-        log(f"{stage}: done in {wall:.0f} s ({executed})")
-    return report
+    notebook = Path(notebooks_dir) / f"{STAGES[stage]}.ipynb"
+    executed = run_dir / "notebooks" / notebook.name
+    if not force and stage_complete(run_dir, stage, hashes[stage]):
+        log(f"{stage}: outputs complete for these parameters, skipped")
+        return {"status": "skipped", "wall_s": 0.0, "notebook": str(executed)}
+    marker_path(run_dir, stage).unlink(missing_ok=True)
+    declared = notebook_parameters(notebook)
+    parameters = {k: v for k, v in {**per_stage[stage], "run_dir": str(run_dir), "progress": False}.items()
+                  if k in declared}
+    kernel = {"kernel_manager_class": stage_overlap.tracked_kernel()} if overlap else {"cwd": str(run_dir)}
+    t0 = time.perf_counter()
+    try:
+        papermill.execute_notebook(str(notebook), str(executed), parameters=parameters, kernel_name=KERNEL,
+                                   progress_bar=False, **kernel)
+    except Exception as err:  # papermill raises PapermillExecutionError, or kernel errors
+        raise _failure(err, stage, executed) from None
+    finally:
+        stage_overlap.forget_kernel()
+    wall = time.perf_counter() - t0
+    manifest = _stage_manifest(run_dir, stage)
+    write_json(marker_path(run_dir, stage), {"hash": hashes[stage], "params": parameters,
+                                             "outputs": manifest.get("outputs", []),
+                                             "weights_sha256": manifest.get("weights_sha256", {}),
+                                             "wall_s": round(wall, 1), "notebook": str(executed),
+                                             "finished": time.strftime("%Y-%m-%dT%H:%M:%S")})
+    log(f"{stage}: done in {wall:.0f} s ({executed})")
+    return {"status": "ran", "wall_s": wall, "notebook": str(executed)}
 
 
 def _stage_manifest(run_dir: Path, stage: str) -> dict:

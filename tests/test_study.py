@@ -7,6 +7,7 @@ import json
 import math
 import shutil
 import subprocess
+import time
 import sys
 from dataclasses import replace
 from pathlib import Path
@@ -504,3 +505,51 @@ def test_a_second_study_on_a_run_folder_is_refused_before_any_stage(notebooks, t
             runner.run_study(p, notebooks_dir=notebooks, out=run, progress=False)
     assert not (run / "capture").exists()  # nothing ran
     assert runner.run_study(p, notebooks_dir=notebooks, out=run, progress=False)["capture"]["status"] == "ran"
+
+
+TIMED_CELL = '''
+import json, os, time
+from ohpl import study
+out = study.stage_dir(run_dir, "{stage}") / "out.txt"
+Path(run_dir, "{stage}.pid").write_text(str(os.getpid()))
+start = time.time()
+time.sleep(sleep_s)
+if fail:
+    raise RuntimeError("boom in {stage}")
+out.write_text(json.dumps([start, time.time()]))
+study.finish_stage(run_dir, "{stage}", {{}}, [out])
+'''
+
+
+def overlapped(tmp_path, **stages):
+    """The runner's stages side by side on stand-in notebooks that sleep (``{stage: seconds}``)."""
+    cells = {s: "from pathlib import Path\n" + TIMED_CELL.format(stage=s).strip() for s in runner.STAGES}
+    nbs = write_notebooks(tmp_path / "nbs", 'run_dir = "."\nsleep_s = 0.0\nfail = False', cells)
+    params = write_params(tmp_path / "p.yaml", preset="t", stages=stages)
+    per_stage = runner.stage_parameters(runner.load_params(params), nbs)
+    run = tmp_path / "run"
+    (run / "notebooks").mkdir(parents=True)
+    return lambda: runner._run_stages(run, list(runner.STAGES), per_stage, runner.stage_hashes(per_stage, nbs),
+                                      nbs, False, False, lambda *_: None, overlap=True), run
+
+
+def test_independent_stages_run_side_by_side_and_a_stage_waits_for_what_it_reads(tmp_path):
+    go, run = overlapped(tmp_path, train={"sleep_s": 4.0}, scratch={"sleep_s": 4.0})
+    report = go()
+    assert [r["status"] for r in report.values()] == ["ran"] * len(runner.STAGES)
+    span = {s: json.loads((run / s / "out.txt").read_text()) for s in runner.STAGES}
+    assert span["scratch"][0] < span["train"][1] and span["train"][0] < span["scratch"][1]  # side by side
+    for stage in runner.STAGES:
+        for dep in runner.DEPENDS[stage]:
+            assert span[dep][1] <= span[stage][0], (dep, stage)  # never before what it reads
+    assert all(runner.marker_path(run, s).is_file() for s in runner.STAGES)
+
+
+def test_a_failing_stage_stops_the_stages_beside_it(tmp_path):
+    go, run = overlapped(tmp_path, train={"fail": True, "sleep_s": 3.0}, scratch={"sleep_s": 300.0})
+    start = time.monotonic()
+    with pytest.raises(runner.StageFailed, match="RuntimeError: boom in train"):
+        go()
+    assert time.monotonic() - start < 60  # not the Scratch stand-in's 300 s
+    assert _gone(int((run / "scratch.pid").read_text()), within_s=10)  # its kernel was stopped
+    assert not runner.marker_path(run, "scratch").exists() and not (run / "corruption").exists()

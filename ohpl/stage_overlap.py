@@ -1,0 +1,77 @@
+"""Stages side by side: each stage's notebook in a thread of its own, started as soon as the stages
+it reads are done, their jobs sharing one Ray cluster. A failing stage or an interrupt stops every
+running stage's kernel (finished jobs are kept; the next run resumes)."""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import contextlib
+import os
+import signal
+import threading
+from functools import lru_cache
+
+KERNELS: dict = {}  # the kernel managers of the stages running now, by thread
+
+
+@lru_cache(maxsize=None)
+def tracked_kernel():
+    """A kernel manager class that registers each instance, so that the runner can stop a stage's
+    kernel from another thread when a stage fails or the study is interrupted."""
+    from jupyter_client.manager import AsyncKernelManager
+
+    class TrackedKernel(AsyncKernelManager):
+        def __init__(self, **kwargs):
+            super().__init__(**kwargs)
+            KERNELS[threading.get_ident()] = self
+
+    return TrackedKernel
+
+
+def stop_kernels() -> None:
+    for km in list(KERNELS.values()):
+        pid = getattr(km.provisioner, "pid", None) if km.provisioner is not None else None
+        if pid:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGTERM)
+
+
+def run_overlapped(run, selected, needs: dict, run_dir, bar) -> dict:
+    """``run(stage, overlap=True)`` for every selected stage, each once ``needs[stage]`` are done;
+    returns their reports. The first failure (or an interrupt) stops the running stages' kernels
+    and is raised once their threads have ended."""
+    report, running, todo, first_error = {}, {}, list(selected), None
+    cwd = os.getcwd()
+    os.chdir(run_dir)  # every notebook runs in the run folder: set once, not per thread (chdir is per process)
+    pool = cf.ThreadPoolExecutor(max_workers=len(selected), thread_name_prefix="stage")
+    try:
+        while todo or running:
+            for stage in [s for s in todo if all(d in report for d in needs[s])] if first_error is None else []:
+                todo.remove(stage)
+                running[pool.submit(run, stage, overlap=True)] = stage
+            if not running:
+                break
+            done, _ = cf.wait(running, timeout=1.0, return_when=cf.FIRST_COMPLETED)
+            for future in done:
+                stage = running.pop(future)
+                try:
+                    report[stage] = future.result()
+                    bar.update()
+                except BaseException as err:
+                    if first_error is None:
+                        first_error = err
+                        stop_kernels()  # the other stages stop too; their finished jobs are kept
+        if first_error is not None:
+            raise first_error
+        return report
+    except BaseException:
+        stop_kernels()
+        raise
+    finally:
+        pool.shutdown(wait=True)
+        os.chdir(cwd)
+
+
+def forget_kernel() -> None:
+    """Called by a stage's thread when its notebook has ended."""
+    KERNELS.pop(threading.get_ident(), None)
