@@ -1,31 +1,49 @@
-"""The paper's claims over the agents committed today: seed 0 of every model (results/paper_seed0/) and
-the OHPL seeds of results/seed_spread/ (1-2 of every object and arch, 3-4 of OHPL-full for the mug
-and the cracker box). Writes results/claims/: the claims table, Tables I and II over agents, and
-the seed-spread and paired-difference figures.
+"""The paper's claims, Tables I and II over agents and the sweep curves, from one or more run folders
+taken together, so that models of several runs sit side by side (OHPL-aug's run beside the paper
+run's models, say). Writes the claims table, the tables over agents, the seed-spread and
+paired-difference figures and, where the folders have a sweeps stage, its curves.
 
-    python results/claims.py
+    python results/claims.py      # the one-seed paper run (seed 0 of every model) and results/seed_spread/
+    python results/claims.py --runs results/paper results/paper_aug --out results/claims_with_aug
+
+The default reads results/paper_seed0/ and the OHPL seeds of results/seed_spread/ (1-2 of every
+object and arch, 3-4 of OHPL-full for the mug and the cracker box) into results/claims/.
 """
 
+import argparse
 from pathlib import Path
 
 import pandas as pd
 
-from ohpl import claims, seed_figures
+from ohpl import claims, seed_figures, sweeps
 
 HERE = Path(__file__).resolve().parent
-OUT = HERE / "claims"
+DEFAULT_RUNS = [HERE / "paper_seed0", HERE / "seed_spread"]
 
 
-def main() -> None:
-    runs = claims.load_reach_runs([HERE / "paper_seed0", HERE / "seed_spread"])
-    proxy = pd.read_csv(HERE / "paper_seed0" / "tables" / "proxy_localisation.csv").assign(seed=0)
-    table = claims.claims_table(runs, proxy)
-    OUT.mkdir(exist_ok=True)
-    claims.write_claims(table, OUT)
-    seed_figures.write_tables(runs, OUT)
-    seed_figures.save_figures(runs, OUT, "paper")
+def proxy_rows(run_dirs) -> pd.DataFrame | None:
+    """The proxy table of every folder that has one (a table without seeds is seed 0's)."""
+    frames = [pd.read_csv(p) for d in run_dirs if (p := Path(d) / "tables" / "proxy_localisation.csv").is_file()]
+    frames = [f if "seed" in f.columns else f.assign(seed=0) for f in frames]
+    return pd.concat(frames, ignore_index=True) if frames else None
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", nargs="+", type=Path, default=DEFAULT_RUNS, help="run folders to read together")
+    parser.add_argument("--out", type=Path, default=HERE / "claims", help="where the tables and figures go")
+    args = parser.parse_args(argv)
+    runs = claims.load_reach_runs(args.runs)
+    args.out.mkdir(parents=True, exist_ok=True)
+    claims.write_claims(claims.claims_table(runs, proxy_rows(args.runs)), args.out)
+    seed_figures.write_tables(runs, args.out)
+    seed_figures.save_figures(runs, args.out, "paper")
+    sweep_files = [p for d in args.runs if (p := Path(d) / "sweeps" / "runs.csv").is_file()]
+    if sweep_files:
+        swept = pd.concat(map(pd.read_csv, sweep_files), ignore_index=True)
+        sweeps.write_outputs(swept, args.out, "paper", list(dict.fromkeys(swept["object"])))
     counts = runs.groupby(["method", "arch"])["seed"].nunique()
-    print(f"{len(runs)} episodes; seeds per model: {counts.to_dict()}; written to {OUT}")
+    print(f"{len(runs)} episodes; seeds per model: {counts.to_dict()}; written to {args.out}")
 
 
 if __name__ == "__main__":
