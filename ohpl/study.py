@@ -86,7 +86,24 @@ def finish_stage(run_dir, stage, params: dict, outputs, renderer=None) -> Path:
     weights = {o: hashlib.sha256((run_dir / o).read_bytes()).hexdigest() for o in rel if o.endswith(".pt")}
     man = {**provenance(params, renderer), "stage": stage, "object_set": object_set(), "outputs": rel,
            "weights_sha256": weights}  # weights may be kept out of git: these identify them
-    return write_json(stage_dir(run_dir, stage) / "manifest.json", man)
+    path = stage_dir(run_dir, stage) / "manifest.json"
+    _warn_if_remade_otherwise(path, man)
+    return write_json(path, man)
+
+
+def _warn_if_remade_otherwise(path: Path, manifest: dict) -> None:
+    """Warn when an agent file differs from the one the stage recorded for the same parameters (an
+    agent retrained after its weights were left out of git should come back bit for bit)."""
+    import warnings
+
+    old = json.loads(path.read_text()) if path.is_file() else {}
+    if old.get("params") != manifest["params"]:
+        return
+    differ = sorted(o for o, digest in manifest["weights_sha256"].items()
+                    if old.get("weights_sha256", {}).get(o, digest) != digest)
+    if differ:
+        warnings.warn(f"{len(differ)} agent file(s) differ from those recorded in {path} for the same parameters "
+                      f"(other code, thread count or machine?): {', '.join(differ[:5])}", stacklevel=3)
 
 
 def load_capture(run_dir, obj) -> dict:

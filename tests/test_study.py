@@ -8,6 +8,7 @@ import math
 import shutil
 import subprocess
 import time
+import warnings
 import sys
 from dataclasses import replace
 from pathlib import Path
@@ -209,6 +210,17 @@ def test_agent_weights_may_be_absent_when_their_sha256_is_recorded(tmp_path):
         study.require(agent, "train")
     log.unlink()
     assert not runner.stage_complete(run, "train", "h")  # any other output must be there
+    log.write_text("episode\n")
+    agent.write_bytes(b"weights")  # retrained bit for bit: nothing to say
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        study.finish_stage(run, "train", {}, [agent, log])
+    agent.write_bytes(b"other weights")
+    with pytest.warns(UserWarning, match="1 agent file.*differ from those recorded.*train/mug_full_s1.pt"):
+        study.finish_stage(run, "train", {}, [agent, log])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        study.finish_stage(run, "train", {"episodes": 2}, [agent, log])  # other parameters: other agents
 
 
 def test_skip_rerun_on_change_and_failure_report(notebooks, tmp_path):
