@@ -528,7 +528,7 @@ start = time.time()
 time.sleep(sleep_s)
 if fail:
     raise RuntimeError("boom in {stage}")
-out.write_text(json.dumps([start, time.time()]))
+out.write_text(json.dumps([start, time.time(), os.getcwd()]))
 study.finish_stage(run_dir, "{stage}", {{}}, [out])
 '''
 
@@ -555,6 +555,7 @@ def test_independent_stages_run_side_by_side_and_a_stage_waits_for_what_it_reads
         for dep in runner.DEPENDS[stage]:
             assert span[dep][1] <= span[stage][0], (dep, stage)  # never before what it reads
     assert all(runner.marker_path(run, s).is_file() for s in runner.STAGES)
+    assert {span[s][2] for s in runner.STAGES} == {str(run)}  # every kernel runs in the run folder
 
 
 def test_a_failing_stage_stops_the_stages_beside_it(tmp_path):
