@@ -30,6 +30,7 @@ from pathlib import Path
 ADDRESS_ENV = "OHPL_RAY_ADDRESS"
 RETRIES = 3
 CONNECT_TIMEOUT_S = 20
+POLL_S = 5.0  # how often waiting jobs are looked at again
 _LOCAL = None  # (the `ray start` process, its temp folder) of a cluster started here
 
 
@@ -203,9 +204,10 @@ def _call(fn, job, threads: int):
 
 
 def run(fn, jobs: list, *, num_cpus: float = 1, threads: int = 1, desc="jobs", unit="job", progress=False,
-        bar_file=None) -> list:
+        bar_file=None, ready=None) -> list:
     """``fn(job)`` for every job as Ray tasks on the connected cluster; the results in the jobs'
-    order. ``fn`` must pickle (a module-level function or a partial of one)."""
+    order. ``fn`` must pickle (a module-level function or a partial of one). With ``ready``, a job
+    is submitted once ``ready(job)`` is true (polled every ``POLL_S``; it may raise to stop the run)."""
     import ray
     from tqdm.auto import tqdm
 
@@ -215,13 +217,20 @@ def run(fn, jobs: list, *, num_cpus: float = 1, threads: int = 1, desc="jobs", u
     env = {"OMP_NUM_THREADS": str(threads), "OMP_WAIT_POLICY": "PASSIVE", "LP_NUM_THREADS": str(threads),
            "PYTHONPATH": os.pathsep.join(p for p in sys.path if p and Path(p).is_dir())}  # the driver's code
     task = ray.remote(num_cpus=num_cpus, max_retries=RETRIES, runtime_env={"env_vars": env})(_call)
-    refs = {task.remote(fn, job, threads): i for i, job in enumerate(jobs)}
+    refs, waiting = {}, list(range(len(jobs)))
     results = [None] * len(jobs)
     with tqdm(total=len(jobs), desc=desc, unit=unit, disable=not progress, file=bar_file) as bar:
-        pending = list(refs)
+        pending = []
         try:
-            while pending:
-                done, pending = ray.wait(pending, num_returns=1, timeout=5.0)
+            while pending or waiting:
+                for i in [i for i in waiting if ready is None or ready(jobs[i])]:
+                    waiting.remove(i)
+                    pending.append(ref := task.remote(fn, jobs[i], threads))
+                    refs[ref] = i
+                if not pending:
+                    time.sleep(POLL_S)
+                    continue
+                done, pending = ray.wait(pending, num_returns=1, timeout=POLL_S)
                 for ref in done:
                     results[refs[ref]] = _result(ref)
                     bar.update()
@@ -243,9 +252,10 @@ def _result(ref):
         raise (cause.cause if getattr(cause, "cause", None) is not None else cause) from None
 
 
-def run_jobs(fn, jobs: list, workers: int = 1, desc="jobs", unit="job", progress=False, threads: int | None = None) -> list:
+def run_jobs(fn, jobs: list, workers: int = 1, desc="jobs", unit="job", progress=False, threads: int | None = None,
+             ready=None) -> list:
     """``fn(job)`` for every job: in this process when ``workers == 1`` and no cluster is set,
-    else as Ray tasks (``connect``, then ``run``). Results in the jobs' order."""
+    else as Ray tasks (``connect``, then ``run``). Results in the jobs' order; ``ready`` as in ``run``."""
     from ohpl.threads import apply, configured
 
     threads = configured(threads)
@@ -255,6 +265,11 @@ def run_jobs(fn, jobs: list, workers: int = 1, desc="jobs", unit="job", progress
         from tqdm.auto import tqdm
 
         apply(threads)
-        return [fn(job) for job in tqdm(jobs, desc=desc, unit=unit, disable=not progress)]
+        results = []
+        for job in tqdm(jobs, desc=desc, unit=unit, disable=not progress):
+            while ready is not None and not ready(job):
+                time.sleep(POLL_S)
+            results.append(fn(job))
+        return results
     connect(workers=workers)
-    return run(fn, jobs, threads=threads, desc=desc, unit=unit, progress=progress)
+    return run(fn, jobs, threads=threads, desc=desc, unit=unit, progress=progress, ready=ready)

@@ -50,6 +50,11 @@ DEPENDS = {  # the stages whose outputs each stage reads
     "moving_reach": ("train", "scratch", "static_reach"),  # its claims table reads both reach stages
     "sweeps": ("train", "scratch"),
 }
+BESIDE = {  # upstream stages a stage may run beside: each of its jobs waits for its own agent
+    "static_reach": ("train", "scratch"),
+    "moving_reach": ("scratch",),  # its claims read the train stage's tables
+    "sweeps": ("train", "scratch"),
+}
 RESERVED = ("preset", "publish", "publish_dir", "run_dir", "description", "stages", "ray")
 INJECTED = ("run_dir", "preset", "progress")  # the runner always passes these (when a notebook declares them)
 MARKERS = ".study"
@@ -257,6 +262,8 @@ def run_study(params_file, stages=None, out=None, notebooks_dir=NOTEBOOKS, force
                                  f"for these parameters: add {dep} to --stages")
     check_writable_dir(run_dir / "notebooks", "run folder")
     with run_lock(run_dir):
+        for stale in (run_dir / MARKERS).glob("*.running"):  # left by a study that was killed
+            stale.unlink()
         if address or workers > 1:
             log(f"ray: {jobs.connect(address, workers)}")
             jobs.check_resources(1)  # every job asks for one CPU
@@ -274,12 +281,13 @@ def run_study(params_file, stages=None, out=None, notebooks_dir=NOTEBOOKS, force
 
 def _run_stages(run_dir, selected, per_stage, hashes, notebooks_dir, force, progress, log, overlap=False) -> dict:
     """Run the selected stages: one after another, or with ``overlap`` (the jobs run on Ray) each as
-    soon as the stages it reads are done, so that independent stages share the cluster's slots and
-    a stage's last jobs leave none idle (Scratch beside training and corruption, the sweeps beside
-    the static reach)."""
+    soon as the stages it reads are done, or, for those in ``BESIDE``, have started (its jobs then
+    wait for their own agents), so that the stages share the cluster's slots and no slot idles
+    through a stage's last jobs (Scratch beside training, reach jobs beside the last Scratch agents)."""
     from tqdm.auto import tqdm
 
     from ohpl import stage_overlap
+    from ohpl.manifest import write_json
 
     run = partial(_run_stage, run_dir, per_stage, hashes, Path(notebooks_dir).resolve(), force, log)
     bar = tqdm(total=len(selected), desc="study", unit="stage", disable=not progress, file=sys.stderr)
@@ -291,8 +299,18 @@ def _run_stages(run_dir, selected, per_stage, hashes, notebooks_dir, force, prog
                 report[stage] = run(stage)
                 bar.update()
             return report
-        report = stage_overlap.run_overlapped(run, selected, {s: [d for d in stage_depends(s, per_stage[s])
-                                                                  if d in selected] for s in selected}, run_dir, bar)
+        reads = {s: [d for d in stage_depends(s, per_stage[s]) if d in selected] for s in selected}
+        beside = {s: [d for d in reads[s] if d in BESIDE.get(s, ())] for s in selected}
+        started = time.time()
+        for s in selected:  # before any stage starts: a stage beside it never takes an older agent for new
+            if force or not stage_complete(run_dir, s, hashes[s]):
+                write_json(stage_overlap.running_path(run_dir, s), {"started": started})
+        try:
+            report = stage_overlap.run_overlapped(run, selected, {s: [d for d in reads[s] if d not in beside[s]]
+                                                                  for s in selected}, beside, run_dir, bar)
+        finally:
+            for s in selected:
+                stage_overlap.running_path(run_dir, s).unlink(missing_ok=True)
     return {s: report[s] for s in selected}
 
 
@@ -320,6 +338,7 @@ def _run_stage(run_dir, per_stage, hashes, notebooks_dir, force, log, stage, ove
         raise _failure(err, stage, executed) from None
     finally:
         stage_overlap.forget_kernel()
+        stage_overlap.running_path(run_dir, stage).unlink(missing_ok=True)
     wall = time.perf_counter() - t0
     manifest = _stage_manifest(run_dir, stage)
     write_json(marker_path(run_dir, stage), {"hash": hashes[stage], "params": parameters,

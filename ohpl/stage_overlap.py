@@ -1,6 +1,7 @@
 """Stages side by side: each stage's notebook in a thread of its own, started as soon as the stages
-it reads are done, their jobs sharing one Ray cluster. A failing stage or an interrupt stops every
-running stage's kernel (finished jobs are kept; the next run resumes)."""
+it reads are done, or have started for a stage whose jobs wait for their own agents
+(``runner.BESIDE``, ``agent_ready``); their jobs share one Ray cluster. A failing stage or an
+interrupt stops every running stage's kernel (finished jobs are kept; the next run resumes)."""
 
 from __future__ import annotations
 
@@ -8,10 +9,36 @@ import concurrent.futures as cf
 import contextlib
 import os
 import signal
+import json
 import threading
 from functools import lru_cache
+from pathlib import Path
 
 KERNELS: dict = {}  # the kernel managers of the stages running now, by thread
+
+
+def running_path(run_dir, stage) -> Path:
+    """Present while ``stage`` runs beside others, with the unix time the study started it."""
+    from ohpl.runner import MARKERS
+
+    return Path(run_dir) / MARKERS / f"{stage}.running"
+
+
+def agent_ready(run_dir, model) -> bool:
+    """Whether a job may use the agent of ``model`` (method, arch, object, seed) now. While the stage
+    that makes it runs beside this one, only a file that stage wrote is taken (an older one may be
+    stale and about to be set aside); otherwise it must be there (``study.require``)."""
+    from ohpl import study
+
+    method, arch, obj, seed = model
+    stage = "train" if method == "ohpl" else "scratch"
+    path = study.agent_path(run_dir, method, obj, arch, seed)
+    try:
+        started = float(json.loads(running_path(run_dir, stage).read_text())["started"])
+    except (FileNotFoundError, json.JSONDecodeError, KeyError):
+        study.require(path, stage)
+        return True
+    return path.is_file() and path.stat().st_mtime >= started
 
 
 @lru_cache(maxsize=None)
@@ -36,17 +63,18 @@ def stop_kernels() -> None:
                 os.kill(pid, signal.SIGTERM)
 
 
-def run_overlapped(run, selected, needs: dict, run_dir, bar) -> dict:
-    """``run(stage, overlap=True)`` for every selected stage, each once ``needs[stage]`` are done;
-    returns their reports. The first failure (or an interrupt) stops the running stages' kernels
-    and is raised once their threads have ended."""
+def run_overlapped(run, selected, needs: dict, beside: dict, run_dir, bar) -> dict:
+    """``run(stage, overlap=True)`` for every selected stage, each once ``needs[stage]`` are done and
+    ``beside[stage]`` have started; returns their reports. The first failure (or an interrupt)
+    stops the running stages' kernels and is raised once their threads have ended."""
     report, running, todo, first_error = {}, {}, list(selected), None
     cwd = os.getcwd()
     os.chdir(run_dir)  # every notebook runs in the run folder: set once, not per thread (chdir is per process)
     pool = cf.ThreadPoolExecutor(max_workers=len(selected), thread_name_prefix="stage")
     try:
         while todo or running:
-            for stage in [s for s in todo if all(d in report for d in needs[s])] if first_error is None else []:
+            ready = [s for s in todo if all(d in report for d in needs[s]) and not set(beside[s]) & set(todo)]
+            for stage in ready if first_error is None else []:
                 todo.remove(stage)
                 running[pool.submit(run, stage, overlap=True)] = stage
             if not running:

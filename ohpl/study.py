@@ -300,17 +300,17 @@ def reach_study(run_dir, stage: str, objects, archs, methods, moving: bool, tria
                 scratch_seeds=None, renderer="auto", robot_urdf=None, t_max=T_MAX, progress=False, workers: int = 1,
                 device="cpu"):
     """Every model (method x arch x object x seed) over the 9 starts x 3 lights x ``trials``,
-    ``workers`` models at a time; each model's runs are cached in ``<stage>/runs/`` under a key of
-    its agent file and the code that runs it, so an interrupted stage resumes model by model."""
+    ``workers`` models at a time, each once its agent is ready (``stage_overlap.agent_ready``); each model's runs
+    are cached in ``<stage>/runs/`` under a key of its agent file and the code that runs it, so an
+    interrupted stage resumes model by model."""
     import pandas as pd
 
+    from ohpl import stage_overlap
     from ohpl.jobs import run_jobs
 
     models = agents_of(methods, archs, objects, seeds, scratch_seeds)
-    for method, arch, obj, seed in models:  # every agent is there before any model runs
-        require(agent_path(run_dir, method, obj, arch, seed), "train" if method == "ohpl" else "scratch")
     run = partial(_reach_model, run_dir, stage, moving, trials, eval_seed, renderer, robot_urdf, t_max, device)
-    frames = run_jobs(run, models, workers, stage, "model", progress)
+    frames = run_jobs(run, models, workers, stage, "model", progress, ready=partial(stage_overlap.agent_ready, run_dir))
     return pd.concat([df.assign(method=m, arch=a, seed=s) for df, (m, a, _, s) in zip(frames, models)],
                      ignore_index=True)
 

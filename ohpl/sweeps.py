@@ -75,6 +75,12 @@ def _sweep_job(run_dir, trials, eval_seed, renderer, robot_urdf, t_max, device, 
     return frame.assign(sweep=sweep, value=value, method=method, arch=arch, seed=seed)
 
 
+def _job_ready(run_dir, job) -> bool:
+    from ohpl.stage_overlap import agent_ready
+
+    return agent_ready(run_dir, job[2])
+
+
 def sweep_runs(run_dir, objects, archs, methods, seeds, scratch_seeds, offsets, speeds, trials: int,
                eval_seed: int = 0, renderer="auto", robot_urdf=None, t_max=T_MAX, workers: int = 1,
                progress=False, device="cpu"):
@@ -87,10 +93,9 @@ def sweep_runs(run_dir, objects, archs, methods, seeds, scratch_seeds, offsets, 
     offsets, speeds = check_values(offsets, speeds)
     models = [m for m in study.agents_of(methods, archs, objects, seeds, scratch_seeds)
               if not (m[0] == "scratch" and m[1] == "aug")]  # augmentation is OHPL's proxy training
-    for method, arch, obj, seed in models:
-        study.require(study.agent_path(run_dir, method, obj, arch, seed), "train" if method == "ohpl" else "scratch")
     run = partial(_sweep_job, run_dir, trials, eval_seed, renderer, robot_urdf, t_max, device)
-    frames = run_jobs(run, sweep_jobs(models, offsets, speeds), workers, "sweeps", "job", progress)
+    frames = run_jobs(run, sweep_jobs(models, offsets, speeds), workers, "sweeps", "job", progress,
+                      ready=partial(_job_ready, run_dir))
     runs = pd.concat(frames, ignore_index=True)
     runs["row"] = runs["start"].map(ROW_OF)
     return runs

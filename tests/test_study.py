@@ -5,6 +5,7 @@ stay fast; the real notebooks run in test_notebooks.py."""
 import hashlib
 import json
 import math
+import os
 import shutil
 import subprocess
 import time
@@ -553,7 +554,12 @@ def test_independent_stages_run_side_by_side_and_a_stage_waits_for_what_it_reads
     assert span["scratch"][0] < span["train"][1] and span["train"][0] < span["scratch"][1]  # side by side
     for stage in runner.STAGES:
         for dep in runner.DEPENDS[stage]:
-            assert span[dep][1] <= span[stage][0], (dep, stage)  # never before what it reads
+            if dep in runner.BESIDE.get(stage, ()):  # beside it: started after it, its jobs wait per agent
+                assert span[dep][0] <= span[stage][0], (dep, stage)
+            else:
+                assert span[dep][1] <= span[stage][0], (dep, stage)  # never before what it reads
+    assert span["static_reach"][0] < span["scratch"][1]  # the reach stage ran beside Scratch's tail
+    assert not list((run / runner.MARKERS).glob("*.running"))
     assert all(runner.marker_path(run, s).is_file() for s in runner.STAGES)
     assert {span[s][2] for s in runner.STAGES} == {str(run)}  # every kernel runs in the run folder
 
@@ -566,3 +572,35 @@ def test_a_failing_stage_stops_the_stages_beside_it(tmp_path):
     assert time.monotonic() - start < 60  # not the Scratch stand-in's 300 s
     assert _gone(int((run / "scratch.pid").read_text()), within_s=10)  # its kernel was stopped
     assert not runner.marker_path(run, "scratch").exists() and not (run / "corruption").exists()
+
+
+def test_an_agent_is_ready_once_there_or_once_its_running_stage_wrote_it(tmp_path):
+    from ohpl import stage_overlap
+
+    model = ("scratch", "full", "mug", 1)
+    agent = study.agent_path(tmp_path, *[model[i] for i in (0, 2, 1, 3)])
+    with pytest.raises(FileNotFoundError, match="run the scratch stage"):
+        stage_overlap.agent_ready(tmp_path, model)  # its stage is not running: it must be there
+    agent.parent.mkdir(parents=True)
+    agent.write_bytes(b"old")
+    assert stage_overlap.agent_ready(tmp_path, model)
+    write_json(stage_overlap.running_path(tmp_path, "scratch"), {"started": agent.stat().st_mtime + 5})
+    assert not stage_overlap.agent_ready(tmp_path, model)  # older than the running stage: may be stale
+    os.utime(agent, (agent.stat().st_mtime + 10,) * 2)
+    assert stage_overlap.agent_ready(tmp_path, model)  # written by the running stage
+    agent.unlink()
+    assert not stage_overlap.agent_ready(tmp_path, model)  # not yet written: wait
+
+
+def test_jobs_wait_for_their_readiness_in_order(monkeypatch):
+    from ohpl import jobs
+
+    monkeypatch.setattr(jobs, "POLL_S", 0.01)
+    asked = []
+
+    def ready(job):
+        asked.append(job)
+        return asked.count(job) >= 3  # ready at the third look
+
+    assert jobs.run_jobs(lambda j: 10 * j, [1, 2], ready=ready) == [10, 20]
+    assert asked == [1, 1, 1, 2, 2, 2]
