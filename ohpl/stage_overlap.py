@@ -6,10 +6,8 @@ interrupt stops every running stage's kernel (finished jobs are kept; the next r
 from __future__ import annotations
 
 import concurrent.futures as cf
-import contextlib
-import os
-import signal
 import json
+import os
 import threading
 from functools import lru_cache
 from pathlib import Path
@@ -56,11 +54,11 @@ def tracked_kernel():
 
 
 def stop_kernels() -> None:
+    """SIGTERM to every running stage's kernel that is still alive."""
     for km in list(KERNELS.values()):
-        pid = getattr(km.provisioner, "pid", None) if km.provisioner is not None else None
-        if pid:
-            with contextlib.suppress(ProcessLookupError):
-                os.kill(pid, signal.SIGTERM)
+        process = getattr(km.provisioner, "process", None) if km.provisioner is not None else None
+        if process is not None and process.poll() is None:
+            process.terminate()
 
 
 def run_overlapped(run, selected, needs: dict, beside: dict, run_dir, bar) -> dict:

@@ -560,6 +560,9 @@ def test_independent_stages_run_side_by_side_and_a_stage_waits_for_what_it_reads
                 assert span[dep][1] <= span[stage][0], (dep, stage)  # never before what it reads
     assert span["static_reach"][0] < span["scratch"][1]  # the reach stage ran beside Scratch's tail
     assert not list((run / runner.MARKERS).glob("*.running"))
+    from ohpl import stage_overlap
+
+    assert not stage_overlap.KERNELS  # every stage's kernel manager forgotten when its stage ended
     assert all(runner.marker_path(run, s).is_file() for s in runner.STAGES)
     assert {span[s][2] for s in runner.STAGES} == {str(run)}  # every kernel runs in the run folder
 
