@@ -15,7 +15,7 @@ import numpy as np
 import pandas as pd
 
 from ohpl import stats
-from ohpl.report import PAPER_TABLE1, PAPER_TABLE2, markdown_table
+from ohpl.report import PAPER_TABLE1, PAPER_TABLE2, markdown_table, stamp_text
 from ohpl.study import AUG_ARCH
 
 MIDDLE_TOP = ("M", "ML", "MR", "T", "TL", "TR")
@@ -287,8 +287,9 @@ def preregistered_aug_rows(runs: pd.DataFrame, resamples: int = stats.RESAMPLES,
         cell = stats.bootstrap_cell(g["k"], g["n"], resamples, seed)
         ok = 100 * cell["mean"] >= AUG_MOVING_FLOOR
         met.append(ok)
-        rows.append(_aug_row(f"h {obj}", f"OHPL-aug reaches the moving {obj} in at least {AUG_MOVING_FLOOR:g} % of runs",
-                             f"OHPL-aug moving success on the {obj} (%)", cell, int(g["seed"].nunique()), ok))
+        statement = f"OHPL-aug reaches the moving {obj} in at least {AUG_MOVING_FLOOR:g} % of runs"
+        rows.append(_aug_row(f"h {obj}", statement, f"OHPL-aug moving success on the {obj} (%)", cell,
+                             int(g["seed"].nunique()), ok))
     everything = {"ours": np.nan, "low": np.nan, "high": np.nan, "units": len(met), "seeds": 0, "unpaired": 0}
     rows.append(_pre_row("h", f"OHPL-aug reaches every moving object in at least {AUG_MOVING_FLOOR:g} % of runs",
                          f"objects meeting (h), of {len(met)}: {sum(met)}", everything,
@@ -331,7 +332,6 @@ def write_claims(table: pd.DataFrame, out_dir, name: str = "claims", resamples: 
     """``<out_dir>/<name>.csv`` and ``<name>.md`` (atomic): the Markdown says what each column is
     above the table, quotes each claim and gives the note under it; a preset other than "paper"
     is labelled a smoke run, whose verdicts test the pipeline, not the paper."""
-    from ohpl.report import stamp_text
     from ohpl.manifest import atomic_write, write_text
 
     out_dir = Path(out_dir)

@@ -15,7 +15,8 @@ code it runs (``ohpl.code_digest.notebook_digest``) and the keys of the stages i
 When the jobs run on Ray, each stage starts as soon as the stages it reads are done
 (``ohpl.stage_overlap``); otherwise one after another. A re-run skips a stage whose marker matches
 and whose outputs all exist; an interrupted stage runs again, and its jobs resume (finished agents
-and models are reused, when the code that made them is unchanged). The study holds a lock on its run folder: a second study on it is refused.
+and models are reused, when the code that made them is unchanged). The study holds a lock on its
+run folder: a second study on it is refused.
 """
 
 from __future__ import annotations

@@ -29,7 +29,7 @@ def agent_ready(run_dir, model) -> bool:
     from ohpl import study
 
     method, arch, obj, seed = model
-    stage = "train" if method == "ohpl" else "scratch"
+    stage = study.agent_stage(method)
     path = study.agent_path(run_dir, method, obj, arch, seed)
     try:
         started = float(json.loads(running_path(run_dir, stage).read_text())["started"])

@@ -121,9 +121,14 @@ def load_capture(run_dir, obj) -> dict:
 
 def agent_path(run_dir, method: str, obj, arch: str, seed: int) -> Path:
     """Where a stage keeps an agent: ``train/`` (OHPL) or ``scratch/`` (Scratch), one file a seed."""
+    return Path(run_dir) / agent_stage(method) / f"{object_label(obj)}_{arch}_s{int(seed)}.pt"
+
+
+def agent_stage(method: str) -> str:
+    """The stage that makes a method's agents (and the folder that keeps them): train or scratch."""
     if method not in ("ohpl", "scratch"):
         raise ValueError(f"method must be ohpl or scratch, got {method!r}")
-    return Path(run_dir) / ("train" if method == "ohpl" else "scratch") / f"{object_label(obj)}_{arch}_s{int(seed)}.pt"
+    return "train" if method == "ohpl" else "scratch"
 
 
 def agents_of(methods, archs, objects, seeds, scratch_seeds=None) -> list[tuple[str, str, str, int]]:
@@ -300,9 +305,9 @@ def reach_study(run_dir, stage: str, objects, archs, methods, moving: bool, tria
                 scratch_seeds=None, renderer="auto", robot_urdf=None, t_max=T_MAX, progress=False, workers: int = 1,
                 device="cpu"):
     """Every model (method x arch x object x seed) over the 9 starts x 3 lights x ``trials``,
-    ``workers`` models at a time, each once its agent is ready (``stage_overlap.agent_ready``); each model's runs
-    are cached in ``<stage>/runs/`` under a key of its agent file and the code that runs it, so an
-    interrupted stage resumes model by model."""
+    ``workers`` models at a time, each once its agent is ready (``stage_overlap.agent_ready``);
+    each model's runs are cached in ``<stage>/runs/`` under a key of its agent file and the code
+    that runs it, so an interrupted stage resumes model by model."""
     import pandas as pd
 
     from ohpl import stage_overlap
@@ -310,7 +315,8 @@ def reach_study(run_dir, stage: str, objects, archs, methods, moving: bool, tria
 
     models = agents_of(methods, archs, objects, seeds, scratch_seeds)
     run = partial(_reach_model, run_dir, stage, moving, trials, eval_seed, renderer, robot_urdf, t_max, device)
-    frames = run_jobs(run, models, workers, stage, "model", progress, ready=partial(stage_overlap.agent_ready, run_dir))
+    frames = run_jobs(run, models, workers, stage, "model", progress,
+                      ready=partial(stage_overlap.agent_ready, run_dir))
     return pd.concat([df.assign(method=m, arch=a, seed=s) for df, (m, a, _, s) in zip(frames, models)],
                      ignore_index=True)
 
