@@ -111,6 +111,20 @@ def test_figures_are_stamped_and_saved_as_png_and_pdf(tmp_path):
     assert report.stamp_text("paper", ["mug"], "ycb")[1] is None
 
 
+def test_a_figure_saved_twice_gives_the_same_bytes(tmp_path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    saved = []
+    for out in (tmp_path / "a", tmp_path / "b"):
+        fig, ax = plt.subplots()
+        ax.plot([0, 1])
+        saved.append([p.read_bytes() for p in report.save_figure(fig, out, "demo", "paper", ["mug"], object_set="ycb")])
+    assert saved[0] == saved[1] and b"CreationDate" not in saved[0][1]
+
+
 # -- the runner ----------------------------------------------------------------------------------------
 
 OK_CELL = '''
