@@ -211,6 +211,8 @@ def run(fn, jobs: list, *, num_cpus: float = 1, threads: int = 1, desc="jobs", u
     import ray
     from tqdm.auto import tqdm
 
+    from ohpl import progress as study_progress
+
     if not jobs:
         return []
     check_resources(num_cpus)
@@ -220,6 +222,7 @@ def run(fn, jobs: list, *, num_cpus: float = 1, threads: int = 1, desc="jobs", u
     refs, waiting = {}, list(range(len(jobs)))
     results = [None] * len(jobs)
     with tqdm(total=len(jobs), desc=desc, unit=unit, disable=not progress, file=bar_file) as bar:
+        study_progress.report(desc, 0, len(jobs))
         pending = []
         try:
             while pending or waiting:
@@ -234,6 +237,7 @@ def run(fn, jobs: list, *, num_cpus: float = 1, threads: int = 1, desc="jobs", u
                 for ref in done:
                     results[refs[ref]] = _result(ref)
                     bar.update()
+                    study_progress.report(desc, bar.n, len(jobs))
         except BaseException:
             for ref in pending:
                 ray.cancel(ref, force=True)
@@ -264,12 +268,16 @@ def run_jobs(fn, jobs: list, workers: int = 1, desc="jobs", unit="job", progress
     if int(workers) == 1 and not os.environ.get(ADDRESS_ENV):
         from tqdm.auto import tqdm
 
+        from ohpl import progress as study_progress
+
         apply(threads)
         results = []
         for job in tqdm(jobs, desc=desc, unit=unit, disable=not progress):
+            study_progress.report(desc, len(results), len(jobs))
             while ready is not None and not ready(job):
                 time.sleep(POLL_S)
             results.append(fn(job))
+        study_progress.report(desc, len(results), len(jobs))
         return results
     connect(workers=workers)
     return run(fn, jobs, threads=threads, desc=desc, unit=unit, progress=progress, ready=ready)

@@ -287,12 +287,13 @@ def _run_stages(run_dir, selected, per_stage, hashes, notebooks_dir, force, prog
     through a stage's last jobs (Scratch beside training, reach jobs beside the last Scratch agents)."""
     from tqdm.auto import tqdm
 
+    from ohpl import progress as study_progress
     from ohpl import stage_overlap
     from ohpl.manifest import write_json
 
     run = partial(_run_stage, run_dir, per_stage, hashes, Path(notebooks_dir).resolve(), force, log)
     bar = tqdm(total=len(selected), desc="study", unit="stage", disable=not progress, file=sys.stderr)
-    with bar:
+    with bar, study_progress.shown(Path(run_dir) / MARKERS / "progress", bar):  # the stages' jobs, done/total
         if not overlap:
             report = {}
             for stage in selected:

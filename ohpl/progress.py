@@ -1,0 +1,71 @@
+"""How far a study's stages are, on its progress bar: each stage's jobs run in a kernel of their own,
+so they report ``done`` of ``total`` to a file in ``$OHPL_PROGRESS_DIR`` (set by the runner and
+inherited by the kernels), and the runner shows every unfinished job set beside the stage count
+(``study: 1/7 [..., OHPL agents 24/80, scratch agents 2/48]``). Without the variable (a notebook
+run by hand, a test) nothing is written."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import threading
+from contextlib import contextmanager
+from pathlib import Path
+
+ENV = "OHPL_PROGRESS_DIR"
+EVERY_S = 2.0  # how often the bar is refreshed from the reports
+
+
+def report(desc: str, done: int, total: int) -> None:
+    """Record that ``done`` of the ``total`` jobs called ``desc`` are finished (when a study runs)."""
+    folder = os.environ.get(ENV)
+    if folder:
+        from ohpl.manifest import write_json
+
+        write_json(Path(folder) / f"{desc.replace(' ', '_').replace('/', '_')}.json",
+                   {"desc": desc, "done": int(done), "total": int(total)})
+
+
+def summary(folder) -> str:
+    """The unfinished job sets reported in ``folder``, as ``desc done/total`` joined by commas."""
+    parts = []
+    for path in sorted(Path(folder).glob("*.json")):
+        try:
+            rec = json.loads(path.read_text())
+        except (OSError, ValueError):  # a report being replaced is read at the next refresh
+            continue
+        if rec["done"] < rec["total"]:
+            parts.append(f"{rec['desc']} {rec['done']}/{rec['total']}")
+    return ", ".join(parts)
+
+
+@contextmanager
+def shown(folder, bar, every_s: float = EVERY_S):
+    """While the block runs, jobs report to ``folder`` (emptied first, removed after) and ``bar``'s
+    postfix shows ``summary(folder)`` every ``every_s`` seconds."""
+    folder = Path(folder)
+    shutil.rmtree(folder, ignore_errors=True)
+    folder.mkdir(parents=True)
+    before = os.environ.get(ENV)
+    os.environ[ENV] = str(folder)
+    stop = threading.Event()
+
+    def refresh():
+        while not stop.wait(every_s):
+            text = summary(folder)
+            if text:
+                bar.set_postfix_str(text)
+
+    watcher = threading.Thread(target=refresh, name="study-progress", daemon=True)
+    watcher.start()
+    try:
+        yield folder
+    finally:
+        stop.set()
+        watcher.join()
+        if before is None:
+            os.environ.pop(ENV, None)
+        else:
+            os.environ[ENV] = before
+        shutil.rmtree(folder, ignore_errors=True)
