@@ -3,8 +3,7 @@
 Every task asks for ``num_cpus`` slots and runs with a fixed thread count (``ohpl.threads``), so
 the same seed gives the same agent on any node with the same count. ``connect(address)`` joins a
 running cluster; with no address (and none in ``$OHPL_RAY_ADDRESS``) Ray starts on this machine
-with ``workers`` slots, its node address 127.0.0.1 and a random token (Ray's GCS still listens on
-every interface: the token keeps others out). The cluster's address is exported in
+with ``workers`` slots, listening on 127.0.0.1 only, and a random token. The cluster's address is exported in
 ``$OHPL_RAY_ADDRESS``, so the notebooks' kernels that the study starts join the same cluster.
 
 Tasks write their outputs themselves, atomically, into the run folder: on several nodes that folder
@@ -59,12 +58,25 @@ NODE_PORTS = ("--dashboard-agent-listen-port", "--dashboard-agent-grpc-port", "-
               "--metrics-export-port", "--node-manager-port", "--object-manager-port")
 
 
+# Ray replaces 127.0.0.1 by this machine's network address, and its servers then listen on every
+# interface (ray-project/ray#59110). With this switch off, as Ray has it on macOS, a head and its
+# drivers keep 127.0.0.1 and listen on loopback only; a node joining such a head is started with
+# the replacement off instead, since the switch also refuses joining nodes.
+LOOPBACK = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"
+_JOIN_ON_LOOPBACK = ("import ray._private.services as s; s.resolve_ip_for_localhost = lambda host: host; "
+                     "from ray.scripts.scripts import main; main()")
+
+
 def node_command(temp: str, cpus: int, head_port: int | None = None, address: str | None = None) -> list[str]:
-    """``ray start`` for a node on 127.0.0.1 with its own temp folder and every port fixed: a head
-    listening on ``head_port``, or a node joining the head at ``address``."""
-    cmd = [str(Path(sys.executable).with_name("ray")), "start", "--disable-usage-stats", "--node-ip-address",
-           "127.0.0.1", "--num-cpus", str(cpus), "--temp-dir", temp]
-    cmd += ["--head", "--port", str(head_port), "--include-dashboard", "false"] if head_port else ["--address", address]
+    """``ray start`` for a node on 127.0.0.1 only, with its own temp folder and every port fixed: a
+    head listening on ``head_port``, or a node joining the head at ``address``. Drivers of such a
+    cluster need ``$RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0`` (``connect`` then keeps them on loopback)."""
+    args = ["start", "--disable-usage-stats", "--num-cpus", str(cpus), "--temp-dir", temp]
+    if head_port:
+        cmd = ["env", f"{LOOPBACK}=0", str(Path(sys.executable).with_name("ray")), *args, "--node-ip-address",
+               "127.0.0.1", "--head", "--port", str(head_port), "--include-dashboard", "false"]
+    else:  # its address is found from the head's, 127.0.0.1
+        cmd = ["env", "-u", LOOPBACK, sys.executable, "-c", _JOIN_ON_LOOPBACK, *args, "--address", address]
     for name, port in zip(NODE_PORTS, _free_ports(len(NODE_PORTS))):
         cmd += [name, str(port)]
     return cmd
@@ -80,8 +92,9 @@ def start_local(workers: int, temp_dir: str | None = None, timeout_s: float = 18
     temp = temp_dir or tempfile.mkdtemp(prefix="ohpl-ray-")
     gcs = _free_ports(1)[0]
     cmd = node_command(temp, int(workers), head_port=gcs) + ["--block"]
-    # a token of its own: only processes given it (the study's driver and kernels) may join
-    os.environ.update({"RAY_AUTH_MODE": "token", "RAY_AUTH_TOKEN": secrets.token_hex(32)})
+    # a token of its own: only processes given it (the study's driver and kernels) may join; they
+    # stay on loopback, as the cluster does
+    os.environ.update({"RAY_AUTH_MODE": "token", "RAY_AUTH_TOKEN": secrets.token_hex(32), LOOPBACK: "0"})
     log = open(Path(temp) / "ray-start.log", "wb")
     proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True,
                             preexec_fn=_die_with_parent)
@@ -120,7 +133,7 @@ def stop_local() -> None:
         return
     proc, temp = _LOCAL
     _LOCAL = None
-    for name in ("RAY_AUTH_MODE", "RAY_AUTH_TOKEN"):
+    for name in ("RAY_AUTH_MODE", "RAY_AUTH_TOKEN", LOOPBACK):
         os.environ.pop(name, None)
     if proc.poll() is None:
         proc.send_signal(signal.SIGTERM)
@@ -149,12 +162,14 @@ def _pids_with(text: str) -> list[int]:
 
 
 def _reload_ray_config() -> None:
-    """Ray reads RAY_AUTH_MODE and RAY_AUTH_TOKEN once per process and caches the token: read them
-    again, for a process that joins a second cluster."""
+    """Ray reads RAY_AUTH_MODE and RAY_AUTH_TOKEN, and ``LOOPBACK``, once per process and caches the
+    token: read them again, for a process that joins a second cluster."""
+    from ray._private import ray_constants
     from ray._raylet import AuthenticationTokenLoader, Config
 
     Config.initialize("")
     AuthenticationTokenLoader.instance().reset_cache()
+    ray_constants.ENABLE_RAY_CLUSTER = ray_constants.env_bool(LOOPBACK, not ray_constants.IS_WINDOWS_OR_OSX)
 
 
 def connect(address: str | None = None, workers: int = 1) -> str:

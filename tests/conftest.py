@@ -22,6 +22,17 @@ def synthetic_scene(seed: int = 0) -> np.ndarray:
 TARGET = (150, 130, 80)
 
 
+@pytest.fixture(autouse=True)
+def no_ray_cluster_outlives_its_test():
+    """A test that ran jobs on Ray leaves no connection or cluster for the next one, whose
+    ``workers=1`` jobs would otherwise run on it."""
+    yield
+    from ohpl import jobs
+
+    if jobs._LOCAL is not None or os.environ.get(jobs.ADDRESS_ENV):
+        jobs.shutdown()
+
+
 @pytest.fixture(scope="session")
 def scene():
     return synthetic_scene()

@@ -26,6 +26,7 @@ def cluster(monkeypatch):
     """A head (1 CPU) and a worker node (1 CPU) on 127.0.0.1 with a token of their own."""
     monkeypatch.setenv("RAY_AUTH_MODE", "token")
     monkeypatch.setenv("RAY_AUTH_TOKEN", secrets.token_hex(32))
+    monkeypatch.setenv(jobs.LOOPBACK, "0")  # this process and its kernels drive a loopback cluster
     monkeypatch.delenv(jobs.ADDRESS_ENV, raising=False)
     temps = [tempfile.mkdtemp(prefix="ohpl-rayt-h"), tempfile.mkdtemp(prefix="ohpl-rayt-w")]
     port = jobs._free_ports(1)[0]
@@ -33,7 +34,7 @@ def cluster(monkeypatch):
     try:
         subprocess.run(jobs.node_command(temps[0], 1, head_port=port), check=True, capture_output=True, timeout=180)
         subprocess.run(jobs.node_command(temps[1], 1, address=address), check=True, capture_output=True, timeout=180)
-        yield {"address": address, "worker_temp": temps[1]}
+        yield {"address": address, "worker_temp": temps[1], "temps": temps}
     finally:
         for temp in reversed(temps):
             _kill(temp)
@@ -49,6 +50,22 @@ def _kill(temp: str) -> int:
         except ProcessLookupError:
             pass
     return len(pids)
+
+
+def listening(pids) -> set[str]:
+    """The local addresses that processes ``pids`` listen on (TCP)."""
+    import psutil
+
+    found = set()
+    for pid in pids:
+        try:
+            found |= {c.laddr.ip for c in psutil.Process(pid).net_connections("inet") if c.status == psutil.CONN_LISTEN}
+        except psutil.Error:  # gone since
+            continue
+    return found
+
+
+LOOPBACK = {"127.0.0.1", "::ffff:127.0.0.1"}
 
 
 def _params(path: Path, run_dir: Path, workers: int, episodes: int = 3) -> Path:
@@ -78,6 +95,20 @@ def test_a_study_on_a_two_node_cluster_gives_the_local_runs(cluster, tmp_path):
     a, b = (pd.read_csv(tmp_path / d / "static_reach" / "runs.csv") for d in ("local", "ray"))
     assert len(a) == 2 * 27 and sorted(set(a["seed"])) == [0, 1]
     pd.testing.assert_frame_equal(a, b)
+    ips = listening([pid for temp in cluster["temps"] for pid in jobs._pids_with(temp)])
+    assert ips and ips <= LOOPBACK, ips  # both nodes, their workers included
+
+
+def test_the_cluster_a_study_starts_listens_on_loopback_only(monkeypatch):
+    monkeypatch.delenv(jobs.ADDRESS_ENV, raising=False)
+    monkeypatch.delenv(jobs.LOOPBACK, raising=False)
+    try:
+        jobs.connect(workers=1)
+        assert jobs.run(abs, [-3]) == [3]  # in a worker of the cluster
+        ips = listening(jobs._pids_with(jobs._LOCAL[1]) + [os.getpid()])
+        assert ips and ips <= LOOPBACK, ips
+    finally:
+        jobs.shutdown()
 
 
 def test_a_study_survives_losing_a_worker_node(cluster, tmp_path):
