@@ -52,10 +52,12 @@ def shown(folder, bar, every_s: float = EVERY_S):
     stop = threading.Event()
 
     def refresh():
+        shown_text = ""
         while not stop.wait(every_s):
             text = summary(folder)
-            if text:
+            if text and text != shown_text:  # a log of the bar grows only when a job set moves
                 bar.set_postfix_str(text)
+                shown_text = text
 
     watcher = threading.Thread(target=refresh, name="study-progress", daemon=True)
     watcher.start()
