@@ -237,8 +237,8 @@ def run(fn, jobs: list, *, num_cpus: float = 1, threads: int = 1, desc="jobs", u
     refs, waiting = {}, list(range(len(jobs)))
     results = [None] * len(jobs)
     with tqdm(total=len(jobs), desc=desc, unit=unit, disable=not progress, file=bar_file) as bar:
-        study_progress.report(desc, 0, len(jobs))
-        pending = []
+        finished, pending = 0, []
+        study_progress.report(desc, finished, len(jobs))
         try:
             while pending or waiting:
                 for i in [i for i in waiting if ready is None or ready(jobs[i])]:
@@ -252,7 +252,8 @@ def run(fn, jobs: list, *, num_cpus: float = 1, threads: int = 1, desc="jobs", u
                 for ref in done:
                     results[refs[ref]] = _result(ref)
                     bar.update()
-                    study_progress.report(desc, bar.n, len(jobs))
+                    finished += 1  # not bar.n: a disabled bar does not count
+                    study_progress.report(desc, finished, len(jobs))
         except BaseException:
             for ref in pending:
                 ray.cancel(ref, force=True)

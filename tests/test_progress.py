@@ -34,6 +34,15 @@ def test_jobs_report_done_of_total_and_the_bar_shows_the_unfinished_sets(tmp_pat
     assert progress.ENV not in os.environ and not (tmp_path / "progress").exists()
 
 
+def test_jobs_on_ray_report_too(tmp_path, monkeypatch):
+    import json
+
+    monkeypatch.delenv(jobs.ADDRESS_ENV, raising=False)
+    with progress.shown(tmp_path / "progress", Bar()) as folder:
+        assert jobs.run_jobs(abs, [-1, -2, -3], workers=2, desc="ray jobs") == [1, 2, 3]
+        assert json.loads((folder / "ray_jobs.json").read_text()) == {"desc": "ray jobs", "done": 3, "total": 3}
+
+
 def test_without_a_study_nothing_is_written(tmp_path, monkeypatch):
     monkeypatch.delenv(progress.ENV, raising=False)
     monkeypatch.chdir(tmp_path)
