@@ -26,6 +26,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from ohpl import progress as study_progress
+
 ADDRESS_ENV = "OHPL_RAY_ADDRESS"
 RETRIES = 3
 CONNECT_TIMEOUT_S = 20
@@ -226,8 +228,6 @@ def run(fn, jobs: list, *, num_cpus: float = 1, threads: int = 1, desc="jobs", u
     import ray
     from tqdm.auto import tqdm
 
-    from ohpl import progress as study_progress
-
     if not jobs:
         return []
     check_resources(num_cpus)
@@ -283,8 +283,6 @@ def run_jobs(fn, jobs: list, workers: int = 1, desc="jobs", unit="job", progress
         raise ValueError(f"workers must be at least 1, got {workers!r}")
     if int(workers) == 1 and not os.environ.get(ADDRESS_ENV):
         from tqdm.auto import tqdm
-
-        from ohpl import progress as study_progress
 
         apply(threads)
         results = []

@@ -65,7 +65,7 @@ def listening(pids) -> set[str]:
     return found
 
 
-LOOPBACK = {"127.0.0.1", "::ffff:127.0.0.1"}
+LOOPBACK_ADDRESSES = {"127.0.0.1", "::ffff:127.0.0.1"}
 
 
 def _params(path: Path, run_dir: Path, workers: int, episodes: int = 3) -> Path:
@@ -96,7 +96,7 @@ def test_a_study_on_a_two_node_cluster_gives_the_local_runs(cluster, tmp_path):
     assert len(a) == 2 * 27 and sorted(set(a["seed"])) == [0, 1]
     pd.testing.assert_frame_equal(a, b)
     ips = listening([pid for temp in cluster["temps"] for pid in jobs._pids_with(temp)])
-    assert ips and ips <= LOOPBACK, ips  # both nodes, their workers included
+    assert ips and ips <= LOOPBACK_ADDRESSES, ips  # both nodes, their workers included
 
 
 def test_the_cluster_a_study_starts_listens_on_loopback_only(monkeypatch):
@@ -106,7 +106,7 @@ def test_the_cluster_a_study_starts_listens_on_loopback_only(monkeypatch):
         jobs.connect(workers=1)
         assert jobs.run(abs, [-3]) == [3]  # in a worker of the cluster
         ips = listening(jobs._pids_with(jobs._LOCAL[1]) + [os.getpid()])
-        assert ips and ips <= LOOPBACK, ips
+        assert ips and ips <= LOOPBACK_ADDRESSES, ips
     finally:
         jobs.shutdown()
 
