@@ -275,7 +275,11 @@ def run_study(params_file, stages=None, out=None, notebooks_dir=NOTEBOOKS, force
             jobs.shutdown()
         if params.get("publish"):
             dest = Path(params.get("publish_dir") or REPO / "figures")
-            log(f"published {publish(run_dir, dest)} files to {dest}")
+            missing = [stage for stage in STAGES if not stage_complete(run_dir, stage, hashes[stage])]
+            if missing:  # a part of a run would mix its figures with those of the run published before
+                log(f"not published to {dest}: stages {', '.join(missing)} are not complete")
+            else:
+                log(f"published {publish(run_dir, dest)} files to {dest}")
         _write_timings(run_dir)
     return report
 

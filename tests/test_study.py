@@ -272,12 +272,17 @@ def test_skip_rerun_on_change_and_failure_report(notebooks, tmp_path):
         runner.run_study(p, stages=["corruption"], notebooks_dir=notebooks, out=run, progress=False)
 
 
-def test_publish_copies_figures_and_tables_only_when_asked(notebooks, tmp_path):
+def test_publish_copies_figures_and_tables_only_when_asked_and_the_run_is_complete(notebooks, tmp_path):
     run = tmp_path / "run"
     for sub, name in (("figures", "fig.png"), ("tables", "t.md")):
         (run / sub).mkdir(parents=True)
         (run / sub / name).write_text("x")
     dest = tmp_path / "published"
+    p = write_params(tmp_path / "p.yaml", preset="t", publish=True, publish_dir=str(dest))
+    logged = []
+    runner.run_study(p, stages=["capture", "train"], notebooks_dir=notebooks, out=run, progress=False,
+                     log=logged.append)  # a part of the run would mix with the run published before
+    assert not dest.exists() and any("not published" in line and "corruption" in line for line in logged)
     p = write_params(tmp_path / "p.yaml", preset="t", publish=False, publish_dir=str(dest))
     runner.run_study(p, notebooks_dir=notebooks, out=run, progress=False)
     assert not dest.exists()
