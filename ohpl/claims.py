@@ -37,8 +37,8 @@ RULES = {
     "band": "supported when the 95 % interval over agents lies inside the paper's range, contradicted when "
             "it lies wholly outside, otherwise not supported",
     "pre-registered": "OHPL-aug's criteria as committed before its first run (docs/OHPL_AUG_PREREGISTRATION.md): "
-                      "met when the mean over agents reaches the criterion, otherwise not met; the interval "
-                      "is reported beside it",
+                      "met when the mean over agents reaches the criterion, otherwise not met (not measured "
+                      "without the runs it compares); the interval is reported beside it",
 }
 AUG_MOVING_FLOOR = 80.0  # %: criterion 1, moving success on every object
 PREREGISTRATION = "docs/OHPL_AUG_PREREGISTRATION.md"
@@ -79,10 +79,11 @@ def _manifest_seed(stage: Path):
 
 
 def _read_stage(stage: Path, task: str) -> list[pd.DataFrame]:
-    frames = []
+    """The stage's ``runs.csv`` (every model of the stage), else its per-model ``runs/*.csv``."""
     if (stage / "runs.csv").is_file():
-        frames.append(_fill(pd.read_csv(stage / "runs.csv"), {"task": task, "seed": _manifest_seed(stage)},
-                            stage / "runs.csv"))
+        return [_fill(pd.read_csv(stage / "runs.csv"), {"task": task, "seed": _manifest_seed(stage)},
+                      stage / "runs.csv")]
+    frames = []
     for path in sorted((stage / "runs").glob("*.csv")) if (stage / "runs").is_dir() else []:
         m = RUN_FILE.match(path.name)
         meta = m.groupdict() if m else {}
@@ -95,7 +96,7 @@ def _read_stage(stage: Path, task: str) -> list[pd.DataFrame]:
 def load_reach_runs(run_dirs) -> pd.DataFrame:
     """The reach runs of one or more folders as one frame (one row an episode, with ``task``,
     ``method``, ``arch``, ``object`` and ``seed``). A folder holds ``static_reach/`` and
-    ``moving_reach/`` (``runs.csv`` and/or ``runs/<method>_<arch>_<object>[_s<seed>].csv``), or
+    ``moving_reach/`` (``runs.csv``, or without it ``runs/<method>_<arch>_<object>[_s<seed>].csv``), or
     flat ``<object>_<arch>_s<seed>_<static|moving>.csv`` files of OHPL agents. Columns the files
     lack come from their names, else from the stage manifest's seed. An episode found twice is
     refused."""
@@ -239,10 +240,10 @@ def _steps_row(proxy: pd.DataFrame, column: str, resamples: int, seed: int):
     steps = proxy[column].dropna().to_numpy(dtype=float)
     statement, source = "the localisation can be achieved in 7-15 steps", "Sec. III-D, IV-A"
     contrast, band = f"proxy agents' mean steps to success ({column})", f"{PAPER_STEPS[0]:g}-{PAPER_STEPS[1]:g}"
-    if steps.size == 0:  # no agent ever succeeded on the proxy (e.g. a smoke run)
+    if steps.size == 0:  # no agent ever succeeded on the proxy (e.g. a smoke run), or only OHPL-aug's
         ours = {"ours": np.nan, "low": np.nan, "high": np.nan, "units": 0, "seeds": 0, "unpaired": 0}
-        return _row("g", statement, source, contrast, "band", PAPER_STEPS, band, ours,
-                    "not measured: no proxy agent succeeded")
+        why = "no proxy agent succeeded" if len(proxy) else "no OHPL base or full proxy agents"
+        return _row("g", statement, source, contrast, "band", PAPER_STEPS, band, ours, f"not measured: {why}")
     rng = np.random.default_rng(seed)
     boot = steps[rng.integers(steps.size, size=(resamples, steps.size))].mean(axis=1)
     low, high = np.quantile(boot, [(1 - stats.LEVEL) / 2, (1 + stats.LEVEL) / 2])
@@ -265,15 +266,17 @@ def claims_table(runs: pd.DataFrame, proxy: pd.DataFrame | None = None, filter_s
     sides = paper_sides()
     rows = [_contrast_row(runs, spec, sides[spec[0]], resamples, seed) for spec in CONTRASTS]
     rows.append(_share_row(100 * filter_share))
-    if proxy is not None:
-        rows.append(_steps_row(proxy, steps_column, resamples, seed))
+    if proxy is not None:  # the paper's claim, of OHPL base and full: OHPL-aug's agents have rows of their own
+        paper_archs = proxy[proxy["arch"] != AUG_ARCH] if "arch" in proxy.columns else proxy
+        rows.append(_steps_row(paper_archs, steps_column, resamples, seed))
     if stats.selects(runs, {"method": "ohpl", "arch": AUG_ARCH}):
         rows += preregistered_aug_rows(runs, resamples, seed)
     return pd.DataFrame(rows, columns=list(COLUMNS))
 
 
-def _agents(runs: pd.DataFrame, where: dict) -> pd.DataFrame:
-    return stats.agent_scores(runs[stats.select(runs, where)])
+def _agents(runs: pd.DataFrame, where: dict) -> pd.DataFrame | None:
+    """Each selected agent's score, or None when ``runs`` has none of ``where``."""
+    return stats.agent_scores(runs[stats.select(runs, where)]) if stats.selects(runs, where) else None
 
 
 def preregistered_aug_rows(runs: pd.DataFrame, resamples: int = stats.RESAMPLES, seed: int = 0) -> list[dict]:
@@ -283,7 +286,7 @@ def preregistered_aug_rows(runs: pd.DataFrame, resamples: int = stats.RESAMPLES,
     aug = {"method": "ohpl", "arch": AUG_ARCH}
     rows, met = [], []
     moving = _agents(runs, {**aug, **MOVING})
-    for obj, g in moving.groupby("object", sort=False):
+    for obj, g in moving.groupby("object", sort=False) if moving is not None else ():
         cell = stats.bootstrap_cell(g["k"], g["n"], resamples, seed)
         ok = 100 * cell["mean"] >= AUG_MOVING_FLOOR
         met.append(ok)
@@ -295,7 +298,12 @@ def preregistered_aug_rows(runs: pd.DataFrame, resamples: int = stats.RESAMPLES,
                          f"objects meeting (h), of {len(met)}: {sum(met)}", everything,
                          bool(met) and all(met), "per-object rows above"))
     static, full = _agents(runs, {**aug, **STATIC}), _agents(runs, {**OHPL, **STATIC, "arch": "full"})
-    if len(static) and len(full):
+    if static is not None and full is None:  # OHPL-aug's run read without the paper run beside it
+        absent = {"ours": np.nan, "low": np.nan, "high": np.nan, "units": 0, "seeds": 0, "unpaired": 0}
+        rows.append(_pre_row("i", "OHPL-aug's static success is no lower than OHPL-full's",
+                             "static success, OHPL-aug - OHPL-full, unpaired (other seeds) (pp)", absent, False,
+                             "not measured: no OHPL-full static runs (read the paper run beside this one)"))
+    elif static is not None:
         diff = stats.unpaired_difference((static["k"], static["n"]), (full["k"], full["n"]), resamples, seed)
         ours = {"ours": 100 * diff["mean"], "low": 100 * diff["low"], "high": 100 * diff["high"],
                 "units": diff["agents"][0], "seeds": int(static["seed"].nunique()), "unpaired": diff["agents"][1]}
@@ -314,7 +322,7 @@ def _aug_row(claim, statement, contrast, cell: dict, seeds: int, ok: bool) -> di
 
 def _pre_row(claim, statement, contrast, ours: dict, ok: bool, flag: str) -> dict:
     return {"claim": claim, "statement": statement, "source": PREREGISTRATION, "contrast": contrast,
-            "paper": "— (beyond the paper)", **ours, "verdict": "met" if ok else "not met",
+            "paper": "— (beyond the paper)", **ours, "verdict": ("met" if ok else "not met") if ours["units"] else "not measured",
             "kind": "pre-registered", "flag": flag}
 
 

@@ -170,12 +170,15 @@ def differences_figure(runs: pd.DataFrame, resamples: int = stats.RESAMPLES, see
 
 
 def save_figures(runs: pd.DataFrame, out_dir, preset: str, **kw) -> list:
-    """Write the four figures to ``<out_dir>/figures/`` (png and pdf, stamped)."""
+    """Write the four figures to ``<out_dir>/figures/`` (png and pdf, stamped); the full-minus-base
+    differences only when the runs have OHPL agents of both archs (not OHPL-aug's run on its own)."""
     from ohpl.report import save_figure
 
     objects = _objects(runs)
     figures = {"table1_over_agents": table1_figure(runs, **kw), "table2_over_agents": table2_figure(runs, **kw),
-               "seed_spread": seed_spread_figure(runs), "full_minus_base": differences_figure(runs, **kw)}
+               "seed_spread": seed_spread_figure(runs)}
+    if {"base", "full"} <= set(runs.loc[runs["method"] == "ohpl", "arch"]):
+        figures["full_minus_base"] = differences_figure(runs, **kw)
     return [p for name, fig in figures.items() for p in save_figure(fig, out_dir, name, preset, objects)]
 
 

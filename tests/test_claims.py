@@ -116,6 +116,9 @@ def test_proxy_steps_claim(steps, expected):
     t = table(synth(paper_like), proxy=proxy)
     assert t.loc["g", "verdict"] == expected
     assert t.loc["g", "ours"] == pytest.approx(sum(steps) / len(steps)) and t.loc["g", "units"] == len(steps)
+    aug = pd.DataFrame({"object": "o", "arch": "aug", claims.PROXY_STEPS: [20.0, 30.0]})  # not the paper's method
+    assert table(synth(paper_like), proxy=pd.concat([proxy, aug])).loc["g", "units"] == len(steps)
+    assert table(synth(paper_like), proxy=aug).loc["g", "flag"] == "not measured: no OHPL base or full proxy agents"
     with pytest.raises(ValueError, match="lacks column"):
         claims.claims_table(synth(paper_like), proxy=proxy.rename(columns={claims.PROXY_STEPS: "x"}),
                             filter_share=0.0001, resamples=B)
@@ -153,6 +156,9 @@ def test_load_reach_runs_reads_both_layouts(tmp_path):
                    ("static", "ohpl", "base", "cup-H", 2): 2}
     with pytest.raises(ValueError, match="episode found twice"):
         claims.load_reach_runs([spread, spread])
+    (run / "static_reach" / "runs").mkdir()  # a model's cache beside the stage's runs.csv is not read again
+    episode_rows(object="mug", method="scratch", arch="base").to_csv(run / "static_reach" / "runs" / "x.csv")
+    assert len(claims.load_reach_runs([run])) == 4
 
 
 def test_load_reach_runs_refuses_what_it_cannot_place(tmp_path):
@@ -174,6 +180,9 @@ def test_seed_figures_are_written(tmp_path):
     assert all(p.read_bytes()[:4] in (b"\x89PNG", b"%PDF") for p in paths)
     with pytest.raises(ValueError, match="no moving runs"):
         seed_figures.table2_figure(synth(paper_like).query("task == 'static'"))
+    aug = with_aug(synth(paper_like, objects=("o1", "o2")), {"o1": 9, "o2": 7}, static_success=1)
+    alone = seed_figures.save_figures(aug[aug["arch"] == "aug"], tmp_path / "aug", "quick", resamples=200)
+    assert sorted(p.stem for p in alone)[::2] == ["seed_spread", "table1_over_agents", "table2_over_agents"]
 
 
 def test_table_over_agents_has_ours_and_the_papers(tmp_path):
@@ -210,6 +219,16 @@ def test_preregistered_aug_criteria_are_rows_of_their_own():
     plain = table(base)
     assert t.loc[DIFFERENCE_CLAIMS, "ours"].tolist() == pytest.approx(plain.loc[DIFFERENCE_CLAIMS, "ours"].tolist())
     assert table(with_aug(base, {o: 9 for o in ("o1", "o2")}, static_success=0)).loc["i", "verdict"] == "not met"
+
+
+def test_aug_runs_alone_measure_their_own_criteria_and_not_the_comparison():
+    base = synth(paper_like)
+    aug = with_aug(base, {"o1": 9, "o2": 7}, static_success=1)
+    t = table(aug[aug["arch"] == "aug"])  # OHPL-aug's run folder read on its own
+    assert t.loc["h o1", "verdict"] == "met" and t.loc["h o2", "verdict"] == "not met"
+    assert t.loc["i", "verdict"] == "not measured" and t.loc["i", "flag"].startswith("not measured")
+    static_only = aug[(aug["arch"] == "aug") & (aug["task"] == "static")]
+    assert table(static_only).loc["h", "verdict"] == "not measured"
 
 
 def test_a_smoke_runs_claims_are_labelled(tmp_path):
