@@ -59,6 +59,7 @@ COLUMNS = {
 TASK_DIRS = {"static_reach": "static", "moving_reach": "moving"}
 RUN_FILE = re.compile(r"^(?P<method>ohpl|scratch)_(?P<arch>[A-Za-z]+)_(?P<object>.+?)(?:_s(?P<seed>\d+))?\.csv$")
 SPREAD_FILE = re.compile(r"^(?P<object>.+)_(?P<arch>[A-Za-z]+)_s(?P<seed>\d+)_(?P<task>static|moving)\.csv$")
+NOT_MEASURED = {"ours": np.nan, "low": np.nan, "high": np.nan, "units": 0, "seeds": 0, "unpaired": 0}
 RUN_KEY = ["task", "method", "arch", "object", "seed", "start", "light", "trial"]
 
 
@@ -218,8 +219,7 @@ def _contrast_row(runs, spec, sides, resamples, seed):
         f"{paper:+.1f} = ({sides[0]:+.1f}) - ({sides[1]:+.1f})"
     absent = [where for _, where in terms if not stats.selects(runs, where)]
     if absent:  # a claim whose runs the study lacks is reported as not measured
-        ours = {"ours": np.nan, "low": np.nan, "high": np.nan, "units": 0, "seeds": 0, "unpaired": 0}
-        return _row(claim, statement, source, contrast, kind, paper, text, ours,
+        return _row(claim, statement, source, contrast, kind, paper, text, NOT_MEASURED,
                     f"not measured: no runs with {absent[0]}")
     res = stats.paired_contrast(runs, terms, pair_on=pair_on, resamples=resamples, seed=seed).iloc[0]
     ours = {"ours": 100 * res["mean"], "low": 100 * res["low"], "high": 100 * res["high"],
@@ -241,9 +241,9 @@ def _steps_row(proxy: pd.DataFrame, column: str, resamples: int, seed: int):
     statement, source = "the localisation can be achieved in 7-15 steps", "Sec. III-D, IV-A"
     contrast, band = f"proxy agents' mean steps to success ({column})", f"{PAPER_STEPS[0]:g}-{PAPER_STEPS[1]:g}"
     if steps.size == 0:  # no agent ever succeeded on the proxy (e.g. a smoke run), or only OHPL-aug's
-        ours = {"ours": np.nan, "low": np.nan, "high": np.nan, "units": 0, "seeds": 0, "unpaired": 0}
         why = "no proxy agent succeeded" if len(proxy) else "no OHPL base or full proxy agents"
-        return _row("g", statement, source, contrast, "band", PAPER_STEPS, band, ours, f"not measured: {why}")
+        return _row("g", statement, source, contrast, "band", PAPER_STEPS, band, NOT_MEASURED,
+                    f"not measured: {why}")
     rng = np.random.default_rng(seed)
     boot = steps[rng.integers(steps.size, size=(resamples, steps.size))].mean(axis=1)
     low, high = np.quantile(boot, [(1 - stats.LEVEL) / 2, (1 + stats.LEVEL) / 2])
@@ -293,15 +293,15 @@ def preregistered_aug_rows(runs: pd.DataFrame, resamples: int = stats.RESAMPLES,
         statement = f"OHPL-aug reaches the moving {obj} in at least {AUG_MOVING_FLOOR:g} % of runs"
         rows.append(_aug_row(f"h {obj}", statement, f"OHPL-aug moving success on the {obj} (%)", cell,
                              int(g["seed"].nunique()), ok))
-    everything = {"ours": np.nan, "low": np.nan, "high": np.nan, "units": len(met), "seeds": 0, "unpaired": 0}
+    everything = {**NOT_MEASURED, "units": len(met)}
     rows.append(_pre_row("h", f"OHPL-aug reaches every moving object in at least {AUG_MOVING_FLOOR:g} % of runs",
                          f"objects meeting (h), of {len(met)}: {sum(met)}", everything,
                          bool(met) and all(met), "per-object rows above"))
     static, full = _agents(runs, {**aug, **STATIC}), _agents(runs, {**OHPL, **STATIC, "arch": "full"})
     if static is not None and full is None:  # OHPL-aug's run read without the paper run beside it
-        absent = {"ours": np.nan, "low": np.nan, "high": np.nan, "units": 0, "seeds": 0, "unpaired": 0}
         rows.append(_pre_row("i", "OHPL-aug's static success is no lower than OHPL-full's",
-                             "static success, OHPL-aug - OHPL-full, unpaired (other seeds) (pp)", absent, False,
+                             "static success, OHPL-aug - OHPL-full, unpaired (other seeds) (pp)", NOT_MEASURED,
+                             False,
                              "not measured: no OHPL-full static runs (read the paper run beside this one)"))
     elif static is not None:
         diff = stats.unpaired_difference((static["k"], static["n"]), (full["k"], full["n"]), resamples, seed)
@@ -322,7 +322,8 @@ def _aug_row(claim, statement, contrast, cell: dict, seeds: int, ok: bool) -> di
 
 def _pre_row(claim, statement, contrast, ours: dict, ok: bool, flag: str) -> dict:
     return {"claim": claim, "statement": statement, "source": PREREGISTRATION, "contrast": contrast,
-            "paper": "— (beyond the paper)", **ours, "verdict": ("met" if ok else "not met") if ours["units"] else "not measured",
+            "paper": "— (beyond the paper)", **ours,
+            "verdict": ("met" if ok else "not met") if ours["units"] else "not measured",
             "kind": "pre-registered", "flag": flag}
 
 
