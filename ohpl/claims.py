@@ -206,7 +206,7 @@ def verdict(kind: str, low: float, high: float, paper: float | tuple) -> str:
 
 
 def _row(claim, statement, source, contrast, kind, paper, paper_text, ours: dict, flag: str) -> dict:
-    result = verdict(kind, ours["low"], ours["high"], paper) if ours["units"] else "not supported"
+    result = verdict(kind, ours["low"], ours["high"], paper) if ours["units"] else "not measured"
     return {"claim": claim, "statement": statement, "source": source, "contrast": contrast, "paper": paper_text,
             **{k: ours[k] for k in ("ours", "low", "high", "units", "seeds", "unpaired")},
             "verdict": result, "kind": kind, "flag": flag}
@@ -333,7 +333,7 @@ def claims_note(resamples: int = stats.RESAMPLES) -> str:
     return (f"Intervals: two-level percentile bootstrap ({resamples} resamples, fixed seed) over agents or "
             "pairs of agents, then each one's runs (ohpl.stats). The paper's numbers are means over Table I's "
             "starts or Table II's objects, differences in percentage points. Pairs are formed only for seeds "
-            "both sides have.\n\nVerdict rules:\n" + rules + "\n")
+            "both sides have. A claim whose runs the study lacks is not measured.\n\nVerdict rules:\n" + rules + "\n")
 
 
 def write_claims(table: pd.DataFrame, out_dir, name: str = "claims", resamples: int = stats.RESAMPLES,

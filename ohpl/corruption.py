@@ -83,9 +83,3 @@ def run(agents: dict, test: dict, object_name: str, conds=None, trials: int = 10
                                      "trial": k, "threshold": float(t), "max_jaccard": float(j), "hit": int(j >= t)})
     return pd.DataFrame(rows)
 
-
-def summary(results):
-    """Success ratio with SE per (arch, condition, threshold), pooled over objects, starts, trials."""
-    from ohpl.report import pooled
-
-    return pooled(results.rename(columns={"hit": "success"}), ["arch", "condition", "threshold"])

@@ -248,18 +248,27 @@ def zoomed_ylim(low: float, floor: float = 0.0, step: float = 0.05, min_span: fl
     return float(min(bottom, 1.0 - min_span)), 1.0 + min_span / 10
 
 
-def corruption_figure(results, panels=None, floor: float = 0.0):
+def corruption_cells(results, resamples: int | None = None):
+    """Fig. 5's cells: per (arch, condition, threshold) the mean success over agents with its 95 %
+    interval, and the pooled binomial SE (``ohpl.stats.cell_stats``; a run's success is ``hit``)."""
+    from ohpl import stats
+
+    return stats.cell_stats(results.rename(columns={"hit": "success"}), ["arch", "condition", "threshold"],
+                            resamples or stats.RESAMPLES)
+
+
+def corruption_figure(results, panels=None, floor: float = 0.0, resamples: int | None = None):
     """Fig. 5: success against the overlap threshold, one panel per corruption kind, base dashed,
-    full solid, a colour per condition; the y axis zoomed to the data (``zoomed_ylim``, never below
-    ``floor``). ``results``: a frame from ``ohpl.corruption.run``."""
+    full solid, a colour per condition, error bars the 95 % interval over agents; the y axis zoomed
+    to the data (``zoomed_ylim``, never below ``floor``). ``results``: a frame from ``ohpl.corruption.run``."""
     import matplotlib.pyplot as plt
     from matplotlib.lines import Line2D
 
     panels = panels or {"Gaussian blur": ["original", "blur 7", "blur 15"],
                         "Gaussian noise": ["original", "noise 10", "noise 20"],
                         "Illumination": ["original", "light right", "light above"]}
-    pooled_r = pooled(results.rename(columns={"hit": "success"}), ["arch", "condition", "threshold"])
-    shown = pooled_r[pooled_r["condition"].isin({c for conds in panels.values() for c in conds})]
+    shown = results[results["condition"].isin({c for conds in panels.values() for c in conds})]
+    cells = corruption_cells(shown, resamples) if len(shown) else None
     fig, axes = plt.subplots(1, len(panels), figsize=(4.0 * len(panels), 4.0), squeeze=False, sharey=True)
     styles = [Line2D([], [], color="0.2", ls=ls, label=f"OHPL-{a}") for a, ls in ARCH_STYLES.items()
               if a in set(shown["arch"])]  # line style: arch; colour: condition
@@ -267,19 +276,20 @@ def corruption_figure(results, panels=None, floor: float = 0.0):
         labels = []
         for i, cond in enumerate(conds):
             for arch, style in ARCH_STYLES.items():
-                d = shown[(shown["arch"] == arch) & (shown["condition"] == cond)].sort_values("threshold")
+                d = cells[(cells["arch"] == arch) & (cells["condition"] == cond)].sort_values("threshold") \
+                    if cells is not None else []
                 if len(d):
-                    ax.errorbar(d["threshold"], d["success"], yerr=d["se"], ls=style, color=f"C{i}", marker="o",
-                                ms=3, capsize=2)
+                    ax.errorbar(d["threshold"], d["mean"], yerr=[d["mean"] - d["low"], d["high"] - d["mean"]],
+                                ls=style, color=f"C{i}", marker="o", ms=3, capsize=2)
             label = "light left (original)" if title == "Illumination" and cond == "original" else cond
             labels.append(Line2D([], [], color=f"C{i}", marker="o", ms=5, ls="none", label=label))
         ax.legend(handles=styles + labels, fontsize=7, loc="lower left")
         ax.set_title(title)
         ax.set_xlabel("overlap threshold")
         ax.grid(alpha=0.3)
-    if len(shown):
-        axes[0, 0].set_ylim(*zoomed_ylim(float((shown["success"] - shown["se"]).min()), floor))
-    axes[0, 0].set_ylabel("success ratio")
+    if cells is not None:
+        axes[0, 0].set_ylim(*zoomed_ylim(float(cells["low"].min()), floor))
+    axes[0, 0].set_ylabel("success ratio (mean over agents, 95 % interval)")
     fig.tight_layout(rect=(0, 0.03, 1, 0.93))
     return fig
 

@@ -182,9 +182,12 @@ def save_figures(runs: pd.DataFrame, out_dir, preset: str, **kw) -> list:
     return [p for name, fig in figures.items() for p in save_figure(fig, out_dir, name, preset, objects)]
 
 
+ALL = "all"  # the column of every run of the model: each agent's success over them, then the mean over agents
 TABLE_NOTE = ("Cells: mean success % over agents [95 % two-level bootstrap interval] (number of agents); "
               "IQM: interquartile mean over agents; binomial SE: the paper's sqrt(p(1-p)/n) over the pooled "
-              "runs, which treats one agent's runs as independent. Paper: success % (SE %) as printed.")
+              "runs, which treats one agent's runs as independent. Paper: success % (SE %) as printed. "
+              "Column all: every run of the model (each agent's success over all of its runs, then the mean "
+              "over agents); the paper's is the mean of its row.")
 
 
 def table_over_agents(runs: pd.DataFrame, task: str, resamples: int = stats.RESAMPLES, seed: int = 0):
@@ -193,12 +196,15 @@ def table_over_agents(runs: pd.DataFrame, task: str, resamples: int = stats.RESA
     rows = _task(runs, task)
     column, columns, paper = (("start", list(STARTS), PAPER_TABLE1) if task == "static"
                               else ("object", _objects(rows), PAPER_TABLE2))
-    cells = stats.cell_stats(rows, ["method", "arch", column], resamples, seed)
+    cells = pd.concat([stats.cell_stats(rows, ["method", "arch", column], resamples, seed),
+                       stats.cell_stats(rows, ["method", "arch"], resamples, seed).assign(**{column: ALL})])
+    columns = [*columns, ALL]
     lines = ["| Method | Arch. | Source | " + " | ".join(columns) + " |", "|" + "---|" * (3 + len(columns))]
     long = []
     for model in _models(rows):
         c = _model_rows(cells, model).set_index(column).reindex(columns)
-        ref = [paper.get(model, {}).get(col, (np.nan, np.nan)) for col in columns]
+        ref = [paper.get(model, {}).get(col, (np.nan, np.nan)) for col in columns[:-1]]
+        ref.append((np.mean([m for m, _ in ref]), np.nan) if model in paper else (np.nan, np.nan))
         pct = c[["mean", "low", "high", "iqm", "pooled", "binomial_se"]] * 100
         long.append(pct.assign(method=model[0], arch=model[1], agents=c["agents"], seeds=c["seeds"], flag=c["flag"],
                                paper_success=[r[0] for r in ref], paper_se=[r[1] for r in ref]).reset_index())
@@ -208,8 +214,8 @@ def table_over_agents(runs: pd.DataFrame, task: str, resamples: int = stats.RESA
         lines.append("| | | IQM; binomial SE | " + " | ".join(
             "—" if pd.isna(r["iqm"]) else f"{r['iqm']:.1f}; {r['binomial_se']:.1f}"
             for _, r in pct.iterrows()) + " |")
-        lines.append("| | | paper | " + " | ".join("—" if np.isnan(m) else f"{m:.1f} ({se:.1f})"
-                                                    for m, se in ref) + " |")
+        lines.append("| | | paper | " + " | ".join("—" if np.isnan(m) else f"{m:.1f}" if np.isnan(se) else
+                                                    f"{m:.1f} ({se:.1f})" for m, se in ref) + " |")
     order = ["method", "arch", column, "agents", "seeds"]
     long = pd.concat(long, ignore_index=True)
     return long[order + [c for c in long.columns if c not in order]], "\n".join(lines) + "\n"

@@ -135,6 +135,18 @@ def _label(method, arch) -> str:
     return f"{report.METHOD_NAMES.get(method, method)}-{arch}"
 
 
+def model_counts(runs) -> str:
+    """Agents (object x seed) and seeds per model, e.g. "OHPL-base 40 agents (5 seeds)"."""
+    counts = runs.groupby(["method", "arch"], sort=False).apply(
+        lambda g: (len(g[["object", "seed"]].drop_duplicates()), g["seed"].nunique()), include_groups=False)
+    return ", ".join(f"{_label(*k)} {a} agents ({s} seed{'s' * (s != 1)})" for k, (a, s) in counts.items())
+
+
+def scratch_note(frame) -> str:
+    """How Scratch is evaluated, where the frame (runs or table) has Scratch rows; else ""."""
+    return SCRATCH_NOTE if (frame["method"] == "scratch").any() else ""
+
+
 def curve_figure(table, sweep: str):
     """Success against the sweep's value, one line per model with its interval band over agents;
     the offset sweep has one panel per start row, with the paper's bottom-row range and the
@@ -161,7 +173,7 @@ def curve_figure(table, sweep: str):
     axes[0][0].set_ylabel("success % (mean over agents, 95 % interval)")
     axes[0][-1].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
     fig.tight_layout()
-    fig.suptitle(f"Success against {SWEEPS[sweep][2].split(' (')[0]}. {SCRATCH_NOTE}", fontsize=9, y=1.09)
+    fig.suptitle(f"Success against {SWEEPS[sweep][2].split(' (')[0]}. {scratch_note(table)}".strip(), fontsize=9, y=1.09)
     return fig
 
 
@@ -172,10 +184,10 @@ def write_outputs(runs, run_dir, preset: str, objects, resamples: int = stats.RE
     for sweep in [s for s in SWEEPS if (runs["sweep"] == s).any()]:
         table = curve_table(runs, sweep, resamples)
         texts[sweep] = curve_markdown(table, sweep)
-        n_agents = runs[runs["sweep"] == sweep].groupby(["method", "arch"])["seed"].nunique()
-        note = (f"{len(objects)} object(s) ({', '.join(object_label(o) for o in objects)}), agents per model: "
-                f"{', '.join(f'{_label(*k)} {v}' for k, v in n_agents.items())}, preset {preset}. Cells: mean success % "
-                f"over agents [95 % interval: two-level bootstrap over agents and runs]. {SCRATCH_NOTE}")
+        rows = runs[runs["sweep"] == sweep]
+        note = (f"{len(objects)} object(s) ({', '.join(object_label(o) for o in objects)}); {model_counts(rows)}; "
+                f"preset {preset}. Cells: mean success % over agents [95 % interval: two-level bootstrap over agents "
+                f"and runs]. {scratch_note(rows)}").strip()
         outputs += report.write_table(table, texts[sweep], Path(run_dir) / "tables", f"sweep_{sweep}",
                                       f"Success against {SWEEPS[sweep][2]}", note, caption="")
         outputs += report.save_figure(curve_figure(table, sweep), run_dir, f"fig_sweep_{sweep}", preset, objects)

@@ -2,6 +2,7 @@
 
 import json
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -89,7 +90,7 @@ def test_one_scratch_seed_pairs_only_seed_zero_and_is_flagged():
 def test_claims_without_scratch_runs_are_not_measured():
     runs = synth(paper_like)
     t = table(runs[runs["method"] == "ohpl"])
-    assert (t.loc[["c", "d"], "verdict"] == "not supported").all()
+    assert (t.loc[["c", "d"], "verdict"] == "not measured").all()
     assert t.loc["c", "flag"].startswith("not measured") and t.loc["c", "units"] == 0
     assert t.loc["a", "verdict"] == "supported"
 
@@ -191,6 +192,9 @@ def test_table_over_agents_has_ours_and_the_papers(tmp_path):
     assert ohpl_base.loc["B", "mean"] == 0 and ohpl_base.loc["M", "mean"] == 100
     assert ohpl_base.loc["M", "agents"] == 12 and ohpl_base.loc["BL", "paper_success"] == 8.3
     assert "| OHPL | base | ours | 100.0 [100.0, 100.0] (12) |" in md
+    every = ohpl_base.loc["all"]  # each agent over its 9 starts: 6 of 9 succeed
+    assert every["mean"] == pytest.approx(100 * 6 / 9) and every["agents"] == 12
+    assert every["paper_success"] == pytest.approx(62.0, abs=0.05) and np.isnan(every["paper_se"])
     paths = seed_figures.write_tables(synth(paper_like), tmp_path, resamples=200)
     assert sorted(p.name for p in paths) == ["table1_over_agents.csv", "table1_over_agents.md",
                                               "table2_over_agents.csv", "table2_over_agents.md"]

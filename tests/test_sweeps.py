@@ -133,7 +133,9 @@ def test_curve_tables_are_means_over_agents_per_row_and_value(tmp_path):
     outputs, texts = sweeps.write_outputs(runs, tmp_path, "test", ["mug"], resamples=200)
     names = {p.name for p in outputs}
     assert {"sweep_offset.csv", "sweep_offset.md", "fig_sweep_offset.png", "sweep_speed.md", "fig_sweep_speed.pdf"} <= names
-    assert "not retrained" in (tmp_path / "tables" / "sweep_speed.md").read_text()
+    speed_md, offset_md = ((tmp_path / "tables" / f"sweep_{s}.md").read_text() for s in ("speed", "offset"))
+    assert "not retrained" in speed_md and "Scratch-base 2 agents (2 seeds)" in speed_md
+    assert "not retrained" not in offset_md and "OHPL-full 2 agents (2 seeds)" in offset_md  # no Scratch in it
 
 
 def test_sweep_values_are_checked_against_the_scene():

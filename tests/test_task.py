@@ -126,17 +126,26 @@ def corruption_frame(low=0.65):
         for arch in ("base", "full"):
             for t in evaluate.THRESHOLDS:
                 p = 0.98 if t < 0.9 else low
-                rows += [{"arch": arch, "condition": cond, "threshold": t, "hit": int(k < 100 * p)} for k in range(100)]
+                rows += [{"object": "mug", "seed": k % 4, "arch": arch, "condition": cond, "threshold": t,
+                          "hit": int(k < 100 * p)} for k in range(100)]  # 4 agents of 25 runs per cell
     return pd.DataFrame(rows)
 
 
 def test_fig5_zooms_to_the_data_and_keys_style_to_arch_and_colour_to_condition():
     import matplotlib.pyplot as plt
 
-    fig = report.corruption_figure(corruption_frame())
+    frame = corruption_frame()
+    cells = report.corruption_cells(frame, resamples=2000)
+    assert (cells["agents"] == 4).all() and (cells["runs"] == 100).all()
+    at_09 = cells[cells["threshold"] == 0.9]
+    assert at_09["mean"].tolist() == pytest.approx([0.65] * len(at_09)) and (at_09["low"] < 0.65).all() and (at_09["high"] > 0.65).all()
+    fig = report.corruption_figure(frame, resamples=2000)
     ax = fig.axes[0]
     lo, hi = ax.get_ylim()
-    assert lo == pytest.approx(0.55) and 1.0 < hi < 1.02  # 0.65 - SE 0.048 = 0.602, a margin below: 0.55
+    assert 0.5 <= lo < cells["low"].min() and lo == report.zoomed_ylim(cells["low"].min())[0] and 1.0 < hi < 1.02
+    bars = [c for c in ax.collections if c.get_segments()]  # the error bars span each cell's interval
+    lows = sorted(min(seg[:, 1].min() for seg in c.get_segments()) for c in bars)
+    assert lows[0] == pytest.approx(cells["low"].min())
     labels = [t.get_text() for t in ax.get_legend().get_texts()]
     assert labels == ["OHPL-base", "OHPL-full", "original", "blur 7", "blur 15"]
     handles = ax.get_legend().legend_handles
