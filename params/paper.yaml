@@ -1,8 +1,8 @@
 # The paper's protocol (Sections IV-V, Tables I-II, Figs 3-7):
 #   ohpl study --params params/paper.yaml
-# 8 YCB objects (export OHPL_YCB_DIR), 16 OHPL agents (8 objects x base/full) and 16 Scratch agents
-# (about 1000 episodes each), corruption study with 10 trials per test image, 216 static runs
-# (8 objects x 3 lights x 9 starts) and 648 moving runs (x 3 trials) per model.
+# 8 YCB objects (export OHPL_YCB_DIR), 80 OHPL agents (8 objects x base/full x 5 seeds) and 48
+# Scratch agents (x 3 seeds, 1000 episodes each), the corruption study with 10 trials per test
+# image, 27 static runs (3 lights x 9 starts) and 81 moving runs (x 3 trials) per agent, the sweeps.
 # Resumable stage by stage and model by model: re-run the same command after an interruption.
 preset: paper
 publish: true  # copies the run's figures and tables into figures/ at the repo root
