@@ -169,9 +169,10 @@ def differences_figure(runs: pd.DataFrame, resamples: int = stats.RESAMPLES, see
     return _finish(fig, axes, "success difference (pp)")
 
 
-def save_figures(runs: pd.DataFrame, out_dir, preset: str, **kw) -> list:
-    """Write the four figures to ``<out_dir>/figures/`` (png and pdf, stamped); the full-minus-base
-    differences only when the runs have OHPL agents of both archs (not OHPL-aug's run on its own)."""
+def save_figures(runs: pd.DataFrame, out_dir, preset: str, object_set: str | None = None, **kw) -> list:
+    """Write the four figures to ``<out_dir>/figures/`` (png and pdf, stamped with ``object_set``,
+    by default the current one); the full-minus-base differences only when the runs have OHPL agents
+    of both archs (not OHPL-aug's run on its own)."""
     from ohpl.report import save_figure
 
     objects = _objects(runs)
@@ -179,7 +180,7 @@ def save_figures(runs: pd.DataFrame, out_dir, preset: str, **kw) -> list:
                "seed_spread": seed_spread_figure(runs)}
     if {"base", "full"} <= set(runs.loc[runs["method"] == "ohpl", "arch"]):
         figures["full_minus_base"] = differences_figure(runs, **kw)
-    return [p for name, fig in figures.items() for p in save_figure(fig, out_dir, name, preset, objects)]
+    return [p for name, fig in figures.items() for p in save_figure(fig, out_dir, name, preset, objects, object_set)]
 
 
 ALL = "all"  # the column of every run of the model: each agent's success over them, then the mean over agents

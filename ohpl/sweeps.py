@@ -111,7 +111,8 @@ def curve_table(runs, sweep: str, resamples: int = stats.RESAMPLES, seed: int = 
     table = stats.cell_stats(rows.drop(columns=["sweep"]), by, resamples, seed)
     for col in ("mean", "low", "high", "iqm", "iqm_low", "iqm_high", "pooled", "binomial_se"):
         table[col] = 100 * table[col]
-    order = {"row": {r: i for i, r in enumerate(ROWS)}}
+    order = {"row": {r: i for i, r in enumerate(ROWS)}, "method": {"scratch": 0, "ohpl": 1},
+             "arch": {"base": 0, "full": 1, "aug": 2}}  # the paper's models first, then OHPL-aug
     table = table.sort_values(by, key=lambda c: c.map(order[c.name]) if c.name in order else c, ignore_index=True)
     return table[[*by, "agents", "seeds", "runs", "mean", "low", "high", "pooled", "binomial_se", "flag"]]
 
@@ -177,9 +178,10 @@ def curve_figure(table, sweep: str):
     return fig
 
 
-def write_outputs(runs, run_dir, preset: str, objects, resamples: int = stats.RESAMPLES) -> tuple[list, dict]:
-    """Per sweep present: ``tables/sweep_<sweep>.csv/.md`` and ``figures/fig_sweep_<sweep>``;
-    returns (the files, the Markdown of each table)."""
+def write_outputs(runs, run_dir, preset: str, objects, resamples: int = stats.RESAMPLES,
+                  object_set: str | None = None) -> tuple[list, dict]:
+    """Per sweep present: ``tables/sweep_<sweep>.csv/.md`` and ``figures/fig_sweep_<sweep>`` (stamped
+    with ``object_set``, by default the current one); returns (the files, the Markdown of each table)."""
     outputs, texts = [], {}
     for sweep in [s for s in SWEEPS if (runs["sweep"] == s).any()]:
         table = curve_table(runs, sweep, resamples)
@@ -190,7 +192,8 @@ def write_outputs(runs, run_dir, preset: str, objects, resamples: int = stats.RE
                 f"and runs]. {scratch_note(rows)}").strip()
         outputs += report.write_table(table, texts[sweep], Path(run_dir) / "tables", f"sweep_{sweep}",
                                       f"Success against {SWEEPS[sweep][2]}", note, caption="")
-        outputs += report.save_figure(curve_figure(table, sweep), run_dir, f"fig_sweep_{sweep}", preset, objects)
+        outputs += report.save_figure(curve_figure(table, sweep), run_dir, f"fig_sweep_{sweep}", preset, objects,
+                                      object_set)
     return outputs, texts
 
 

@@ -11,6 +11,7 @@ object and arch, 3-4 of OHPL-full for the mug and the cracker box) into results/
 """
 
 import argparse
+import json
 from pathlib import Path
 
 import pandas as pd
@@ -28,6 +29,15 @@ def proxy_rows(run_dirs) -> pd.DataFrame | None:
     return pd.concat(frames, ignore_index=True) if frames else None
 
 
+def object_set(run_dirs) -> str:
+    """The object set the runs were made with, as their reach stages' manifests record it."""
+    found = {json.loads(m.read_text())["object_set"] for d in run_dirs
+             for m in Path(d).glob("*_reach/manifest.json")}
+    if len(found) != 1:
+        raise SystemExit(f"the runs must share one object set, found {sorted(found) or 'none'}")
+    return found.pop()
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", nargs="+", type=Path, default=DEFAULT_RUNS, help="run folders to read together")
@@ -37,11 +47,12 @@ def main(argv=None) -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     claims.write_claims(claims.claims_table(runs, proxy_rows(args.runs)), args.out)
     seed_figures.write_tables(runs, args.out)
-    seed_figures.save_figures(runs, args.out, "paper")
+    set_name = object_set(args.runs)
+    seed_figures.save_figures(runs, args.out, "paper", set_name)
     sweep_files = [p for d in args.runs if (p := Path(d) / "sweeps" / "runs.csv").is_file()]
     if sweep_files:
         swept = pd.concat(map(pd.read_csv, sweep_files), ignore_index=True)
-        sweeps.write_outputs(swept, args.out, "paper", list(dict.fromkeys(swept["object"])))
+        sweeps.write_outputs(swept, args.out, "paper", list(dict.fromkeys(swept["object"])), object_set=set_name)
     counts = runs.groupby(["method", "arch"])["seed"].nunique()
     print(f"{len(runs)} episodes; seeds per model: {counts.to_dict()}; written to {args.out}")
 

@@ -126,6 +126,10 @@ def test_curve_tables_are_means_over_agents_per_row_and_value(tmp_path):
     assert bottom["low"] <= bottom["mean"] <= bottom["high"] < 100
     assert (off[off["row"] != "bottom"]["mean"] == 100).all()
     assert list(off["row"][:3]) == ["top", "middle", "bottom"]
+    import pandas as pd
+
+    more = pd.concat([runs.assign(arch="aug"), runs, runs.assign(arch="base")], ignore_index=True)
+    assert list(dict.fromkeys(sweeps.curve_table(more, "offset", resamples=20)["arch"])) == ["base", "full", "aug"]
     speed = sweeps.curve_table(runs, "speed", resamples=200)
     assert list(speed["mean"]) == [100.0, 25.0] and "row" not in speed
     md = sweeps.curve_markdown(off, "offset")
