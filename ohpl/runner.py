@@ -4,7 +4,9 @@ A params file (YAML, read with ``yaml.safe_load``) holds
 
 - reserved keys: ``preset`` (a label stamped on every figure), ``publish`` (copy the run's figures
   and tables into ``figures/`` at the repo root; only the paper preset does), ``publish_dir``,
-  ``run_dir`` (default ``runs/<preset>``), ``description``, ``ray: {address: HOST:PORT}``;
+  ``run_dir`` (default ``runs/<preset>``), ``description``, ``ray: {address: HOST:PORT}``,
+  ``extends: OTHER.yaml`` (read OTHER, relative to this file, first; this file's keys replace
+  its keys, and its ``stages`` sections are laid over OTHER's stage by stage and key by key);
 - shared parameters, given to every notebook whose ``parameters`` cell declares them;
 - ``stages: {<stage>: {...}}``: parameters for one stage, overriding the shared ones.
 
@@ -86,7 +88,8 @@ def _unknown(key: str, known, where: str) -> ValueError:
     return ValueError(f"unknown parameter {key!r} in {where}{hint}; known: {', '.join(sorted(known))}")
 
 
-def load_params(path) -> dict:
+def load_params(path, _extended_by=()) -> dict:
+    """The parameters of a params file, with ``extends:`` resolved (see the module's docstring)."""
     import yaml
 
     path = Path(path)
@@ -100,7 +103,35 @@ def load_params(path) -> dict:
         data = {}
     if not isinstance(data, dict):
         raise ValueError(f"{path} must hold a mapping of parameters, got {type(data).__name__}")
-    return data
+    if "extends" not in data:
+        return data
+    base = data.pop("extends")
+    if not isinstance(base, str) or not base:
+        raise ValueError(f"extends in {path} must name a params file, got {base!r}")
+    chain = (*_extended_by, path.resolve())
+    if (path.parent / base).resolve() in chain:
+        raise ValueError(f"{path} extends {base}, which extends it in turn")
+    merged = load_params(path.parent / base, chain)
+    stages = {name: dict(section) for name, section in _sections(merged, path.parent / base).items()}
+    for name, section in _sections(data, path).items():
+        stages[name] = {**_without_other_seed_key(stages.get(name, {}), section), **section}
+    merged = {**_without_other_seed_key(merged, data), **data}
+    if stages:
+        merged["stages"] = stages
+    return merged
+
+
+def _without_other_seed_key(base: dict, over: dict) -> dict:
+    """``base`` less its ``seed`` or ``seeds`` where ``over`` gives the other one."""
+    drop = {"seed": "seeds", "seeds": "seed"}
+    return {k: v for k, v in base.items() if not (k in drop and drop[k] in over)}
+
+
+def _sections(params: dict, path) -> dict:
+    stages = params.get("stages") or {}
+    if not isinstance(stages, dict) or not all(isinstance(v, dict) or v is None for v in stages.values()):
+        raise ValueError(f"stages in {path} must map each stage to a mapping of its parameters")
+    return {name: section or {} for name, section in stages.items()}
 
 
 def check_seeds(value, name: str = "seeds", where: str = "params") -> list[int]:

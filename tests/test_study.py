@@ -196,6 +196,35 @@ def test_the_real_presets_validate_against_the_notebooks():
     assert runner.load_params(runner.REPO / "params" / "quick.yaml").get("publish") is False
 
 
+def test_paper_ohpl_is_the_paper_preset_with_only_ohpl_in_the_reach_stages():
+    paper = runner.stage_parameters(runner.load_params(runner.REPO / "params" / "paper.yaml"))
+    ohpl_only = runner.stage_parameters(runner.load_params(runner.REPO / "params" / "paper_ohpl.yaml"))
+    for stage in paper:
+        differs = {k for k in paper[stage] if paper[stage][k] != ohpl_only[stage].get(k)}
+        assert differs == ({"methods"} if stage in ("static_reach", "moving_reach", "sweeps") else set()), stage
+        assert ohpl_only[stage].get("methods", ["ohpl"]) == ["ohpl"]
+    assert runner.load_params(runner.REPO / "params" / "paper_ohpl.yaml")["publish"] is False
+
+
+def test_extends_lays_a_params_file_over_another(tmp_path):
+    (tmp_path / "base.yaml").write_text("preset: dev\nseeds: [0, 1]\nobjects: [mug]\n"
+                                        "stages:\n  train: {episodes: 10, workers: 2}\n  capture:\n")
+    (tmp_path / "over.yaml").write_text("extends: base.yaml\nseed: 3\nstages:\n  train: {episodes: 20}\n"
+                                        "  corruption: {trials: 2}\n")
+    params = runner.load_params(tmp_path / "over.yaml")
+    assert params == {"preset": "dev", "objects": ["mug"], "seed": 3,  # seed replaces the base's seeds
+                      "stages": {"train": {"episodes": 20, "workers": 2}, "capture": {}, "corruption": {"trials": 2}}}
+    (tmp_path / "loop.yaml").write_text("extends: loop2.yaml\n")
+    (tmp_path / "loop2.yaml").write_text("extends: loop.yaml\n")
+    with pytest.raises(ValueError, match="extends loop.yaml, which extends it in turn"):
+        runner.load_params(tmp_path / "loop.yaml")
+    for text, match in (("extends: nope.yaml\n", "params file not found"), ("extends: [a]\n", "must name a params file"),
+                        ("extends: base.yaml\nstages: [train]\n", "stages in .* must map each stage")):
+        (tmp_path / "bad.yaml").write_text(text)
+        with pytest.raises(ValueError, match=match):
+            runner.load_params(tmp_path / "bad.yaml")
+
+
 def test_git_keeps_the_paper_run_folder_but_not_unfinished_checkpoints():
     """A paper run spans sessions, each on a fresh checkout: its agents must be committable."""
     if not (runner.REPO / ".git").exists():
