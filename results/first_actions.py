@@ -1,0 +1,116 @@
+"""First greedy action of every OHPL agent of one or more runs at each of the 9 starts (light left),
+on three views: the static view, the moving view (no platform) and the moving view with the static
+view's platform pixels pasted in; beside each agent's moving success in its run.
+
+    OHPL_YCB_DIR=... python results/first_actions.py --runs results/paper results/paper_aug --out results/first_actions
+
+Reads the agents ``<run>/train/OBJ_ARCH_sN.pt`` (weights beyond seed 0 are not committed: remake them
+with the run's stage, or check them against the SHA-256 in ``<run>/train/manifest.json``) and their
+moving success from ``<run>/moving_reach/runs.csv``. Writes ``<out>/first_actions.csv`` (one row an
+agent and start) and ``<out>/summary.csv`` (one row an agent), and prints the checks of
+``results/first_actions/PREDICTIONS.md``.
+"""
+
+import argparse
+import hashlib
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ohpl import ACTIONS
+from ohpl.agent import load_agent
+from ohpl.images import to_state
+from ohpl.robot import scene as sc
+from ohpl.robot.env import ReachEnv
+
+NAMES = [a for a, _ in ACTIONS]
+AGENT = re.compile(r"(?P<object>.+)_(?P<arch>base|full|aug)_s(?P<seed>\d+)\.pt$")
+FAILS = 5.0  # % moving success below which an agent fails the moving task (prediction 2)
+
+
+def views(obj: str) -> dict:
+    """(mode, start) -> (the hand-eye view, its segmentation, the platform's body id)."""
+    out = {}
+    for mode in ("static", "moving"):
+        env = ReachEnv(obj, mode)
+        for start in sc.STARTS:
+            env.reset(seed=0, options={"start": start})
+            image = env.render().copy()
+            _, seg = env.hand_eye_view(segmentation=True)
+            out[mode, start] = (image, seg, env.scene.platform)
+        env.close()
+    return out
+
+
+def checked_agents(run: Path) -> list[tuple[dict, Path]]:
+    """The run's agents whose weights match the SHA-256 its train manifest records."""
+    recorded = json.loads((run / "train" / "manifest.json").read_text()).get("weights_sha256", {})
+    found = []
+    for path in sorted((run / "train").glob("*_s*.pt")):
+        m = AGENT.match(path.name)
+        if not m or ".stale" in path.name:
+            continue
+        rel = f"train/{path.name}"
+        if rel in recorded and hashlib.sha256(path.read_bytes()).hexdigest() != recorded[rel]:
+            raise SystemExit(f"{path} differs from the SHA-256 its manifest records")
+        found.append(({**m.groupdict(), "seed": int(m["seed"]), "run": run.name}, path))
+    return found
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", nargs="+", type=Path, required=True)
+    parser.add_argument("--out", type=Path, required=True)
+    args = parser.parse_args(argv)
+    agents = [a for run in args.runs for a in checked_agents(run)]
+    moving = pd.concat([pd.read_csv(run / "moving_reach" / "runs.csv") for run in args.runs], ignore_index=True)
+    moving = moving[moving["method"] == "ohpl"].groupby(["object", "arch", "seed"])["success"].mean().mul(100)
+    rows = []
+    for obj in dict.fromkeys(a["object"] for a, _ in agents):
+        seen = views(obj)
+        for key, path in [(a, p) for a, p in agents if a["object"] == obj]:
+            agent = load_agent(path)
+            for start in sc.STARTS:
+                (still, seg, platform), (floating, _, _) = seen["static", start], seen["moving", start]
+                pasted = floating.copy()
+                under = seg == platform
+                pasted[under] = still[under]
+                rows.append({**key, "start": start, **{name: NAMES[int(np.argmax(agent.q_values(to_state(im))))]
+                                                       for name, im in (("static", still), ("moving", floating),
+                                                                        ("moving_with_platform", pasted))}})
+    runs = pd.DataFrame(rows)
+    args.out.mkdir(parents=True, exist_ok=True)
+    runs.to_csv(args.out / "first_actions.csv", index=False)
+    zoom = lambda col: (col == "zoom_in").sum()  # noqa: E731
+    summary = runs.groupby(["run", "object", "arch", "seed"], sort=False).agg(
+        static_zoom_in=("static", zoom), moving_zoom_in=("moving", zoom),
+        pasted_zoom_in=("moving_with_platform", zoom)).reset_index()
+    summary["moving_success_pct"] = [moving[o, a, s] for o, a, s in zip(summary["object"], summary["arch"], summary["seed"])]
+    summary.to_csv(args.out / "summary.csv", index=False, float_format="%.2f")
+    report(runs, summary)
+
+
+def report(runs: pd.DataFrame, summary: pd.DataFrame) -> None:
+    paper = runs["arch"].isin(["base", "full"])
+    same = (runs.loc[paper, "moving_with_platform"] == runs.loc[paper, "static"])
+    print(f"1. pasted view gives the static view's action: {same.sum()} of {len(same)} agent-starts "
+          f"({100 * same.mean():.1f} %)")
+    ba = summary[summary["arch"].isin(["base", "full"])]
+    never, fails = ba[ba["moving_zoom_in"] == 0], ba[ba["moving_success_pct"] < FAILS]
+    print(f"2. agents with no zoom_in on the moving view: {len(never)}; failing the moving task (< {FAILS:g} %): "
+          f"{len(fails)}; in both: {len(never.index.intersection(fails.index))}")
+    print(ba.loc[never.index.union(fails.index), ["object", "arch", "seed", "moving_zoom_in", "static_zoom_in",
+                                                   "pasted_zoom_in", "moving_success_pct"]].to_string(index=False))
+    r = np.corrcoef(ba["moving_zoom_in"], ba["moving_success_pct"])[0, 1]
+    print(f"3. Pearson r (moving zoom_in starts, moving success) over {len(ba)} agents: {r:.2f}")
+    aug = summary[summary["arch"] == "aug"]
+    print(f"4. OHPL-aug agents with no zoom_in on the moving view: {(aug['moving_zoom_in'] == 0).sum()} of {len(aug)}")
+    if len(aug):
+        print(aug[["object", "seed", "moving_zoom_in", "static_zoom_in", "moving_success_pct"]].to_string(index=False))
+
+
+if __name__ == "__main__":
+    main()
