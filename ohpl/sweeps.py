@@ -137,10 +137,10 @@ def _label(method, arch) -> str:
 
 
 def model_counts(runs) -> str:
-    """Agents (object x seed) and seeds per model, e.g. "OHPL-base 40 agents (5 seeds)"."""
-    counts = runs.groupby(["method", "arch"], sort=False).apply(
-        lambda g: (len(g[["object", "seed"]].drop_duplicates()), g["seed"].nunique()), include_groups=False)
-    return ", ".join(f"{_label(*k)} {a} agents ({s} seed{'s' * (s != 1)})" for k, (a, s) in counts.items())
+    """Agents and seeds per model, e.g. "OHPL-base 40 agents (5 seeds)"."""
+    counts = stats.agent_scores(runs, ["method", "arch"]).groupby(["method", "arch"], sort=False)["seed"].agg(
+        ["size", "nunique"])
+    return ", ".join(f"{_label(*k)} {a} agents ({s} seed{'s' * (s != 1)})" for k, (a, s) in counts.iterrows())
 
 
 def scratch_note(frame) -> str:

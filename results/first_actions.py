@@ -4,9 +4,9 @@ view's platform pixels pasted in; beside each agent's moving success in its run.
 
     OHPL_YCB_DIR=... python results/first_actions.py --runs results/paper results/paper_aug --out results/first_actions
 
-Reads the agents ``<run>/train/OBJ_ARCH_sN.pt`` (weights beyond seed 0 are not committed: remake them
-with the run's stage, or check them against the SHA-256 in ``<run>/train/manifest.json``) and their
-moving success from ``<run>/moving_reach/runs.csv``. Writes ``<out>/first_actions.csv`` (one row an
+Reads every OHPL agent of the runs' moving reach, ``<run>/train/OBJ_ARCH_sN.pt``, checked against the
+SHA-256 in ``<run>/train/manifest.json`` (weights beyond seed 0 are not committed: remake them with the
+run's stage), and its moving success from the run's reach runs. Writes ``<out>/first_actions.csv`` (one row an
 agent and start) and ``<out>/summary.csv`` (one row an agent), and prints the checks of
 ``results/first_actions/PREDICTIONS.md``.
 """
@@ -14,20 +14,18 @@ agent and start) and ``<out>/summary.csv`` (one row an agent), and prints the ch
 import argparse
 import hashlib
 import json
-import re
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from ohpl import ACTIONS
+from ohpl import ACTIONS, claims, stats, study
 from ohpl.agent import load_agent
 from ohpl.images import to_state
 from ohpl.robot import scene as sc
 from ohpl.robot.env import ReachEnv
 
 NAMES = [a for a, _ in ACTIONS]
-AGENT = re.compile(r"(?P<object>.+)_(?P<arch>base|full|aug)_s(?P<seed>\d+)\.pt$")
 FAILS = 5.0  # % moving success below which an agent fails the moving task (prediction 2)
 
 
@@ -45,19 +43,17 @@ def views(obj: str) -> dict:
     return out
 
 
-def checked_agents(run: Path) -> list[tuple[dict, Path]]:
-    """The run's agents whose weights match the SHA-256 its train manifest records."""
-    recorded = json.loads((run / "train" / "manifest.json").read_text()).get("weights_sha256", {})
-    found = []
-    for path in sorted((run / "train").glob("*_s*.pt")):
-        m = AGENT.match(path.name)
-        if not m or ".stale" in path.name:
-            continue
-        rel = f"train/{path.name}"
-        if rel in recorded and hashlib.sha256(path.read_bytes()).hexdigest() != recorded[rel]:
+def moving_agents(run: Path) -> pd.DataFrame:
+    """One row per OHPL agent of the run's moving reach: its keys, ``moving_success_pct`` and
+    ``path``, the agent file checked against the SHA-256 the train stage recorded."""
+    runs = claims.load_reach_runs(run)
+    scores = stats.agent_scores(runs[(runs["task"] == "moving") & (runs["method"] == "ohpl")])
+    recorded = json.loads((run / "train" / "manifest.json").read_text())["weights_sha256"]
+    paths = [study.agent_path(run, "ohpl", o, a, s) for o, a, s in zip(scores["object"], scores["arch"], scores["seed"])]
+    for path in paths:
+        if hashlib.sha256(path.read_bytes()).hexdigest() != recorded[f"train/{path.name}"]:
             raise SystemExit(f"{path} differs from the SHA-256 its manifest records")
-        found.append(({**m.groupdict(), "seed": int(m["seed"]), "run": run.name}, path))
-    return found
+    return scores[["object", "arch", "seed"]].assign(run=run.name, moving_success_pct=100 * scores["score"], path=paths)
 
 
 def main(argv=None) -> None:
@@ -65,14 +61,13 @@ def main(argv=None) -> None:
     parser.add_argument("--runs", nargs="+", type=Path, required=True)
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args(argv)
-    agents = [a for run in args.runs for a in checked_agents(run)]
-    moving = pd.concat([pd.read_csv(run / "moving_reach" / "runs.csv") for run in args.runs], ignore_index=True)
-    moving = moving[moving["method"] == "ohpl"].groupby(["object", "arch", "seed"])["success"].mean().mul(100)
+    agents = pd.concat([moving_agents(run) for run in args.runs], ignore_index=True)
     rows = []
-    for obj in dict.fromkeys(a["object"] for a, _ in agents):
+    for obj, of_object in agents.groupby("object", sort=False):
         seen = views(obj)
-        for key, path in [(a, p) for a, p in agents if a["object"] == obj]:
-            agent = load_agent(path)
+        for agent_row in of_object.itertuples():
+            agent = load_agent(agent_row.path)
+            key = {"run": agent_row.run, "object": obj, "arch": agent_row.arch, "seed": agent_row.seed}
             for start in sc.STARTS:
                 (still, seg, platform), (floating, _, _) = seen["static", start], seen["moving", start]
                 pasted = floating.copy()
@@ -88,7 +83,7 @@ def main(argv=None) -> None:
     summary = runs.groupby(["run", "object", "arch", "seed"], sort=False).agg(
         static_zoom_in=("static", zoom), moving_zoom_in=("moving", zoom),
         pasted_zoom_in=("moving_with_platform", zoom)).reset_index()
-    summary["moving_success_pct"] = [moving[o, a, s] for o, a, s in zip(summary["object"], summary["arch"], summary["seed"])]
+    summary = summary.merge(agents.drop(columns="path"), on=["run", "object", "arch", "seed"])
     summary.to_csv(args.out / "summary.csv", index=False, float_format="%.2f")
     report(runs, summary)
 
