@@ -5,8 +5,7 @@ A params file (YAML, read with ``yaml.safe_load``) holds
 - reserved keys: ``preset`` (a label stamped on every figure), ``publish`` (copy the run's figures
   and tables into ``figures/`` at the repo root; only the paper preset does), ``publish_dir``,
   ``run_dir`` (default ``runs/<preset>``), ``description``, ``ray: {address: HOST:PORT}``,
-  ``extends: OTHER.yaml`` (read OTHER, relative to this file, first; this file's keys replace
-  its keys, and its ``stages`` sections are laid over OTHER's stage by stage and key by key);
+  ``extends: OTHER.yaml`` (read first, then laid over: ``ohpl.params``);
 - shared parameters, given to every notebook whose ``parameters`` cell declares them;
 - ``stages: {<stage>: {...}}``: parameters for one stage, overriding the shared ones.
 
@@ -31,6 +30,8 @@ import sys
 import time
 from functools import partial
 from pathlib import Path
+
+from ohpl.params import load_params, seeds_of
 
 REPO = Path(__file__).resolve().parent.parent
 NOTEBOOKS = REPO / "notebooks"
@@ -88,82 +89,12 @@ def _unknown(key: str, known, where: str) -> ValueError:
     return ValueError(f"unknown parameter {key!r} in {where}{hint}; known: {', '.join(sorted(known))}")
 
 
-def load_params(path, _extended_by=()) -> dict:
-    """The parameters of a params file, with ``extends:`` resolved (see the module's docstring)."""
-    import yaml
-
-    path = Path(path)
-    if not path.is_file():
-        raise ValueError(f"params file not found: {path}")
-    try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as err:
-        raise ValueError(f"cannot parse {path}: {err}".replace("\n", " ")) from None
-    if data is None:
-        data = {}
-    if not isinstance(data, dict):
-        raise ValueError(f"{path} must hold a mapping of parameters, got {type(data).__name__}")
-    if "extends" not in data:
-        return data
-    base = data.pop("extends")
-    if not isinstance(base, str) or not base:
-        raise ValueError(f"extends in {path} must name a params file, got {base!r}")
-    chain = (*_extended_by, path.resolve())
-    if (path.parent / base).resolve() in chain:
-        raise ValueError(f"{path} extends {base}, which extends it in turn")
-    merged = load_params(path.parent / base, chain)
-    stages = {name: dict(section) for name, section in _sections(merged, path.parent / base).items()}
-    for name, section in _sections(data, path).items():
-        stages[name] = {**_without_other_seed_key(stages.get(name, {}), section), **section}
-    merged = {**_without_other_seed_key(merged, data), **data}
-    if stages:
-        merged["stages"] = stages
-    return merged
-
-
-def _without_other_seed_key(base: dict, over: dict) -> dict:
-    """``base`` less its ``seed`` or ``seeds`` where ``over`` gives the other one."""
-    drop = {"seed": "seeds", "seeds": "seed"}
-    return {k: v for k, v in base.items() if not (k in drop and drop[k] in over)}
-
-
-def _sections(params: dict, path) -> dict:
-    stages = params.get("stages") or {}
-    if not isinstance(stages, dict) or not all(isinstance(v, dict) or v is None for v in stages.values()):
-        raise ValueError(f"stages in {path} must map each stage to a mapping of its parameters")
-    return {name: section or {} for name, section in stages.items()}
-
-
-def check_seeds(value, name: str = "seeds", where: str = "params") -> list[int]:
-    """A non-empty list of distinct non-negative integers (a single integer is a list of one)."""
-    seeds = [value] if isinstance(value, int) and not isinstance(value, bool) else value
-    if (not isinstance(seeds, list) or not seeds
-            or any(isinstance(s, bool) or not isinstance(s, int) or s < 0 for s in seeds)):
-        raise ValueError(f"{name} in {where} must be a non-empty list of non-negative integers, got {value!r}")
-    if len(set(seeds)) != len(seeds):
-        raise ValueError(f"{name} in {where} repeats a seed: {value!r}")
-    return list(seeds)
-
-
-def _seeds_of(section: dict, where: str) -> dict:
-    """``section`` with ``seed: N`` read as ``seeds: [N]`` and every seed list checked."""
-    section = dict(section)
-    if "seed" in section:
-        if "seeds" in section:
-            raise ValueError(f"{where} gives both seed and seeds: keep one")
-        section["seeds"] = check_seeds(section.pop("seed"), "seed", where)
-    for name in ("seeds", "scratch_seeds"):
-        if section.get(name) is not None or (name == "seeds" and name in section):
-            section[name] = check_seeds(section[name], name, where)
-    return section
-
-
 def stage_parameters(params: dict, notebooks_dir=NOTEBOOKS, where: str = "params") -> dict[str, dict]:
     """Validate ``params`` against every notebook's parameters cell; returns each stage's parameters
     (shared ones it declares, then its own section), without the injected ones."""
     declared = {s: notebook_parameters(Path(notebooks_dir) / f"{nb}.ipynb") for s, nb in STAGES.items()}
     anywhere = set().union(*declared.values()) - set(INJECTED)
-    shared = _seeds_of({k: v for k, v in params.items() if k not in RESERVED}, where)
+    shared = seeds_of({k: v for k, v in params.items() if k not in RESERVED}, where)
     for key in shared:
         if key not in anywhere:
             raise _unknown(key, anywhere | set(RESERVED), where)
@@ -175,13 +106,13 @@ def stage_parameters(params: dict, notebooks_dir=NOTEBOOKS, where: str = "params
             raise ValueError(f"unknown stage {stage!r} under 'stages' in {where}; stages: {', '.join(STAGES)}")
         if not isinstance(section, dict):
             raise ValueError(f"stages.{stage} in {where} must be a mapping of parameters")
-        for key in _seeds_of(section, f"stages.{stage} of {where}"):
+        for key in seeds_of(section, f"stages.{stage} of {where}"):
             if key not in declared[stage] or key in INJECTED:
                 raise _unknown(key, set(declared[stage]) - set(INJECTED), f"stages.{stage} of {where}")
     out = {}
     for stage, names in declared.items():
         values = {k: v for k, v in shared.items() if k in names}
-        values.update(_seeds_of(sections.get(stage) or {}, f"stages.{stage} of {where}"))
+        values.update(seeds_of(sections.get(stage) or {}, f"stages.{stage} of {where}"))
         if "preset" in names:
             values["preset"] = params.get("preset", "custom")
         out[stage] = values

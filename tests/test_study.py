@@ -21,6 +21,7 @@ import pytest
 import torch
 import yaml
 
+from ohpl import params as params_file
 from ohpl import report, runner, study
 from ohpl.agent import DQNConfig, history_csv_path, load_agent, partial_path
 from ohpl.manifest import write_json
@@ -186,24 +187,24 @@ def test_unknown_or_mistyped_parameters_are_named(notebooks, tmp_path):
 
 def test_the_real_presets_validate_against_the_notebooks():
     for name in ("quick", "paper"):
-        params = runner.load_params(runner.REPO / "params" / f"{name}.yaml")
+        params = params_file.load_params(runner.REPO / "params" / f"{name}.yaml")
         per_stage = runner.stage_parameters(params)
         assert set(per_stage) == set(runner.STAGES)
         assert all(v["preset"] == name for v in per_stage.values())
-    paper = runner.load_params(runner.REPO / "params" / "paper.yaml")
+    paper = params_file.load_params(runner.REPO / "params" / "paper.yaml")
     assert paper["publish"] is True and len(paper["objects"]) == 8
     assert paper["stages"]["corruption"]["trials"] == 10 and paper["stages"]["moving_reach"]["trials"] == 3
-    assert runner.load_params(runner.REPO / "params" / "quick.yaml").get("publish") is False
+    assert params_file.load_params(runner.REPO / "params" / "quick.yaml").get("publish") is False
 
 
 def test_paper_ohpl_is_the_paper_preset_with_only_ohpl_in_the_reach_stages():
-    paper = runner.stage_parameters(runner.load_params(runner.REPO / "params" / "paper.yaml"))
-    ohpl_only = runner.stage_parameters(runner.load_params(runner.REPO / "params" / "paper_ohpl.yaml"))
+    paper = runner.stage_parameters(params_file.load_params(runner.REPO / "params" / "paper.yaml"))
+    ohpl_only = runner.stage_parameters(params_file.load_params(runner.REPO / "params" / "paper_ohpl.yaml"))
     for stage in paper:
         differs = {k for k in paper[stage] if paper[stage][k] != ohpl_only[stage].get(k)}
         assert differs == ({"methods"} if stage in ("static_reach", "moving_reach", "sweeps") else set()), stage
         assert ohpl_only[stage].get("methods", ["ohpl"]) == ["ohpl"]
-    assert runner.load_params(runner.REPO / "params" / "paper_ohpl.yaml")["publish"] is False
+    assert params_file.load_params(runner.REPO / "params" / "paper_ohpl.yaml")["publish"] is False
 
 
 def test_extends_lays_a_params_file_over_another(tmp_path):
@@ -211,25 +212,25 @@ def test_extends_lays_a_params_file_over_another(tmp_path):
                                         "stages:\n  train: {episodes: 10, workers: 2}\n  capture:\n")
     (tmp_path / "over.yaml").write_text("extends: base.yaml\nseed: 3\nstages:\n  train: {episodes: 20}\n"
                                         "  corruption: {trials: 2}\n")
-    params = runner.load_params(tmp_path / "over.yaml")
+    params = params_file.load_params(tmp_path / "over.yaml")
     assert params == {"preset": "dev", "objects": ["mug"], "seed": 3,  # seed replaces the base's seeds
                       "stages": {"train": {"episodes": 20, "workers": 2}, "capture": {}, "corruption": {"trials": 2}}}
     (tmp_path / "loop.yaml").write_text("extends: loop2.yaml\n")
     (tmp_path / "loop2.yaml").write_text("extends: loop.yaml\n")
     with pytest.raises(ValueError, match="extends loop.yaml, which extends it in turn"):
-        runner.load_params(tmp_path / "loop.yaml")
+        params_file.load_params(tmp_path / "loop.yaml")
     for text, match in (("extends: nope.yaml\n", "params file not found"), ("extends: [a]\n", "must name a params file"),
                         ("extends: base.yaml\nstages: [train]\n", "stages in .* must map each stage")):
         (tmp_path / "bad.yaml").write_text(text)
         with pytest.raises(ValueError, match=match):
-            runner.load_params(tmp_path / "bad.yaml")
+            params_file.load_params(tmp_path / "bad.yaml")
 
 
 def test_git_keeps_the_paper_run_folder_but_not_unfinished_checkpoints():
     """A paper run spans sessions, each on a fresh checkout: its agents must be committable."""
     if not (runner.REPO / ".git").exists():
         pytest.skip("not a git checkout")
-    run_dir = runner.load_params(runner.REPO / "params" / "paper.yaml")["run_dir"]
+    run_dir = params_file.load_params(runner.REPO / "params" / "paper.yaml")["run_dir"]
     agent, other_seed = (study.agent_path(run_dir, "scratch", "mug", "full", s) for s in (0, 3))
     paths = [agent, history_csv_path(agent), history_csv_path(other_seed),
              partial_path(agent), history_csv_path(partial_path(agent)), other_seed, agent.with_suffix(".stale.pt")]
@@ -587,7 +588,7 @@ def overlapped(tmp_path, **stages):
     cells = {s: "from pathlib import Path\n" + TIMED_CELL.format(stage=s).strip() for s in runner.STAGES}
     nbs = write_notebooks(tmp_path / "nbs", 'run_dir = "."\nsleep_s = 0.0\nfail = False', cells)
     params = write_params(tmp_path / "p.yaml", preset="t", stages=stages)
-    per_stage = runner.stage_parameters(runner.load_params(params), nbs)
+    per_stage = runner.stage_parameters(params_file.load_params(params), nbs)
     run = tmp_path / "run"
     (run / "notebooks").mkdir(parents=True)
     return lambda: runner._run_stages(run, list(runner.STAGES), per_stage, runner.stage_hashes(per_stage, nbs),
