@@ -219,20 +219,30 @@ def train_agent(image, box, config, out, progress=False, log=print, margin: int 
 
 
 def _proxy_job(job: dict) -> dict:
-    """Train (or resume) one OHPL agent, then its proxy success on ``I``: one table row."""
+    """Train (or resume) one OHPL agent, then its proxy success on ``I``: one table row. The
+    evaluation is cached in ``train/runs/`` under a key of the agent file and the code that runs it."""
     import pandas as pd
 
     from ohpl.agent import history_csv_path
+    from ohpl.code_digest import module_digest
     from ohpl.evaluate import localise
 
     agent = train_agent(job["image"], job["box"], job["config"], job["out"], progress=job["progress"],
                         margin=job["margin"], device=job["device"], augment=job["augment"])
     hist = pd.read_csv(history_csv_path(job["out"]))
-    res = localise(agent, job["image"], job["box"], trials=job["eval_trials"], seed=job["eval_seed"] + 12345)
+
+    def evaluate():
+        res = localise(agent, job["image"], job["box"], trials=job["eval_trials"], seed=job["eval_seed"] + 12345)
+        return pd.DataFrame([{**{f"success J>={t}": round(100 * v["success"], 1) for t, v in res["success"].items()},
+                              "mean_steps_to_J>0.8": res["mean_steps_to_success"]}], dtype=float)  # None: NaN
+
+    out = Path(job["out"])
+    key = {"agent": file_digest(out), "trials": job["eval_trials"], "seed": job["eval_seed"],
+           "code": module_digest("ohpl.evaluate", "ohpl.agent")}
+    proxy = cached_frame(out.parent / "runs" / f"{out.stem}.proxy.csv", key, evaluate)
     return {"object": job["label"], "arch": job["arch"], "seed": job["config"].seed, "episodes": len(hist),
             "train_steps": int(hist["steps"].sum()), "train_wall_s": round(float(hist["wall_s"].iloc[-1]), 1),
-            **{f"success J>={t}": round(100 * v["success"], 1) for t, v in res["success"].items()},
-            "mean_steps_to_J>0.8": res["mean_steps_to_success"]}
+            **proxy.iloc[0].to_dict()}
 
 
 def train_agents(run_dir, captures: dict, archs, seeds, episodes: int, margin: int, train_config: dict,

@@ -393,6 +393,27 @@ def test_interrupted_training_resumes_from_its_checkpoint(tmp_path, monkeypatch)
     assert any("made by an older ohpl" in m for m in logs) and load_agent(out).metadata["progress"]["complete"]
 
 
+def test_a_trained_agents_proxy_row_is_cached_until_the_agent_or_its_evaluation_changes(tmp_path, monkeypatch):
+    import ohpl.evaluate
+
+    image, box = synthetic()
+    caps = {"disc": {"image": image, "box": box}}
+    args = (tmp_path, caps, ["base"], [0], 3, 60, {"learning_starts": 32, "t_max": 10})
+    first, _ = study.train_agents(*args, 4)
+    calls = []
+    real = ohpl.evaluate.localise
+    monkeypatch.setattr(ohpl.evaluate, "localise", lambda *a, **k: calls.append(k) or real(*a, **k))
+    again, _ = study.train_agents(*args, 4)
+    assert calls == []  # the same agent and evaluation: the cached row, no evaluation
+    pd.testing.assert_frame_equal(again, first)
+    study.train_agents(*args, 5)  # other trials: evaluated afresh
+    assert [k["trials"] for k in calls] == [5]
+    agent = study.agent_path(tmp_path, "ohpl", "disc", "base", 0)
+    agent.unlink()  # the agent retrained (another file): evaluated afresh
+    study.train_agents(*args, 5)
+    assert [k["trials"] for k in calls] == [5, 5]
+
+
 def test_scratch_agents_train_and_reach_in_worker_processes(tmp_path):
     config = DQNConfig(episodes=2, t_max=4, learning_starts=4, batch_size=4, checkpoint_every=1)
     jobs = [{"object": "mug", "arch": arch, "config": replace(config, arch=arch), "progress": False,
