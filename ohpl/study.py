@@ -2,7 +2,7 @@
 
 Objects, stage folders and manifests; every agent of a stage (object x arch x seed) as a job
 (``ohpl.jobs``: in the notebook's process, or on Ray), resumable, and set aside when it was made
-for other parameters or by other code; each reach model's runs cached so that a stage resumes model
+for other parameters or by other code; each reach model's runs cached (``ohpl.run_cache``) so that a stage resumes model
 by model and a new seed computes only its own agents and rows. The runner is ``ohpl.runner``.
 """
 
@@ -15,6 +15,7 @@ from functools import partial
 from pathlib import Path
 
 from ohpl.objects import object_label
+from ohpl.run_cache import cached_frame, file_digest
 from ohpl.runner import REPO, STAGES
 from ohpl.task import T_MAX
 
@@ -135,25 +136,6 @@ def agents_of(methods, archs, objects, seeds, scratch_seeds=None) -> list[tuple[
     """Every (method, arch, object, seed) of a reach stage; Scratch has its own seeds when given."""
     return [(m, a, o, s) for m in methods for a in archs for o in objects
             for s in (scratch_seeds if m == "scratch" and scratch_seeds is not None else seeds)]
-
-
-def file_digest(path) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
-
-
-def cached_frame(path, key: dict, compute):
-    """A DataFrame cached at ``path`` (CSV) for parameters ``key``: long grids resume chunk by chunk."""
-    import pandas as pd
-
-    from ohpl.manifest import atomic_write, write_json
-
-    path, meta = Path(path), Path(path).with_suffix(".key.json")
-    if path.is_file() and meta.is_file() and json.loads(meta.read_text()) == json.loads(json.dumps(key, default=str)):
-        return pd.read_csv(path)
-    df = compute()
-    atomic_write(path, lambda tmp: df.to_csv(tmp, index=False))
-    write_json(meta, key)
-    return df
 
 
 # -- agents: stale ones set aside, never reused ----------------------------------------------------------

@@ -20,6 +20,7 @@ from pathlib import Path
 
 from ohpl import report, stats, study
 from ohpl.objects import object_label
+from ohpl.run_cache import cached_frame, file_digest
 from ohpl.robot.scene import MOVE_SPEED, START_OFFSET, check_motion
 from ohpl.task import T_MAX
 
@@ -61,7 +62,7 @@ def _sweep_job(run_dir, trials, eval_seed, renderer, robot_urdf, t_max, device, 
     sweep, value, (method, arch, obj, seed) = job
     param, mode, _ = SWEEPS[sweep]
     path = study.agent_path(run_dir, method, obj, arch, seed)
-    key = {"agent": study.file_digest(path), "sweep": sweep, "value": value, "trials": trials, "seed": eval_seed,
+    key = {"agent": file_digest(path), "sweep": sweep, "value": value, "trials": trials, "seed": eval_seed,
            "renderer": renderer, "robot_urdf": robot_urdf, "t_max": t_max,
            "code": module_digest("ohpl.robot.deploy", "ohpl.agent")}
     name = f"{sweep}_{value:g}_{method}_{arch}_{object_label(obj)}_s{seed}.csv"
@@ -71,7 +72,7 @@ def _sweep_job(run_dir, trials, eval_seed, renderer, robot_urdf, t_max, device, 
         return reach_runs(agent.act, obj, mode == "moving", trials, eval_seed, renderer, robot_urdf, t_max,
                           **{param: value})
 
-    frame = study.cached_frame(study.stage_dir(run_dir, "sweeps") / "runs" / name, key, compute)
+    frame = cached_frame(study.stage_dir(run_dir, "sweeps") / "runs" / name, key, compute)
     return frame.assign(sweep=sweep, value=value, method=method, arch=arch, seed=seed)
 
 

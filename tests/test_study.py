@@ -414,6 +414,19 @@ def test_a_trained_agents_proxy_row_is_cached_until_the_agent_or_its_evaluation_
     assert [k["trials"] for k in calls] == [5, 5]
 
 
+def test_a_cached_frame_is_reused_for_its_key_and_computed_afresh_for_another(tmp_path):
+    from ohpl.run_cache import cached_frame
+
+    calls = []
+    compute = lambda: calls.append(1) or pd.DataFrame({"success": [1.0, float("nan")]})
+    path = tmp_path / "runs" / "model.csv"
+    first = cached_frame(path, {"agent": "abc", "trials": 2}, compute)
+    pd.testing.assert_frame_equal(cached_frame(path, {"agent": "abc", "trials": 2}, compute), first)
+    assert len(calls) == 1 and json.loads(path.with_suffix(".key.json").read_text()) == {"agent": "abc", "trials": 2}
+    cached_frame(path, {"agent": "abc", "trials": 3}, compute)
+    assert len(calls) == 2
+
+
 def test_scratch_agents_train_and_reach_in_worker_processes(tmp_path):
     config = DQNConfig(episodes=2, t_max=4, learning_starts=4, batch_size=4, checkpoint_every=1)
     jobs = [{"object": "mug", "arch": arch, "config": replace(config, arch=arch), "progress": False,
