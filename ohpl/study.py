@@ -2,8 +2,9 @@
 
 Objects, stage folders and manifests; every agent of a stage (object x arch x seed) as a job
 (``ohpl.jobs``: in the notebook's process, or on Ray), resumable, and set aside when it was made
-for other parameters or by other code; each reach model's runs cached (``ohpl.run_cache``) so that a stage resumes model
-by model and a new seed computes only its own agents and rows. The runner is ``ohpl.runner``.
+for other parameters or by other code; each reach model's runs cached (``ohpl.run_cache``) so
+that a stage resumes model by model and a new seed computes only its own agents and rows. The
+runner is ``ohpl.runner``.
 """
 
 from __future__ import annotations
