@@ -1,107 +1,124 @@
-"""The paper run's figures that REPRODUCTION.md quotes, recomputed from the committed run folder.
+"""The figures of a paper-preset run that REPRODUCTION.md quotes, recomputed from its committed folder.
 
-    python results/paper_numbers.py
+    python results/paper_numbers.py                            # the paper run, results/paper/
+    python results/paper_numbers.py --run results/paper_seed0  # the one-seed run
 
-Reads ``results/paper_seed0/`` only (reach runs, corruption runs, training histories, tables, stage
-timings) and prints one block per claim, table and figure. Run from the repository root; needs
-only pandas.
+Prints one block per figure: the proxy agents and the filter's parameter share, Tables I and II as
+mean success over agents, the Scratch learning curves, the corruption study, and the compute the
+agents' histories record. The tables with intervals over agents and the claims are
+``results/claims.py``'s. Run from the repository root; needs only pandas.
 """
 
 from __future__ import annotations
 
+import argparse
 import json
+import re
 from pathlib import Path
 
 import pandas as pd
 
-RUN = Path(__file__).resolve().parent / "paper_seed0"
+HERE = Path(__file__).resolve().parent
 OBJECTS = ["baseball", "cup-H", "cup-J", "rubiks", "apple", "mug", "can", "cracker"]
-STARTS = ["M", "ML", "MR", "T", "TL", "TR", "B", "BL", "BR"]
+BOTTOM = ["B", "BL", "BR"]
 MODELS = [("scratch", "base"), ("scratch", "full"), ("ohpl", "base"), ("ohpl", "full")]
+AGENT = ["object", "seed"]
 
 
-def reach(mode: str) -> pd.DataFrame:
-    return pd.read_csv(RUN / f"{mode}_reach" / "runs.csv")
+def span(values, fmt: str = ".1f") -> str:
+    return f"{min(values):{fmt}}-{max(values):{fmt}}"
 
 
-def model_rows(runs: pd.DataFrame, table: pd.DataFrame, method: str, arch: str):
-    """One model's runs and its rows of the published table."""
-    return (runs[(runs["method"] == method) & (runs["arch"] == arch)],
-            table[(table["method"].str.lower() == method) & (table["arch"] == arch)])
+def named(path: Path, suffix: str) -> dict:
+    """Object, arch and seed from a stage file's name (``mug_full_s2`` or the one-seed ``mug_full``)."""
+    m = re.fullmatch(r"(?P<object>.+?)(?:_(?P<arch>base|full))?(?:_s(?P<seed>\d+))?", path.name[: -len(suffix)])
+    return {"object": m["object"], "arch": m["arch"], "seed": int(m["seed"] or 0)}
 
 
-def table_one() -> None:
-    runs, table = reach("static"), pd.read_csv(RUN / "tables" / "table1_static.csv")
-    print("Table I (static): pooled success % over 8 objects x 3 lights x 9 starts; cells at or above the paper")
+def with_seed(frame: pd.DataFrame) -> pd.DataFrame:
+    return frame if "seed" in frame.columns else frame.assign(seed=0)
+
+
+def proxy(run: Path) -> None:
+    p = with_seed(pd.read_csv(run / "tables" / "proxy_localisation.csv"))
+    share = pd.read_csv(run / "tables" / "parameter_share.csv").set_index("arch").loc["full"]
+    print(f"Proxy, {len(p)} agents: success J>=0.8 {span(p['success J>=0.8'], 'g')} % (mean "
+          f"{p['success J>=0.8'].mean():.1f}), J>=0.9 {span(p['success J>=0.9'], 'g')} %; mean steps to J>0.8 "
+          f"{span(p['mean_steps_to_J>0.8'], '.2f')}")
+    for arch, a in p.groupby("arch"):
+        print(f"  {arch}: training {a['train_wall_s'].mean():.0f} s per agent ({span(a['train_wall_s'], '.0f')}), "
+              f"{a['train_wall_s'].sum():,.0f} s in all")
+    print(f"Dynamic filter: {int(share['filter'])} of {int(share['total']):,} parameters, "
+          f"{100 * share['filter'] / share['total']:.3f} % (paper 0.01 %)")
+
+
+def model_runs(run: Path, mode: str, paper: str):
+    runs = with_seed(pd.read_csv(run / f"{mode}_reach" / "runs.csv"))
+    table = pd.read_csv(run / "tables" / paper)
     for method, arch in MODELS:
-        r, t = model_rows(runs, table, method, arch)
-        per_object = r.groupby("object")["success"].mean().reindex(OBJECTS) * 100
-        print(f"  {method} {arch}: {100 * r['success'].mean():.1f} ({len(r)} runs), paper mean over starts "
-              f"{t['paper_success'].mean():.1f}; at or above the paper in {(t['success'] >= t['paper_success']).sum()} "
-              f"of 9 starts; per object {', '.join(f'{o} {v:.1f}' for o, v in per_object.items())}")
-    o, ot = runs[runs["method"] == "ohpl"], table[table["method"] == "OHPL"]
-    bottom, t_bottom = o["start"].isin(["B", "BL", "BR"]), ot["start"].isin(["B", "BL", "BR"])
-    for arch in ("base", "full"):
-        a, ta = o["arch"] == arch, ot["arch"] == arch
-        print(f"  ohpl {arch}: bottom starts {100 * o[a & bottom]['success'].mean():.1f} "
-              f"(paper {ot[ta & t_bottom]['paper_success'].mean():.1f}), middle and top "
-              f"{100 * o[a & ~bottom]['success'].mean():.1f} (paper {ot[ta & ~t_bottom]['paper_success'].mean():.1f})")
+        r = runs[(runs["method"] == method) & (runs["arch"] == arch)]
+        if len(r):
+            yield method, arch, r, table[(table["method"].str.lower() == method) & (table["arch"] == arch)]
 
 
-def table_two() -> None:
-    runs, table = reach("moving"), pd.read_csv(RUN / "tables" / "table2_moving.csv")
-    print("Table II (moving): mean success % over the 8 objects (81 runs each); objects at or above the paper")
-    for method, arch in MODELS:
-        r, t = model_rows(runs, table, method, arch)
-        print(f"  {method} {arch}: {100 * r.groupby('object')['success'].mean().mean():.1f} "
-              f"(paper {t['paper_success'].mean():.1f}); at or above the paper for "
-              f"{(t['success'] >= t['paper_success']).sum()} of 8")
-    b = runs[runs["object"] == "baseball"]
-    dist = b.groupby(["method", "arch"])["distance"].mean()
-    print("  baseball, mean final distance to the target area (m): "
-          + ", ".join(f"{m} {a} {d:.2f}" for (m, a), d in dist.items()))
+def table_one(run: Path) -> None:
+    print("Table I (static): mean success % over agents; the paper's mean over starts")
+    for method, arch, r, t in model_runs(run, "static", "table1_static.csv"):
+        agents = r.groupby(AGENT)["success"].mean() * 100
+        bottom = r[r["start"].isin(BOTTOM)].groupby(AGENT)["success"].mean().mean() * 100
+        others = r[~r["start"].isin(BOTTOM)].groupby(AGENT)["success"].mean().mean() * 100
+        print(f"  {method} {arch}, {len(agents)} agents: {agents.mean():.1f} (paper {t['paper_success'].mean():.1f}); "
+              f"bottom starts {bottom:.1f}, middle and top {others:.1f}; agents below 95 %: "
+              + (", ".join(f"{o} s{s} {v:.1f}" for (o, s), v in agents[agents < 95].items()) or "none"))
 
 
-def scratch_curves() -> None:
-    print("Fig. 3 (Scratch): successes per 100 episodes; steps; the agent's wall time")
-    total = 0.0
-    for obj in OBJECTS:
-        for arch in ("base", "full"):
-            h = pd.read_csv(RUN / "scratch" / f"{obj}_{arch}.history.csv")
-            per100 = h.groupby(h["episode"] // 100)["success"].sum().astype(int).tolist()
-            total += h["wall_s"].iloc[-1]
-            print(f"  {obj} {arch}: {', '.join(map(str, per100))}; {h['steps'].sum():,} steps; {h['wall_s'].iloc[-1]:,.0f} s")
-    print(f"  agent time in all: {total:,.0f} s")
+def table_two(run: Path) -> None:
+    print("Table II (moving): mean success % over agents; per object, min-max over its agents")
+    for method, arch, r, t in model_runs(run, "moving", "table2_moving.csv"):
+        agents = r.groupby(AGENT)["success"].mean() * 100
+        per_object = agents.groupby(level="object").agg(["min", "max"]).reindex(OBJECTS).dropna()
+        print(f"  {method} {arch}, {len(agents)} agents: {agents.mean():.1f} (paper {t['paper_success'].mean():.1f}); "
+              + ", ".join(f"{o} {row['min']:.1f}-{row['max']:.1f}" for o, row in per_object.iterrows()))
 
 
-def corruption() -> None:
-    c = pd.concat(pd.read_csv(p) for p in sorted((RUN / "corruption").glob("*.csv")))
-    s = c.groupby(["threshold", "condition", "arch"])["hit"].mean().unstack("arch") * 100
-    print("Fig. 5 (corruption): success % over 8 objects x 9 starts x 10 trials")
+def scratch_curves(run: Path) -> None:
+    paths = [p for p in sorted((run / "scratch").glob("*.history.csv")) if ".partial." not in p.name]
+    if not paths:
+        return
+    agents = pd.DataFrame([named(p, ".history.csv") | {"history": pd.read_csv(p)} for p in paths])
+    per100 = pd.DataFrame([h.groupby(h["episode"] // 100)["success"].sum() for h in agents["history"]])
+    print(f"Fig. 3 (Scratch), {len(agents)} agents: successes per 100 episodes, min-max over agents: "
+          + ", ".join(span(per100[c], "d") for c in per100.columns))
+    print(f"  steps per agent {span([h['steps'].sum() for h in agents['history']], ',d')}")
+    agents["wall_s"] = [h["wall_s"].iloc[-1] for h in agents["history"]]
+    for arch, a in agents.groupby("arch"):
+        print(f"  {arch}: {len(a)} agents, {span(a['wall_s'], ',.0f')} s each, {a['wall_s'].sum():,.0f} s in all")
+
+
+def corruption(run: Path) -> None:
+    c = pd.concat(pd.read_csv(p).assign(seed=named(p, ".csv")["seed"]) for p in sorted((run / "corruption").glob("*.csv")))
+    s = c.groupby(["threshold", "condition", "arch", *AGENT])["hit"].mean().groupby(
+        ["threshold", "condition", "arch"]).mean().unstack("arch") * 100
+    print("Fig. 5 (corruption): mean success % over agents, base/full")
     for threshold in (0.8, 0.9):
         t = s.loc[threshold]
-        print(f"  threshold {threshold}: base {t['base'].min():.1f}-{t['base'].max():.1f}, "
-              f"full {t['full'].min():.1f}-{t['full'].max():.1f}; "
-              + ", ".join(f"{cond} {row['base']:.1f}/{row['full']:.1f}" for cond, row in t.iterrows()) + " (base/full)")
+        print(f"  threshold {threshold}: base {span(t['base'])}, full {span(t['full'])}; "
+              + ", ".join(f"{cond} {row['base']:.1f}/{row['full']:.1f}" for cond, row in t.iterrows()))
 
 
-def proxy() -> None:
-    p = pd.read_csv(RUN / "tables" / "proxy_localisation.csv")
-    share = pd.read_csv(RUN / "tables" / "parameter_share.csv").set_index("arch")
-    steps = p["mean_steps_to_J>0.8"]
-    print(f"Proxy: success J>=0.8 {p['success J>=0.8'].min():g}-{p['success J>=0.8'].max():g} % over 16 agents; "
-          f"mean steps to J>0.8 {steps.min():.2f}-{steps.max():.2f}; training {p['train_wall_s'].min():.0f}-"
-          f"{p['train_wall_s'].max():.0f} s per agent")
-    full = share.loc["full"]
-    print(f"Dynamic filter: {int(full['filter'])} of {int(full['total']):,} parameters, "
-          f"{100 * full['filter'] / full['total']:.3f} % (paper 0.01 %)")
+def wall_times(run: Path) -> None:
+    t = json.loads((run / "timings.json").read_text())
+    print("Stage wall times of the run's last invocation (timings.json, s): "
+          + ", ".join(f"{k} {v:,.1f}" for k, v in t.items()))
 
 
-def wall_times() -> None:
-    t = json.loads((RUN / "timings.json").read_text())
-    print("Stage wall times recorded by the stage markers (s): " + ", ".join(f"{k} {v:,.1f}" for k, v in t.items()))
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--run", type=Path, default=HERE / "paper", help="a paper-preset run folder")
+    run = parser.parse_args(argv).run
+    for block in (proxy, table_one, table_two, scratch_curves, corruption, wall_times):
+        block(run)
 
 
 if __name__ == "__main__":
-    for block in (proxy, table_one, table_two, scratch_curves, corruption, wall_times):
-        block()
+    main()
