@@ -6,7 +6,7 @@
 Prints one block per figure: the proxy agents and the filter's parameter share, Tables I and II as
 mean success over agents, the Scratch learning curves, the corruption study, and the compute the
 agents' histories record. The tables with intervals over agents and the claims are
-``results/claims.py``'s. Run from the repository root; needs only pandas.
+``results/claims.py``'s. Run from the repository root.
 """
 
 from __future__ import annotations
@@ -18,9 +18,10 @@ from pathlib import Path
 
 import pandas as pd
 
+from ohpl.claims import BOTTOM, load_reach_runs
+from ohpl.report import TABLE2_OBJECTS as OBJECTS
+
 HERE = Path(__file__).resolve().parent
-OBJECTS = ["baseball", "cup-H", "cup-J", "rubiks", "apple", "mug", "can", "cracker"]
-BOTTOM = ["B", "BL", "BR"]
 MODELS = [("scratch", "base"), ("scratch", "full"), ("ohpl", "base"), ("ohpl", "full")]
 AGENT = ["object", "seed"]
 
@@ -52,18 +53,18 @@ def proxy(run: Path) -> None:
           f"{100 * share['filter'] / share['total']:.3f} % (paper 0.01 %)")
 
 
-def model_runs(run: Path, mode: str, paper: str):
-    runs = with_seed(pd.read_csv(run / f"{mode}_reach" / "runs.csv"))
-    table = pd.read_csv(run / "tables" / paper)
+def model_runs(run: Path, runs: pd.DataFrame, mode: str, paper: str):
+    """Each model's runs of one task, with its rows of the run's published table."""
+    runs, table = runs[runs["task"] == mode], pd.read_csv(run / "tables" / paper)
     for method, arch in MODELS:
         r = runs[(runs["method"] == method) & (runs["arch"] == arch)]
         if len(r):
             yield method, arch, r, table[(table["method"].str.lower() == method) & (table["arch"] == arch)]
 
 
-def table_one(run: Path) -> None:
+def table_one(run: Path, runs: pd.DataFrame) -> None:
     print("Table I (static): mean success % over agents; the paper's mean over starts")
-    for method, arch, r, t in model_runs(run, "static", "table1_static.csv"):
+    for method, arch, r, t in model_runs(run, runs, "static", "table1_static.csv"):
         agents = r.groupby(AGENT)["success"].mean() * 100
         bottom = r[r["start"].isin(BOTTOM)].groupby(AGENT)["success"].mean().mean() * 100
         others = r[~r["start"].isin(BOTTOM)].groupby(AGENT)["success"].mean().mean() * 100
@@ -72,9 +73,9 @@ def table_one(run: Path) -> None:
               + (", ".join(f"{o} s{s} {v:.1f}" for (o, s), v in agents[agents < 95].items()) or "none"))
 
 
-def table_two(run: Path) -> None:
+def table_two(run: Path, runs: pd.DataFrame) -> None:
     print("Table II (moving): mean success % over agents; per object, min-max over its agents")
-    for method, arch, r, t in model_runs(run, "moving", "table2_moving.csv"):
+    for method, arch, r, t in model_runs(run, runs, "moving", "table2_moving.csv"):
         agents = r.groupby(AGENT)["success"].mean() * 100
         per_object = agents.groupby(level="object").agg(["min", "max"]).reindex(OBJECTS).dropna()
         print(f"  {method} {arch}, {len(agents)} agents: {agents.mean():.1f} (paper {t['paper_success'].mean():.1f}); "
@@ -116,7 +117,11 @@ def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--run", type=Path, default=HERE / "paper", help="a paper-preset run folder")
     run = parser.parse_args(argv).run
-    for block in (proxy, table_one, table_two, scratch_curves, corruption, wall_times):
+    runs = load_reach_runs(run)
+    proxy(run)
+    table_one(run, runs)
+    table_two(run, runs)
+    for block in (scratch_curves, corruption, wall_times):
         block(run)
 
 
