@@ -24,9 +24,11 @@ def running_path(run_dir, stage) -> Path:
 
 def agent_ready(run_dir, model) -> bool:
     """Whether a job may use the agent of ``model`` (method, arch, object, seed) now. While the stage
-    that makes it runs beside this one, only a file that stage wrote is taken (an older one may be
-    stale and about to be set aside); otherwise it must be there (``study.require``)."""
+    that makes it runs beside this one, only an agent that stage recorded is taken (an older one may
+    be stale and about to be set aside); otherwise its file or record must be there
+    (``study.require_agent``)."""
     from ohpl import study
+    from ohpl.agent_files import record_path
 
     method, arch, obj, seed = model
     stage = study.agent_stage(method)
@@ -34,9 +36,10 @@ def agent_ready(run_dir, model) -> bool:
     try:
         started = float(json.loads(running_path(run_dir, stage).read_text())["started"])
     except (FileNotFoundError, json.JSONDecodeError, KeyError):
-        study.require(path, stage)
+        study.require_agent(path, stage)
         return True
-    return path.is_file() and path.stat().st_mtime >= started
+    record = record_path(path)
+    return record.is_file() and record.stat().st_mtime >= started
 
 
 @lru_cache(maxsize=None)

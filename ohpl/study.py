@@ -9,14 +9,12 @@ runner is ``ohpl.runner``.
 
 from __future__ import annotations
 
-import hashlib
 import json
-from dataclasses import asdict
 from functools import partial
 from pathlib import Path
 
 from ohpl.objects import object_label
-from ohpl.run_cache import cached_frame, file_digest
+from ohpl.run_cache import cached_frame
 from ohpl.runner import REPO, STAGES
 from ohpl.task import T_MAX
 
@@ -71,9 +69,18 @@ def require(path, stage: str) -> Path:
     raise FileNotFoundError(f"{path} is missing: run the {stage} stage ({STAGES[stage]}) first")
 
 
+def require_agent(path, stage: str) -> Path:
+    """An agent of an earlier stage: its file, or its record (``ohpl.agent_record``) where the
+    weights are elsewhere; else ``require``'s error."""
+    from ohpl.agent_files import record_path
+
+    return Path(path) if record_path(path).is_file() else require(path, stage)
+
+
 def finish_stage(run_dir, stage, params: dict, outputs, renderer=None) -> Path:
     """Write ``<run_dir>/<stage>/manifest.json``: provenance, the outputs (relative to run_dir) and the
     SHA-256 of every agent file among them."""
+    from ohpl.agent_files import agent_sha256, record_path
     from ohpl.manifest import provenance, write_json
     from ohpl.objects import object_set
 
@@ -81,11 +88,11 @@ def finish_stage(run_dir, stage, params: dict, outputs, renderer=None) -> Path:
     rel = []
     for o in outputs:
         o = Path(o).resolve()
-        if not o.exists():
+        if not (o.exists() or o.suffix == ".pt" and record_path(o).is_file()):  # an agent may be kept elsewhere
             raise FileNotFoundError(f"stage output {o} was not written")
         rel.append(str(o.relative_to(run_dir)))
     rel = sorted(set(rel))
-    weights = {o: hashlib.sha256((run_dir / o).read_bytes()).hexdigest() for o in rel if o.endswith(".pt")}
+    weights = {o: agent_sha256(run_dir / o) for o in rel if o.endswith(".pt")}
     man = {**provenance(params, renderer), "stage": stage, "object_set": object_set(), "outputs": rel,
            "weights_sha256": weights}  # weights may be kept out of git: these identify them
     path = stage_dir(run_dir, stage) / "manifest.json"
@@ -139,62 +146,21 @@ def agents_of(methods, archs, objects, seeds, scratch_seeds=None) -> list[tuple[
             for s in (scratch_seeds if m == "scratch" and scratch_seeds is not None else seeds)]
 
 
-# -- agents: stale ones set aside, never reused ----------------------------------------------------------
-
-def set_aside_if_stale(out, config, task: dict | None = None, log=print) -> bool:
-    """Move an agent file made for another config or ``task`` (which names the code that trains
-    it), or in an older checkpoint format, to ``*.stale.pt``, so that it is trained afresh."""
-    why, _ = _stale_reason(Path(out), config, task)
-    if why:
-        _set_aside(Path(out), why, log)
-    return bool(why)
-
-
-def _stale_reason(out: Path, config, task: dict | None = None) -> tuple[str | None, dict | None]:
-    """(why ``out`` or its partial checkpoint must not be reused or None, the checkpoint read)."""
-    from ohpl.agent import OutdatedCheckpoint, checkpoint_source, read_checkpoint
-
-    source = checkpoint_source(out)
-    if not source.exists():
-        return None, None
-    try:
-        ckpt = read_checkpoint(source)
-    except OutdatedCheckpoint:
-        return "by an older ohpl", None
-    if task is not None and ckpt["task"].get("code") != task.get("code"):
-        return "by other code", ckpt
-    same = ckpt["config"] == asdict(config) and task in (None, ckpt["task"])
-    return (None if same else "for other parameters"), ckpt
-
-
-def _set_aside(out: Path, why: str, log) -> None:
-    from ohpl.agent import history_csv_path, partial_path
-
-    stale, n = out.with_suffix(".stale.pt"), 1
-    while any(p.exists() for p in (stale, partial_path(stale))):  # an earlier stale agent is kept too
-        n += 1
-        stale = out.with_suffix(f".stale{n}.pt")
-    for src, dst in ((out, stale), (partial_path(out), partial_path(stale))):
-        for path, aside in ((src, dst), (history_csv_path(src), history_csv_path(dst))):
-            if path.exists():
-                path.replace(aside)
-    log(f"{out.name}: made {why}, moved to {stale.name}; training afresh")
-
-
 def train_agent(image, box, config, out, progress=False, log=print, margin: int | None = None, device="cpu",
                 augment=None):
     """``ohpl.agent.train`` with ``resume=True``; an agent file made for other parameters (image,
     box, margin, augmentation, config or code) is moved aside to ``*.stale.pt`` and trained afresh."""
     from ohpl.agent import localisation_task, train
+    from ohpl.agent_files import set_aside, stale_reason
     from ohpl.env import TRAIN_MARGIN
     from ohpl.images import check_box, check_image
 
     margin = TRAIN_MARGIN if margin is None else margin
     out = Path(out)
     image = check_image(image)
-    why, ckpt = _stale_reason(out, config, localisation_task(image, check_box(box, image.shape), margin, augment))
+    why, ckpt = stale_reason(out, config, localisation_task(image, check_box(box, image.shape), margin, augment))
     if why:
-        _set_aside(out, why, log)
+        set_aside(out, why, log)
     elif ckpt and not ckpt["progress"]["complete"]:
         log(f"{out.name}: resuming at episode {ckpt['progress']['episode']} of {config.episodes}")
     return train(image, box, config, out, resume=True, progress=progress, margin=margin, device=device,
@@ -206,21 +172,26 @@ def _proxy_job(job: dict) -> dict:
     evaluation is cached in ``train/runs/`` under a key of the agent file and the code that runs it."""
     import pandas as pd
 
-    from ohpl.agent import history_csv_path
+    from ohpl import agent_files
+    from ohpl.agent import history_csv_path, localisation_task
     from ohpl.code_digest import module_digest
     from ohpl.evaluate import localise
 
-    agent = train_agent(job["image"], job["box"], job["config"], job["out"], progress=job["progress"],
-                        margin=job["margin"], device=job["device"], augment=job["augment"])
+    task = localisation_task(job["image"], job["box"], job["margin"], job["augment"])
+    if not agent_files.recorded_only(job["out"], job["config"], task):  # else trained, weights elsewhere
+        train_agent(job["image"], job["box"], job["config"], job["out"], progress=job["progress"],
+                    margin=job["margin"], device=job["device"], augment=job["augment"])
+        agent_files.write_record(job["out"])
     hist = pd.read_csv(history_csv_path(job["out"]))
 
     def evaluate():
+        agent = agent_files.load_weights(job["out"], job["device"])
         res = localise(agent, job["image"], job["box"], trials=job["eval_trials"], seed=job["eval_seed"] + 12345)
         return pd.DataFrame([{**{f"success J>={t}": round(100 * v["success"], 1) for t, v in res["success"].items()},
                               "mean_steps_to_J>0.8": res["mean_steps_to_success"]}], dtype=float)  # None: NaN
 
     out = Path(job["out"])
-    key = {"agent": file_digest(out), "trials": job["eval_trials"], "seed": job["eval_seed"],
+    key = {"agent": agent_files.agent_digest(out), "trials": job["eval_trials"], "seed": job["eval_seed"],
            "code": module_digest("ohpl.evaluate", "ohpl.agent")}
     proxy = cached_frame(out.parent / "runs" / f"{out.stem}.proxy.csv", key, evaluate)
     return {"object": job["label"], "arch": job["arch"], "seed": job["config"].seed, "episodes": len(hist),
@@ -279,7 +250,13 @@ def load_scratch_trainer(spec: str):
 
 
 def _scratch_job(scratch_impl: str, job: dict) -> str:
-    load_scratch_trainer(scratch_impl)(**job)
+    from ohpl import agent_files
+    from ohpl.scratch import RANDOM_STEPS, scratch_task
+
+    task = scratch_task(job["object"], job.get("robot_urdf"), job.get("random_steps", RANDOM_STEPS))
+    if not agent_files.recorded_only(job["out"], job["config"], task):  # else trained, weights elsewhere
+        load_scratch_trainer(scratch_impl)(**job)
+        agent_files.write_record(job["out"])
     return str(job["out"])
 
 
@@ -315,18 +292,17 @@ def reach_study(run_dir, stage: str, objects, archs, methods, moving: bool, tria
 
 
 def _reach_model(run_dir, stage, moving, trials, eval_seed, renderer, robot_urdf, t_max, device, model):
-    from ohpl.agent import load_agent
+    from ohpl.agent_files import agent_digest, load_weights
     from ohpl.code_digest import module_digest
     from ohpl.robot.deploy import reach_runs
 
     method, arch, obj, seed = model
     path = agent_path(run_dir, method, obj, arch, seed)
-    key = {"agent": file_digest(path), "moving": moving, "trials": trials, "seed": eval_seed, "renderer": renderer,
+    key = {"agent": agent_digest(path), "moving": moving, "trials": trials, "seed": eval_seed, "renderer": renderer,
            "robot_urdf": robot_urdf, "t_max": t_max, "code": module_digest("ohpl.robot.deploy", "ohpl.agent")}
-    agent = load_agent(path, device)
     name = f"{method}_{arch}_{object_label(obj)}_s{seed}.csv"
-    return cached_frame(stage_dir(run_dir, stage) / "runs" / name, key,
-                        lambda: reach_runs(agent.act, obj, moving, trials, eval_seed, renderer, robot_urdf, t_max))
+    return cached_frame(stage_dir(run_dir, stage) / "runs" / name, key, lambda: reach_runs(
+        load_weights(path, device).act, obj, moving, trials, eval_seed, renderer, robot_urdf, t_max))
 
 
 def reach_stage(run_dir, stage: str, objects, archs, methods, seeds, scratch_seeds, trials: int, eval_seed: int,
@@ -357,18 +333,17 @@ def reach_stage(run_dir, stage: str, objects, archs, methods, seeds, scratch_see
 
 def _corruption_job(run_dir, conds, trials, eval_seed, t_max, archs, job):
     from ohpl import corruption
-    from ohpl.agent import load_agent
+    from ohpl.agent_files import agent_digest, load_weights
     from ohpl.code_digest import module_digest
 
     obj, seed = job
     cap = load_capture(run_dir, obj)
-    paths = {a: require(agent_path(run_dir, "ohpl", obj, a, seed), "train") for a in archs}
-    key = {"agents": {a: file_digest(p) for a, p in paths.items()}, "conditions": conds, "trials": trials,
+    paths = {a: require_agent(agent_path(run_dir, "ohpl", obj, a, seed), "train") for a in archs}
+    key = {"agents": {a: agent_digest(p) for a, p in paths.items()}, "conditions": conds, "trials": trials,
            "seed": eval_seed, "t_max": t_max, "code": module_digest("ohpl.corruption", "ohpl.agent")}
     path = stage_dir(run_dir, "corruption") / f"{object_label(obj)}_s{seed}.csv"
-    agents = {a: load_agent(p) for a, p in paths.items()}
-    frame = cached_frame(path, key, lambda: corruption.run(agents, cap["test"], object_label(obj), conds, trials,
-                                                           eval_seed, t_max=t_max))
+    frame = cached_frame(path, key, lambda: corruption.run({a: load_weights(p) for a, p in paths.items()}, cap["test"],
+                                                           object_label(obj), conds, trials, eval_seed, t_max=t_max))
     return frame.assign(seed=seed), path
 
 
@@ -383,7 +358,7 @@ def corruption_study(run_dir, objects, archs, seeds, conds, trials: int, eval_se
     for obj in objects:
         for seed in seeds:
             for arch in archs:
-                require(agent_path(run_dir, "ohpl", obj, arch, seed), "train")
+                require_agent(agent_path(run_dir, "ohpl", obj, arch, seed), "train")
     run = partial(_corruption_job, run_dir, conds, trials, eval_seed, t_max, tuple(archs))
     out = run_jobs(run, [(o, s) for o in objects for s in seeds], workers, "corruption", "agent", progress)
     return pd.concat([f for f, _ in out], ignore_index=True), [p for _, p in out]

@@ -20,7 +20,7 @@ from pathlib import Path
 
 from ohpl import report, stats, study
 from ohpl.objects import object_label
-from ohpl.run_cache import cached_frame, file_digest
+from ohpl.run_cache import cached_frame
 from ohpl.robot.scene import MOVE_SPEED, START_OFFSET, check_motion
 from ohpl.task import T_MAX
 
@@ -55,21 +55,20 @@ def sweep_jobs(models, offsets, speeds) -> list[tuple]:
 
 
 def _sweep_job(run_dir, trials, eval_seed, renderer, robot_urdf, t_max, device, job):
-    from ohpl.agent import load_agent
+    from ohpl.agent_files import agent_digest, load_weights
     from ohpl.code_digest import module_digest
     from ohpl.robot.deploy import reach_runs
 
     sweep, value, (method, arch, obj, seed) = job
     param, mode, _ = SWEEPS[sweep]
     path = study.agent_path(run_dir, method, obj, arch, seed)
-    key = {"agent": file_digest(path), "sweep": sweep, "value": value, "trials": trials, "seed": eval_seed,
+    key = {"agent": agent_digest(path), "sweep": sweep, "value": value, "trials": trials, "seed": eval_seed,
            "renderer": renderer, "robot_urdf": robot_urdf, "t_max": t_max,
            "code": module_digest("ohpl.robot.deploy", "ohpl.agent")}
     name = f"{sweep}_{value:g}_{method}_{arch}_{object_label(obj)}_s{seed}.csv"
 
     def compute():
-        agent = load_agent(path, device)
-        return reach_runs(agent.act, obj, mode == "moving", trials, eval_seed, renderer, robot_urdf, t_max,
+        return reach_runs(load_weights(path, device).act, obj, mode == "moving", trials, eval_seed, renderer, robot_urdf, t_max,
                           **{param: value})
 
     frame = cached_frame(study.stage_dir(run_dir, "sweeps") / "runs" / name, key, compute)

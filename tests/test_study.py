@@ -22,7 +22,7 @@ import torch
 import yaml
 
 from ohpl import params as params_file
-from ohpl import report, runner, study
+from ohpl import agent_files, report, runner, study
 from ohpl.agent import DQNConfig, history_csv_path, load_agent, partial_path
 from ohpl.manifest import write_json
 from ohpl.task import standard_error
@@ -238,6 +238,11 @@ def test_git_keeps_the_paper_run_folder_but_not_unfinished_checkpoints():
                            capture_output=True, text=True)
     # partial files, weights beyond seed 0 (their SHA-256 is in the manifest) and stale agents are ignored
     assert check.stdout.split() == [str(p) for p in paths[3:]]
+    kept = [agent_files.record_path(other_seed), Path(run_dir) / "static_reach" / "runs" / "ohpl_full_mug_s3.csv",
+            Path(run_dir) / "train" / "runs" / "mug_full_s3.proxy.key.json", Path("runs") / "quick" / "x.csv"]
+    check = subprocess.run(["git", "check-ignore", "--no-index", *map(str, kept)], cwd=runner.REPO,
+                           capture_output=True, text=True)
+    assert check.stdout.split() == [str(kept[-1])]  # records and cached evaluations are kept; runs/ of other presets not
 
 
 def test_agent_weights_may_be_absent_when_their_sha256_is_recorded(tmp_path):
@@ -362,7 +367,7 @@ def test_interrupted_training_resumes_from_its_checkpoint(tmp_path, monkeypatch)
     # an unfinished checkpoint for another config is set aside too, never resumed
     other = tmp_path / "b.pt"
     shutil.copy(partial_path(out), partial_path(other))
-    assert study.set_aside_if_stale(other, replace(config, episodes=3), log=lambda m: None)
+    assert agent_files.set_aside_if_stale(other, replace(config, episodes=3), log=lambda m: None)
     assert partial_path(other.with_suffix(".stale.pt")).is_file() and not partial_path(other).exists()
     logs = []
     study.train_agent(image, box, config, out, log=logs.append)
@@ -409,7 +414,10 @@ def test_a_trained_agents_proxy_row_is_cached_until_the_agent_or_its_evaluation_
     study.train_agents(*args, 5)  # other trials: evaluated afresh
     assert [k["trials"] for k in calls] == [5]
     agent = study.agent_path(tmp_path, "ohpl", "disc", "base", 0)
-    agent.unlink()  # the agent retrained (another file): evaluated afresh
+    agent.unlink()  # its weights elsewhere, its record here: neither trained nor evaluated again
+    pd.testing.assert_frame_equal(study.train_agents(*args, 5)[0], again)
+    assert [k["trials"] for k in calls] == [5] and not agent.exists()
+    agent_files.record_path(agent).unlink()  # the agent retrained (another file): evaluated afresh
     study.train_agents(*args, 5)
     assert [k["trials"] for k in calls] == [5, 5]
 
@@ -448,14 +456,32 @@ def test_scratch_agents_train_and_reach_in_worker_processes(tmp_path):
         study.reach_study(tmp_path, "two", ["mug"], ["base"], ["scratch", "ohpl"], moving=True, trials=1, seeds=[0], workers=2)
     # an agent trained on another task (here: in the older scene) is set aside, never resumed
     out, config, task = jobs[0]["out"], jobs[0]["config"], scratch_task("mug", None, 4)
-    assert not study.set_aside_if_stale(out, config, task)
-    assert study.set_aside_if_stale(out, config, {**task, "scene": "ohpl-scene/1"}, log=lambda m: None)
+    assert not agent_files.set_aside_if_stale(out, config, task)
+    assert agent_files.set_aside_if_stale(out, config, {**task, "scene": "ohpl-scene/1"}, log=lambda m: None)
     assert not out.exists() and out.with_suffix(".stale.pt").is_file()
     bad = [{**jobs[0], "object": "no_such_object", "out": tmp_path / "bad.pt"}]
     with pytest.raises(ValueError, match="no_such_object"):
         study.train_scratch_agents(bad, workers=2)
     with pytest.raises(ValueError, match="workers must be at least 1"):
         study.train_scratch_agents(jobs, workers=0)
+    # on another machine, from what git keeps (histories, records, cached runs) without the weights:
+    # the agents are not trained again and their runs come from the cache
+    study.train_scratch_agents(jobs, workers=1)  # the agent set aside above, trained again
+    before = reach("two", 1)
+    histories = [history_csv_path(job["out"]).read_bytes() for job in jobs]
+    digests = [hashlib.sha256(job["out"].read_bytes()).hexdigest() for job in jobs]
+    assert [agent_files.read_record(job["out"])["sha256"] for job in jobs] == digests
+    for job in jobs:
+        job["out"].unlink()
+    study.train_scratch_agents(jobs, workers=1)
+    assert [history_csv_path(job["out"]).read_bytes() for job in jobs] == histories
+    assert not any(job["out"].exists() for job in jobs)
+    pd.testing.assert_frame_equal(reach("two", 1), before)
+    (tmp_path / "two" / "runs" / "scratch_full_mug_s0.csv").unlink()  # an evaluation not cached needs the file
+    with pytest.raises(FileNotFoundError, match=f"mug_full_s0.pt \\(SHA-256 {digests[1]}\\) is not on this machine"):
+        reach("two", 1)
+    study.train_scratch_agents([{**jobs[1], "config": replace(jobs[1]["config"], episodes=3)}], workers=1)
+    assert load_agent(jobs[1]["out"]).config.episodes == 3  # recorded for other parameters: trained
 
 
 def test_an_error_stops_the_other_scratch_worker_at_once(tmp_path):
@@ -660,22 +686,26 @@ def test_a_failing_stage_stops_the_stages_beside_it(tmp_path):
     assert not runner.marker_path(run, "scratch").exists() and not (run / "corruption").exists()
 
 
-def test_an_agent_is_ready_once_there_or_once_its_running_stage_wrote_it(tmp_path):
+def test_an_agent_is_ready_once_there_or_once_its_running_stage_recorded_it(tmp_path):
     from ohpl import stage_overlap
 
     model = ("scratch", "full", "mug", 1)
     agent = study.agent_path(tmp_path, *[model[i] for i in (0, 2, 1, 3)])
+    record = agent_files.record_path(agent)
     with pytest.raises(FileNotFoundError, match="run the scratch stage"):
         stage_overlap.agent_ready(tmp_path, model)  # its stage is not running: it must be there
     agent.parent.mkdir(parents=True)
     agent.write_bytes(b"old")
     assert stage_overlap.agent_ready(tmp_path, model)
-    write_json(stage_overlap.running_path(tmp_path, "scratch"), {"started": agent.stat().st_mtime + 5})
-    assert not stage_overlap.agent_ready(tmp_path, model)  # older than the running stage: may be stale
-    os.utime(agent, (agent.stat().st_mtime + 10,) * 2)
-    assert stage_overlap.agent_ready(tmp_path, model)  # written by the running stage
     agent.unlink()
-    assert not stage_overlap.agent_ready(tmp_path, model)  # not yet written: wait
+    record.write_text("{}")
+    assert stage_overlap.agent_ready(tmp_path, model)  # recorded, its weights elsewhere
+    write_json(stage_overlap.running_path(tmp_path, "scratch"), {"started": record.stat().st_mtime + 5})
+    assert not stage_overlap.agent_ready(tmp_path, model)  # recorded before the running stage: may be stale
+    os.utime(record, (record.stat().st_mtime + 10,) * 2)
+    assert stage_overlap.agent_ready(tmp_path, model)  # recorded by the running stage
+    record.unlink()
+    assert not stage_overlap.agent_ready(tmp_path, model)  # not yet recorded: wait
 
 
 def test_jobs_wait_for_their_readiness_in_order(monkeypatch):
