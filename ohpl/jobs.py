@@ -3,7 +3,11 @@
 Every task asks for ``num_cpus`` slots and runs with a fixed thread count (``ohpl.threads``), so
 the same seed gives the same agent on any node with the same count. ``connect(address)`` joins a
 running cluster; with no address (and none in ``$OHPL_RAY_ADDRESS``) Ray starts on this machine
-with ``workers`` slots, listening on 127.0.0.1 only, and a random token. The cluster's address is exported in
+with ``workers`` slots, listening on 127.0.0.1 only, and a random token. Training job sets are
+``defer``red: each of their jobs waits for a slot that has stayed free for ``GRACE_S``, so the
+evaluations of the stages beside them (short jobs, which Ray queues) go first, and a finished agent
+is evaluated before the next one trains (its weights may be kept out of git: its cached
+evaluations are what a run resumed on another machine reuses). The cluster's address is exported in
 ``$OHPL_RAY_ADDRESS``, so the notebooks' kernels that the study starts join the same cluster.
 
 Tasks write their outputs themselves, atomically, into the run folder: on several nodes that folder
@@ -31,7 +35,8 @@ from ohpl import progress as study_progress
 ADDRESS_ENV = "OHPL_RAY_ADDRESS"
 RETRIES = 3
 CONNECT_TIMEOUT_S = 20
-POLL_S = 5.0  # how often waiting jobs are looked at again
+POLL_S = 1.0  # how often waiting jobs are looked at again
+GRACE_S = 3 * POLL_S  # how long a free slot stays free before a deferred job takes it
 _LOCAL = None  # (the `ray start` process, its temp folder) of a cluster started here
 
 
@@ -220,11 +225,28 @@ def _call(fn, job, threads: int):
     return fn(job)
 
 
+def _slot_kept_free(num_cpus: float, since: list) -> bool:
+    """For a deferred job set: whether a slot has been free for ``GRACE_S`` (``since[0]``: when it
+    was first seen free, or None)."""
+    import ray
+
+    if ray.available_resources().get("CPU", 0) < num_cpus:
+        since[0] = None
+        return False
+    now = time.monotonic()
+    since[0] = since[0] or now
+    if now - since[0] < GRACE_S:
+        return False
+    since[0] = None  # the next deferred job waits afresh, once Ray has counted this one
+    return True
+
+
 def run(fn, jobs: list, *, num_cpus: float = 1, threads: int = 1, desc="jobs", unit="job", progress=False,
-        bar_file=None, ready=None) -> list:
+        bar_file=None, ready=None, defer=False) -> list:
     """``fn(job)`` for every job as Ray tasks on the connected cluster; the results in the jobs'
     order. ``fn`` must pickle (a module-level function or a partial of one). With ``ready``, a job
-    is submitted once ``ready(job)`` is true (polled every ``POLL_S``; it may raise to stop the run)."""
+    is submitted once ``ready(job)`` is true (polled every ``POLL_S``; it may raise to stop the run);
+    with ``defer``, once a slot has stayed free for ``GRACE_S`` (other job sets go first)."""
     import ray
     from tqdm.auto import tqdm
 
@@ -234,7 +256,7 @@ def run(fn, jobs: list, *, num_cpus: float = 1, threads: int = 1, desc="jobs", u
     env = {"OMP_NUM_THREADS": str(threads), "OMP_WAIT_POLICY": "PASSIVE", "LP_NUM_THREADS": str(threads),
            "PYTHONPATH": os.pathsep.join(p for p in sys.path if p and Path(p).is_dir())}  # the driver's code
     task = ray.remote(num_cpus=num_cpus, max_retries=RETRIES, runtime_env={"env_vars": env})(_call)
-    refs, waiting = {}, list(range(len(jobs)))
+    refs, waiting, free_since = {}, list(range(len(jobs))), [None]
     results = [None] * len(jobs)
     with tqdm(total=len(jobs), desc=desc, unit=unit, disable=not progress, file=bar_file) as bar:
         finished, pending = 0, []
@@ -242,6 +264,8 @@ def run(fn, jobs: list, *, num_cpus: float = 1, threads: int = 1, desc="jobs", u
         try:
             while pending or waiting:
                 for i in [i for i in waiting if ready is None or ready(jobs[i])]:
+                    if defer and not _slot_kept_free(num_cpus, free_since):
+                        break
                     waiting.remove(i)
                     pending.append(ref := task.remote(fn, jobs[i], threads))
                     refs[ref] = i
@@ -273,9 +297,10 @@ def _result(ref):
 
 
 def run_jobs(fn, jobs: list, workers: int = 1, desc="jobs", unit="job", progress=False, threads: int | None = None,
-             ready=None) -> list:
+             ready=None, defer=False) -> list:
     """``fn(job)`` for every job: in this process when ``workers == 1`` and no cluster is set,
-    else as Ray tasks (``connect``, then ``run``). Results in the jobs' order; ``ready`` as in ``run``."""
+    else as Ray tasks (``connect``, then ``run``). Results in the jobs' order; ``ready`` and
+    ``defer`` as in ``run``."""
     from ohpl.threads import apply, configured
 
     threads = configured(threads)
@@ -294,4 +319,4 @@ def run_jobs(fn, jobs: list, workers: int = 1, desc="jobs", unit="job", progress
         study_progress.report(desc, len(results), len(jobs))
         return results
     connect(workers=workers)
-    return run(fn, jobs, threads=threads, desc=desc, unit=unit, progress=progress, ready=ready)
+    return run(fn, jobs, threads=threads, desc=desc, unit=unit, progress=progress, ready=ready, defer=defer)

@@ -222,7 +222,7 @@ def train_agents(run_dir, captures: dict, archs, seeds, episodes: int, margin: i
                              "device": device})
     from ohpl.jobs import run_jobs
 
-    rows = run_jobs(_proxy_job, _longest_first(jobs), workers, "OHPL agents", "agent", progress)
+    rows = run_jobs(_proxy_job, _longest_first(jobs), workers, "OHPL agents", "agent", progress, defer=True)
     files = [p for job in jobs for p in (job["out"], history_csv_path(job["out"]))]
     return pd.DataFrame(rows).sort_values(["object", "arch", "seed"], ignore_index=True), files
 
@@ -250,11 +250,16 @@ def load_scratch_trainer(spec: str):
 
 
 def _scratch_job(scratch_impl: str, job: dict) -> str:
+    """Train (or resume) one Scratch agent; the built-in trainer's agents are recorded, and one
+    recorded with its weights elsewhere is not trained again."""
     from ohpl import agent_files
     from ohpl.scratch import RANDOM_STEPS, scratch_task
 
+    if scratch_impl != SCRATCH_IMPL:
+        load_scratch_trainer(scratch_impl)(**job)
+        return str(job.get("out"))
     task = scratch_task(job["object"], job.get("robot_urdf"), job.get("random_steps", RANDOM_STEPS))
-    if not agent_files.recorded_only(job["out"], job["config"], task):  # else trained, weights elsewhere
+    if not agent_files.recorded_only(job["out"], job["config"], task):
         load_scratch_trainer(scratch_impl)(**job)
         agent_files.write_record(job["out"])
     return str(job["out"])
@@ -266,7 +271,7 @@ def train_scratch_agents(jobs: list[dict], workers: int = 1, scratch_impl=SCRATC
     from ohpl.jobs import run_jobs
 
     ordered = sorted(jobs, key=lambda job: job.get("arch") != "full")
-    run_jobs(partial(_scratch_job, scratch_impl), ordered, workers, "scratch agents", "agent", progress)
+    run_jobs(partial(_scratch_job, scratch_impl), ordered, workers, "scratch agents", "agent", progress, defer=True)
 
 
 # -- reaching -----------------------------------------------------------------------------------------------

@@ -720,3 +720,35 @@ def test_jobs_wait_for_their_readiness_in_order(monkeypatch):
 
     assert jobs.run_jobs(lambda j: 10 * j, [1, 2], ready=ready) == [10, 20]
     assert asked == [1, 1, 1, 2, 2, 2]
+
+
+def _timed_sleep(job):
+    import time
+
+    name, seconds, log = job
+    with open(log, "a") as f:
+        f.write(f"{name} {time.time()}\n")
+    time.sleep(seconds)
+
+
+def test_a_deferred_job_set_lets_the_evaluations_beside_it_go_first(tmp_path):
+    """Training jobs wait for a slot that stays free; an evaluation submitted meanwhile takes it."""
+    import threading
+
+    import ray
+
+    from ohpl import jobs
+
+    jobs.connect(workers=2)
+    slots = int(ray.cluster_resources()["CPU"])
+    log = tmp_path / "starts.txt"
+    train = [(f"train{i}", 5.0, log) for i in range(slots + 1)]
+    trainer = threading.Thread(target=jobs.run, args=(_timed_sleep, train), kwargs={"defer": True})
+    trainer.start()
+    end = time.monotonic() + 60
+    while len(log.read_text().splitlines() if log.exists() else []) < slots and time.monotonic() < end:
+        time.sleep(0.1)  # until the first `slots` training jobs run
+    jobs.run(_timed_sleep, [("eval", 0.1, log)])
+    trainer.join()
+    order = [line.split()[0] for line in sorted(log.read_text().splitlines(), key=lambda l: float(l.split()[1]))]
+    assert order == [f"train{i}" for i in range(slots)] + ["eval", f"train{slots}"]
