@@ -56,7 +56,7 @@ DEPENDS = {  # the stages whose outputs each stage reads
 }
 BESIDE = {  # upstream stages a stage may run beside: each of its jobs waits for its own agent
     "static_reach": ("train", "scratch"),
-    "moving_reach": ("scratch",),  # its claims read the train stage's tables
+    "moving_reach": ("scratch", "static_reach"),  # its claims wait for static's runs; they read train's tables
     "sweeps": ("train", "scratch"),
 }
 RESERVED = ("preset", "publish", "publish_dir", "run_dir", "description", "stages", "ray")

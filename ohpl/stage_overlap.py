@@ -42,6 +42,14 @@ def agent_ready(run_dir, model) -> bool:
     return record.is_file() and record.stat().st_mtime >= started
 
 
+def wait_until_done(run_dir, stage, poll_s: float = 1.0) -> None:
+    """Return once ``stage`` no longer runs beside the caller (at once where it does not)."""
+    import time
+
+    while running_path(run_dir, stage).exists():
+        time.sleep(poll_s)
+
+
 @lru_cache(maxsize=None)
 def tracked_kernel():
     """A kernel manager class that registers each instance, so that the runner can stop a stage's
