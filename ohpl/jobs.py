@@ -246,7 +246,8 @@ def run(fn, jobs: list, *, num_cpus: float = 1, threads: int = 1, desc="jobs", u
     """``fn(job)`` for every job as Ray tasks on the connected cluster; the results in the jobs'
     order. ``fn`` must pickle (a module-level function or a partial of one). With ``ready``, a job
     is submitted once ``ready(job)`` is true (polled every ``POLL_S``; it may raise to stop the run);
-    with ``defer``, once a slot has stayed free for ``GRACE_S`` (other job sets go first)."""
+    with ``defer`` (true, or true for the job), once a slot has stayed free for ``GRACE_S`` (other
+    job sets go first)."""
     import ray
     from tqdm.auto import tqdm
 
@@ -264,7 +265,7 @@ def run(fn, jobs: list, *, num_cpus: float = 1, threads: int = 1, desc="jobs", u
         try:
             while pending or waiting:
                 for i in [i for i in waiting if ready is None or ready(jobs[i])]:
-                    if defer and not _slot_kept_free(num_cpus, free_since):
+                    if (defer(jobs[i]) if callable(defer) else defer) and not _slot_kept_free(num_cpus, free_since):
                         break
                     waiting.remove(i)
                     pending.append(ref := task.remote(fn, jobs[i], threads))

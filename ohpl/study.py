@@ -222,15 +222,23 @@ def train_agents(run_dir, captures: dict, archs, seeds, episodes: int, margin: i
                              "device": device})
     from ohpl.jobs import run_jobs
 
-    rows = run_jobs(_proxy_job, _longest_first(jobs), workers, "OHPL agents", "agent", progress, defer=True)
+    rows = run_jobs(_proxy_job, _longest_first(jobs), workers, "OHPL agents", "agent", progress, defer=_to_train)
     files = [p for job in jobs for p in (job["out"], history_csv_path(job["out"]))]
     return pd.DataFrame(rows).sort_values(["object", "arch", "seed"], ignore_index=True), files
 
 
 def _longest_first(jobs: list[dict]) -> list[dict]:
-    """Full-arch agents take about 1.5x a base agent's time: starting them first lets the workers
-    finish closer together."""
-    return sorted(jobs, key=lambda job: job["config"].arch != "full")
+    """Finished agents first (their evaluations then start at once), then the full-arch agents,
+    which take about 1.5x a base agent's time: the workers finish closer together."""
+    return sorted(jobs, key=lambda job: (_to_train(job), job["config"].arch != "full"))
+
+
+def _to_train(job: dict) -> bool:
+    """Whether the job's agent is still to train (its file and its record absent): such a job is
+    deferred on Ray (``jobs.run``), the others take a moment."""
+    from ohpl.agent_files import record_path
+
+    return not (Path(job["out"]).is_file() or record_path(job["out"]).is_file())
 
 
 def load_scratch_trainer(spec: str):
@@ -267,11 +275,12 @@ def _scratch_job(scratch_impl: str, job: dict) -> str:
 
 def train_scratch_agents(jobs: list[dict], workers: int = 1, scratch_impl=SCRATCH_IMPL, progress=False) -> None:
     """Run the Scratch trainer once per job (its keyword arguments), ``workers`` agents at a time;
-    each agent resumes from its last checkpoint on the next run. Full-arch agents first."""
+    each agent resumes from its last checkpoint on the next run. Finished agents first, then full-arch ones."""
     from ohpl.jobs import run_jobs
 
-    ordered = sorted(jobs, key=lambda job: job.get("arch") != "full")
-    run_jobs(partial(_scratch_job, scratch_impl), ordered, workers, "scratch agents", "agent", progress, defer=True)
+    ordered = sorted(jobs, key=lambda job: ("out" not in job or _to_train(job), job.get("arch") != "full"))
+    run_jobs(partial(_scratch_job, scratch_impl), ordered, workers, "scratch agents", "agent", progress,
+             defer=lambda job: "out" not in job or _to_train(job))
 
 
 # -- reaching -----------------------------------------------------------------------------------------------
