@@ -23,6 +23,7 @@ Input: a runs frame, one row an episode, with ``success`` (0/1) and the agent's 
 
 from __future__ import annotations
 
+import math
 import numpy as np
 import pandas as pd
 
@@ -46,9 +47,10 @@ def iqm_weights(n: int) -> np.ndarray:
 
 
 def interquartile_mean(scores) -> float:
-    """Mean of the middle 50 % of ``scores``, boundary scores weighted by their share inside it."""
+    """Mean of the middle 50 % of ``scores``, boundary scores weighted by their share inside it;
+    summed exactly (``math.fsum``), so that a table's rounding does not depend on the CPU's BLAS."""
     x = np.sort(np.asarray(scores, dtype=float).ravel())
-    return float(x @ iqm_weights(x.size))
+    return math.fsum(x * iqm_weights(x.size))
 
 
 # -- validation and per-agent scores ----------------------------------------------------------------
