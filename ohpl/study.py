@@ -275,10 +275,11 @@ def _scratch_job(scratch_impl: str, job: dict) -> str:
 
 def train_scratch_agents(jobs: list[dict], workers: int = 1, scratch_impl=SCRATCH_IMPL, progress=False) -> None:
     """Run the Scratch trainer once per job (its keyword arguments), ``workers`` agents at a time;
-    each agent resumes from its last checkpoint on the next run. Finished agents first, then full-arch ones."""
+    each agent resumes from its last checkpoint on the next run. Finished agents first, then the
+    base agents, shorter to train than full ones (a run that is stopped has finished more agents)."""
     from ohpl.jobs import run_jobs
 
-    ordered = sorted(jobs, key=lambda job: ("out" not in job or _to_train(job), job.get("arch") != "full"))
+    ordered = sorted(jobs, key=lambda job: ("out" not in job or _to_train(job), job.get("arch") == "full"))
     run_jobs(partial(_scratch_job, scratch_impl), ordered, workers, "scratch agents", "agent", progress,
              defer=lambda job: "out" not in job or _to_train(job))
 
