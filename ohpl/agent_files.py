@@ -53,27 +53,20 @@ def recorded_only(out, config, task: dict) -> bool:
     return [record["config"], record["task"]] == same
 
 
-def agent_digest(out) -> str:
-    """The agent's digest as the evaluation caches key it (``run_cache.file_digest``): from its
-    file, else from its record; FileNotFoundError when neither is here."""
-    from ohpl.run_cache import file_digest
-
-    if Path(out).is_file():
-        return file_digest(out)
-    record = read_record(out)
-    if record is None:
-        raise FileNotFoundError(f"{out} is missing and has no record {record_path(out).name}")
-    return record["sha256"][:16]
-
-
 def agent_sha256(out) -> str:
-    """The full SHA-256 of the agent: of its file, else the one its record holds."""
+    """The SHA-256 of the agent: of its file, else the one its record holds; FileNotFoundError
+    when neither is here."""
     if Path(out).is_file():
         return hashlib.sha256(Path(out).read_bytes()).hexdigest()
     record = read_record(out)
     if record is None:
-        raise FileNotFoundError(f"stage output {out} was not written")
+        raise FileNotFoundError(f"{out} is missing and has no record {record_path(out).name}")
     return record["sha256"]
+
+
+def agent_digest(out) -> str:
+    """The agent's digest as the evaluation caches key it (``run_cache.file_digest``)."""
+    return agent_sha256(out)[:16]
 
 
 def load_weights(out, device="cpu"):

@@ -242,12 +242,12 @@ def _slot_kept_free(num_cpus: float, since: list) -> bool:
 
 
 def run(fn, jobs: list, *, num_cpus: float = 1, threads: int = 1, desc="jobs", unit="job", progress=False,
-        bar_file=None, ready=None, defer=False) -> list:
+        bar_file=None, ready=None, defer=None) -> list:
     """``fn(job)`` for every job as Ray tasks on the connected cluster; the results in the jobs'
     order. ``fn`` must pickle (a module-level function or a partial of one). With ``ready``, a job
     is submitted once ``ready(job)`` is true (polled every ``POLL_S``; it may raise to stop the run);
-    with ``defer`` (true, or true for the job), once a slot has stayed free for ``GRACE_S`` (other
-    job sets go first)."""
+    a job for which ``defer(job)`` is true, once a slot has stayed free for ``GRACE_S`` (other job
+    sets go first)."""
     import ray
     from tqdm.auto import tqdm
 
@@ -265,7 +265,7 @@ def run(fn, jobs: list, *, num_cpus: float = 1, threads: int = 1, desc="jobs", u
         try:
             while pending or waiting:
                 for i in [i for i in waiting if ready is None or ready(jobs[i])]:
-                    if (defer(jobs[i]) if callable(defer) else defer) and not _slot_kept_free(num_cpus, free_since):
+                    if defer is not None and defer(jobs[i]) and not _slot_kept_free(num_cpus, free_since):
                         break
                     waiting.remove(i)
                     pending.append(ref := task.remote(fn, jobs[i], threads))
@@ -298,7 +298,7 @@ def _result(ref):
 
 
 def run_jobs(fn, jobs: list, workers: int = 1, desc="jobs", unit="job", progress=False, threads: int | None = None,
-             ready=None, defer=False) -> list:
+             ready=None, defer=None) -> list:
     """``fn(job)`` for every job: in this process when ``workers == 1`` and no cluster is set,
     else as Ray tasks (``connect``, then ``run``). Results in the jobs' order; ``ready`` and
     ``defer`` as in ``run``."""

@@ -9,6 +9,7 @@ import concurrent.futures as cf
 import json
 import os
 import threading
+import time
 from functools import lru_cache
 from pathlib import Path
 
@@ -44,8 +45,6 @@ def agent_ready(run_dir, model) -> bool:
 
 def wait_until_done(run_dir, stage, poll_s: float = 1.0) -> None:
     """Return once ``stage`` no longer runs beside the caller (at once where it does not)."""
-    import time
-
     while running_path(run_dir, stage).exists():
         time.sleep(poll_s)
 

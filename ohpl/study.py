@@ -70,7 +70,7 @@ def require(path, stage: str) -> Path:
 
 
 def require_agent(path, stage: str) -> Path:
-    """An agent of an earlier stage: its file, or its record (``ohpl.agent_record``) where the
+    """An agent of an earlier stage: its file, or its record (``ohpl.agent_files``) where the
     weights are elsewhere; else ``require``'s error."""
     from ohpl.agent_files import record_path
 
@@ -234,11 +234,13 @@ def _longest_first(jobs: list[dict]) -> list[dict]:
 
 
 def _to_train(job: dict) -> bool:
-    """Whether the job's agent is still to train (its file and its record absent): such a job is
-    deferred on Ray (``jobs.run``), the others take a moment."""
+    """Whether the job's agent is still to train (its file and its record absent, or a job of
+    another trainer without ``out``): such a job is deferred on Ray (``jobs.run``), the others take
+    a moment."""
     from ohpl.agent_files import record_path
 
-    return not (Path(job["out"]).is_file() or record_path(job["out"]).is_file())
+    out = job.get("out")
+    return out is None or not (Path(out).is_file() or record_path(out).is_file())
 
 
 def load_scratch_trainer(spec: str):
@@ -263,14 +265,14 @@ def _scratch_job(scratch_impl: str, job: dict) -> str:
     from ohpl import agent_files
     from ohpl.scratch import RANDOM_STEPS, scratch_task
 
-    if scratch_impl != SCRATCH_IMPL:
-        load_scratch_trainer(scratch_impl)(**job)
-        return str(job.get("out"))
-    task = scratch_task(job["object"], job.get("robot_urdf"), job.get("random_steps", RANDOM_STEPS))
-    if not agent_files.recorded_only(job["out"], job["config"], task):
-        load_scratch_trainer(scratch_impl)(**job)
+    builtin = scratch_impl == SCRATCH_IMPL
+    if builtin and agent_files.recorded_only(job["out"], job["config"], scratch_task(
+            job["object"], job.get("robot_urdf"), job.get("random_steps", RANDOM_STEPS))):
+        return str(job["out"])
+    load_scratch_trainer(scratch_impl)(**job)
+    if builtin:
         agent_files.write_record(job["out"])
-    return str(job["out"])
+    return str(job.get("out"))
 
 
 def train_scratch_agents(jobs: list[dict], workers: int = 1, scratch_impl=SCRATCH_IMPL, progress=False) -> None:
@@ -279,9 +281,9 @@ def train_scratch_agents(jobs: list[dict], workers: int = 1, scratch_impl=SCRATC
     base agents, shorter to train than full ones (a run that is stopped has finished more agents)."""
     from ohpl.jobs import run_jobs
 
-    ordered = sorted(jobs, key=lambda job: ("out" not in job or _to_train(job), job.get("arch") == "full"))
+    ordered = sorted(jobs, key=lambda job: (_to_train(job), job.get("arch") == "full"))
     run_jobs(partial(_scratch_job, scratch_impl), ordered, workers, "scratch agents", "agent", progress,
-             defer=lambda job: "out" not in job or _to_train(job))
+             defer=_to_train)
 
 
 # -- reaching -----------------------------------------------------------------------------------------------

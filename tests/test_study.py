@@ -743,7 +743,7 @@ def test_a_deferred_job_set_lets_the_evaluations_beside_it_go_first(tmp_path):
     slots = int(ray.cluster_resources()["CPU"])
     log = tmp_path / "starts.txt"
     train = [(f"train{i}", 5.0, log) for i in range(slots + 1)]
-    trainer = threading.Thread(target=jobs.run, args=(_timed_sleep, train), kwargs={"defer": True})
+    trainer = threading.Thread(target=jobs.run, args=(_timed_sleep, train), kwargs={"defer": lambda job: True})
     trainer.start()
     end = time.monotonic() + 60
     while len(log.read_text().splitlines() if log.exists() else []) < slots and time.monotonic() < end:
