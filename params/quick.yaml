@@ -16,7 +16,8 @@ stages:
   capture:
     fig7_objects: 1
   train:
-    episodes: 150
+    episodes: 60
+    train_config: {batch_size: 16}  # the full arch's update is the stage's cost: half the paper's batch
     eval_trials: 20
     workers: 2  # two agents at once, one thread each
   corruption:
