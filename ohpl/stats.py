@@ -113,7 +113,7 @@ def bootstrap_cell(k, n, resamples: int = RESAMPLES, seed: int = 0, level: float
     p = _resample(k, n, rng.integers(k.size, size=(resamples, k.size)), rng)
     scores = k / n
     mean_lo, mean_hi = _interval(p.mean(axis=1), level)
-    iqm_lo, iqm_hi = _interval(np.sort(p, axis=1) @ iqm_weights(k.size), level)
+    iqm_lo, iqm_hi = _interval((np.sort(p, axis=1) * iqm_weights(k.size)).sum(axis=1), level)  # numpy sums: no BLAS
     pooled = float(k.sum() / n.sum())
     return {"agents": int(k.size), "runs": int(n.sum()), "mean": float(scores.mean()), "low": mean_lo,
             "high": mean_hi, "iqm": interquartile_mean(scores), "iqm_low": iqm_lo, "iqm_high": iqm_hi,
