@@ -242,12 +242,13 @@ def _slot_kept_free(num_cpus: float, since: list) -> bool:
 
 
 def run(fn, jobs: list, *, num_cpus: float = 1, threads: int = 1, desc="jobs", unit="job", progress=False,
-        bar_file=None, ready=None, defer=None) -> list:
+        bar_file=None, ready=None, defer=None, status=None) -> list:
     """``fn(job)`` for every job as Ray tasks on the connected cluster; the results in the jobs'
     order. ``fn`` must pickle (a module-level function or a partial of one). With ``ready``, a job
     is submitted once ``ready(job)`` is true (polled every ``POLL_S``; it may raise to stop the run);
     a job for which ``defer(job)`` is true, once a slot has stayed free for ``GRACE_S`` (other job
-    sets go first)."""
+    sets go first). ``status(job)``: how far a submitted job is (a short text or None), reported
+    beside the count."""
     import ray
     from tqdm.auto import tqdm
 
@@ -260,7 +261,7 @@ def run(fn, jobs: list, *, num_cpus: float = 1, threads: int = 1, desc="jobs", u
     refs, waiting, free_since = {}, list(range(len(jobs))), [None]
     results = [None] * len(jobs)
     with tqdm(total=len(jobs), desc=desc, unit=unit, disable=not progress, file=bar_file) as bar:
-        finished, pending = 0, []
+        finished, pending, running = 0, [], ""
         study_progress.report(desc, finished, len(jobs))
         try:
             while pending or waiting:
@@ -278,12 +279,21 @@ def run(fn, jobs: list, *, num_cpus: float = 1, threads: int = 1, desc="jobs", u
                     results[refs[ref]] = _result(ref)
                     bar.update()
                     finished += 1  # not bar.n: a disabled bar does not count
-                    study_progress.report(desc, finished, len(jobs))
+                now = _running(status, [jobs[refs[ref]] for ref in pending])
+                if done or now != running:
+                    running = now
+                    study_progress.report(desc, finished, len(jobs), running)
         except BaseException:
             for ref in pending:
                 ray.cancel(ref, force=True)
             raise
     return results
+
+
+def _running(status, jobs: list) -> str:
+    """The submitted jobs' ``status`` texts, joined (none without ``status``)."""
+    texts = [text for job in jobs if (text := status(job))] if status is not None else []
+    return ", ".join(texts)
 
 
 def _result(ref):
@@ -298,10 +308,10 @@ def _result(ref):
 
 
 def run_jobs(fn, jobs: list, workers: int = 1, desc="jobs", unit="job", progress=False, threads: int | None = None,
-             ready=None, defer=None) -> list:
+             ready=None, defer=None, status=None) -> list:
     """``fn(job)`` for every job: in this process when ``workers == 1`` and no cluster is set,
-    else as Ray tasks (``connect``, then ``run``). Results in the jobs' order; ``ready`` and
-    ``defer`` as in ``run``."""
+    else as Ray tasks (``connect``, then ``run``). Results in the jobs' order; ``ready``,
+    ``defer`` and ``status`` as in ``run``."""
     from ohpl.threads import apply, configured
 
     threads = configured(threads)
@@ -320,4 +330,5 @@ def run_jobs(fn, jobs: list, workers: int = 1, desc="jobs", unit="job", progress
         study_progress.report(desc, len(results), len(jobs))
         return results
     connect(workers=workers)
-    return run(fn, jobs, threads=threads, desc=desc, unit=unit, progress=progress, ready=ready, defer=defer)
+    return run(fn, jobs, threads=threads, desc=desc, unit=unit, progress=progress, ready=ready, defer=defer,
+               status=status)

@@ -1,8 +1,10 @@
 """How far a study's stages are, on its progress bar: each stage's jobs run in a kernel of their own,
 so they report ``done`` of ``total`` to a file in ``$OHPL_PROGRESS_DIR`` (set by the runner and
 inherited by the kernels), and the runner shows every unfinished job set beside the stage count
-(``study: 1/7 [..., OHPL agents 24/80, scratch agents 2/48]``). Without the variable (a notebook
-run by hand, a test) nothing is written."""
+(``study: 1/7 [..., OHPL agents 24/80, scratch agents 2/48 (650/1000 episodes, 700/1000
+episodes)]``: a
+training set also says how far its running agents are, from their last checkpoints). Without the
+variable (a notebook run by hand, a test) nothing is written."""
 
 from __future__ import annotations
 
@@ -17,14 +19,15 @@ ENV = "OHPL_PROGRESS_DIR"
 EVERY_S = 2.0  # how often the bar is refreshed from the reports
 
 
-def report(desc: str, done: int, total: int) -> None:
-    """Record that ``done`` of the ``total`` jobs called ``desc`` are finished (when a study runs)."""
+def report(desc: str, done: int, total: int, running: str = "") -> None:
+    """Record that ``done`` of the ``total`` jobs called ``desc`` are finished, and how far the
+    running ones are (``running``, shown in brackets; when a study runs)."""
     folder = os.environ.get(ENV)
     if folder:
         from ohpl.manifest import write_json
 
         write_json(Path(folder) / f"{desc.replace(' ', '_').replace('/', '_')}.json",
-                   {"desc": desc, "done": int(done), "total": int(total)})
+                   {"desc": desc, "done": int(done), "total": int(total), **({"running": running} if running else {})})
 
 
 def summary(folder) -> str:
@@ -36,7 +39,8 @@ def summary(folder) -> str:
         except (OSError, ValueError):  # a report being replaced is read at the next refresh
             continue
         if rec["done"] < rec["total"]:
-            parts.append(f"{rec['desc']} {rec['done']}/{rec['total']}")
+            running = f" ({rec['running']})" if rec.get("running") else ""
+            parts.append(f"{rec['desc']} {rec['done']}/{rec['total']}{running}")
     return ", ".join(parts)
 
 

@@ -222,7 +222,8 @@ def train_agents(run_dir, captures: dict, archs, seeds, episodes: int, margin: i
                              "device": device})
     from ohpl.jobs import run_jobs
 
-    rows = run_jobs(_proxy_job, _longest_first(jobs), workers, "OHPL agents", "agent", progress, defer=_to_train)
+    rows = run_jobs(_proxy_job, _longest_first(jobs), workers, "OHPL agents", "agent", progress, defer=_to_train,
+                    status=_training_status)
     files = [p for job in jobs for p in (job["out"], history_csv_path(job["out"]))]
     return pd.DataFrame(rows).sort_values(["object", "arch", "seed"], ignore_index=True), files
 
@@ -241,6 +242,21 @@ def _to_train(job: dict) -> bool:
 
     out = job.get("out")
     return out is None or not (Path(out).is_file() or record_path(out).is_file())
+
+
+def _training_status(job: dict) -> str | None:
+    """``E/N episodes`` of a job's agent in training, from the history of its last checkpoint."""
+    from ohpl.agent import history_csv_path, partial_path
+
+    out, config = job.get("out"), job.get("config")
+    if out is None or config is None:
+        return None
+    try:
+        with history_csv_path(partial_path(out)).open() as f:
+            episodes = sum(1 for _ in f) - 1  # the header
+    except OSError:  # no checkpoint yet, or the agent is finished
+        return None
+    return f"{max(episodes, 0)}/{config.episodes} episodes"
 
 
 def load_scratch_trainer(spec: str):
@@ -283,7 +299,7 @@ def train_scratch_agents(jobs: list[dict], workers: int = 1, scratch_impl=SCRATC
 
     ordered = sorted(jobs, key=lambda job: (_to_train(job), job.get("arch") == "full"))
     run_jobs(partial(_scratch_job, scratch_impl), ordered, workers, "scratch agents", "agent", progress,
-             defer=_to_train)
+             defer=_to_train, status=_training_status)
 
 
 # -- reaching -----------------------------------------------------------------------------------------------

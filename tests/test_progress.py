@@ -43,6 +43,28 @@ def test_jobs_on_ray_report_too(tmp_path, monkeypatch):
         assert json.loads((folder / "ray_jobs.json").read_text()) == {"desc": "ray jobs", "done": 3, "total": 3}
 
 
+def test_running_jobs_say_how_far_they_are(tmp_path, monkeypatch):
+    """A job set's ``status`` of its submitted jobs shows in brackets while they run, and goes once
+    they are done."""
+    monkeypatch.delenv(jobs.ADDRESS_ENV, raising=False)
+    bar = Bar()
+    with progress.shown(tmp_path / "progress", bar, every_s=0.05) as folder:
+        assert jobs.run_jobs(time.sleep, [2.0, 2.0], workers=2, desc="slow jobs", status=lambda s: f"{s} s") == [None, None]
+        assert progress.summary(folder) == ""
+    assert "slow jobs 0/2 (2.0 s, 2.0 s)" in bar.postfixes
+
+
+def test_a_training_job_reports_its_checkpointed_episodes(tmp_path):
+    from ohpl import study
+    from ohpl.agent import DQNConfig, history_csv_path, partial_path
+
+    job = {"out": tmp_path / "mug_full_s0.pt", "config": DQNConfig(episodes=1000)}
+    assert study._training_status(job) is None  # no checkpoint yet
+    history_csv_path(partial_path(job["out"])).write_text("episode,return\n" + "0,1.0\n" * 650)
+    assert study._training_status(job) == "650/1000 episodes"
+    assert study._training_status({"label": "a reach model"}) is None
+
+
 def test_without_a_study_nothing_is_written(tmp_path, monkeypatch):
     monkeypatch.delenv(progress.ENV, raising=False)
     monkeypatch.chdir(tmp_path)
