@@ -292,8 +292,9 @@ def run(fn, jobs: list, *, num_cpus: float = 1, threads: int = 1, desc="jobs", u
 
 def _running(status, jobs: list) -> str:
     """The submitted jobs' ``status`` texts, joined (none without ``status``)."""
-    texts = [text for job in jobs if (text := status(job))] if status is not None else []
-    return ", ".join(texts)
+    if status is None:
+        return ""
+    return ", ".join(text for job in jobs if (text := status(job)))
 
 
 def _result(ref):

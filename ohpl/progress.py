@@ -2,9 +2,8 @@
 so they report ``done`` of ``total`` to a file in ``$OHPL_PROGRESS_DIR`` (set by the runner and
 inherited by the kernels), and the runner shows every unfinished job set beside the stage count
 (``study: 1/7 [..., OHPL agents 24/80, scratch agents 2/48 (650/1000 episodes, 700/1000
-episodes)]``: a
-training set also says how far its running agents are, from their last checkpoints). Without the
-variable (a notebook run by hand, a test) nothing is written."""
+episodes)]``: a training set also says how far its running agents are, from their last
+checkpoints). Without the variable (a notebook run by hand, a test) nothing is written."""
 
 from __future__ import annotations
 
