@@ -1,7 +1,7 @@
 """The sweeps (stage ``sweeps``, notebook 07): success against the start offset and against the
 floating object's speed, per model, with intervals over agents (``ohpl.stats``).
 
-- Offset sweep: static task, every model from the 9 starts x 3 lights x ``trials`` at each
+- Offset sweep: static task, every model from the 9 starts x 3 lights (or ``lights``) x ``trials`` at each
   ``start_offset`` (``ohpl.robot.scene``: the off-axis distance of the 8 outer starts); success per
   start row (top T/TL/TR, middle M/ML/MR, bottom B/BL/BR).
 - Speed sweep: moving task at the default offset, each ``move_speed`` (m per step per axis; 0:
@@ -22,6 +22,7 @@ from ohpl import report, stats, study
 from ohpl.objects import object_label
 from ohpl.run_cache import cached_frame
 from ohpl.robot.scene import MOVE_SPEED, START_OFFSET, check_motion
+from ohpl.robot.sim import LIGHTS
 from ohpl.task import T_MAX
 
 ROWS = {"top": ("T", "TL", "TR"), "middle": ("M", "ML", "MR"), "bottom": ("B", "BL", "BR")}
@@ -54,7 +55,7 @@ def sweep_jobs(models, offsets, speeds) -> list[tuple]:
             + [("speed", v, m) for v in speeds for m in models])
 
 
-def _sweep_job(run_dir, trials, eval_seed, renderer, robot_urdf, t_max, device, job):
+def _sweep_job(run_dir, trials, eval_seed, renderer, robot_urdf, t_max, device, lights, job):
     from ohpl.agent_files import agent_digest, load_weights
     from ohpl.code_digest import module_digest
     from ohpl.robot.deploy import reach_runs
@@ -64,12 +65,12 @@ def _sweep_job(run_dir, trials, eval_seed, renderer, robot_urdf, t_max, device, 
     path = study.agent_path(run_dir, method, obj, arch, seed)
     key = {"agent": agent_digest(path), "sweep": sweep, "value": value, "trials": trials, "seed": eval_seed,
            "renderer": renderer, "robot_urdf": robot_urdf, "t_max": t_max,
-           "code": module_digest("ohpl.robot.deploy", "ohpl.agent")}
+           "code": module_digest("ohpl.robot.deploy", "ohpl.agent"), **study.lights_key(lights)}
     name = f"{sweep}_{value:g}_{method}_{arch}_{object_label(obj)}_s{seed}.csv"
 
     def compute():
         return reach_runs(load_weights(path, device).act, obj, mode == "moving", trials, eval_seed, renderer, robot_urdf, t_max,
-                          **{param: value})
+                          lights, **{param: value})
 
     frame = cached_frame(study.stage_dir(run_dir, "sweeps") / "runs" / name, key, compute)
     return frame.assign(sweep=sweep, value=value, method=method, arch=arch, seed=seed)
@@ -83,9 +84,9 @@ def _job_ready(run_dir, job) -> bool:
 
 def sweep_runs(run_dir, objects, archs, methods, seeds, scratch_seeds, offsets, speeds, trials: int,
                eval_seed: int = 0, renderer="auto", robot_urdf=None, t_max=T_MAX, workers: int = 1,
-               progress=False, device="cpu"):
-    """Every model over both sweeps, ``workers`` jobs at a time: one row a run, with ``sweep``,
-    ``value`` and the start's ``row``."""
+               progress=False, device="cpu", lights=None):
+    """Every model over both sweeps, ``workers`` jobs at a time, under ``lights`` (None: all 3): one
+    row a run, with ``sweep``, ``value`` and the start's ``row``."""
     import pandas as pd
 
     from ohpl.jobs import run_jobs
@@ -93,7 +94,8 @@ def sweep_runs(run_dir, objects, archs, methods, seeds, scratch_seeds, offsets, 
     offsets, speeds = check_values(offsets, speeds)
     models = [m for m in study.agents_of(methods, archs, objects, seeds, scratch_seeds)
               if not (m[0] == "scratch" and m[1] == "aug")]  # augmentation is OHPL's proxy training
-    run = partial(_sweep_job, run_dir, trials, eval_seed, renderer, robot_urdf, t_max, device)
+    run = partial(_sweep_job, run_dir, trials, eval_seed, renderer, robot_urdf, t_max, device,
+                  study.check_lights(lights))
     frames = run_jobs(run, sweep_jobs(models, offsets, speeds), workers, "sweeps", "job", progress,
                       ready=partial(_job_ready, run_dir))
     runs = pd.concat(frames, ignore_index=True)
@@ -148,10 +150,11 @@ def scratch_note(frame) -> str:
     return SCRATCH_NOTE if (frame["method"] == "scratch").any() else ""
 
 
-def curve_figure(table, sweep: str):
-    """Success against the sweep's value, one line per model with its interval band over agents;
-    the offset sweep has one panel per start row, with the paper's bottom-row range and the
-    default offset marked; the speed sweep marks the paper's Scratch moving success."""
+def curve_figure(table, sweep: str, lights: int = 3):
+    """Success against the sweep's value, one line per model with its interval band over agents
+    (runs from the 9 starts under ``lights`` lights); the offset sweep has one panel per start row,
+    with the paper's bottom-row range and the default offset marked; the speed sweep marks the
+    paper's Scratch moving success."""
     import matplotlib.pyplot as plt
 
     panels = list(ROWS) if sweep == "offset" else [None]
@@ -167,7 +170,7 @@ def curve_figure(table, sweep: str):
             ax.axhline(PAPER_SCRATCH_MOVING, color="0.4", ls=":", label="paper Scratch, moving")
         ax.axvline(START_OFFSET if sweep == "offset" else MOVE_SPEED, color="0.6", ls="--", lw=0.8,
                    label="default (Tables I, II)")
-        ax.set_title(f"{row} starts" if row else "moving object, 9 starts x 3 lights")
+        ax.set_title(f"{row} starts" if row else f"moving object, 9 starts x {lights} light{'s' * (lights != 1)}")
         ax.set_xlabel(SWEEPS[sweep][2])
         ax.set_ylim(-2, 102)
         ax.grid(alpha=0.3)
@@ -187,24 +190,26 @@ def write_outputs(runs, run_dir, preset: str, objects, resamples: int = stats.RE
         table = curve_table(runs, sweep, resamples)
         texts[sweep] = curve_markdown(table, sweep)
         rows = runs[runs["sweep"] == sweep]
-        note = (f"{len(objects)} object(s) ({', '.join(object_label(o) for o in objects)}); {model_counts(rows)}; "
-                f"preset {preset}. Cells: mean success % over agents [95 % interval: two-level bootstrap over agents "
+        lights = sorted(set(rows["light"]))
+        only = "" if len(lights) == len(LIGHTS) else f"; light(s) {', '.join(lights)} only"
+        note = (f"{len(objects)} object(s) ({', '.join(object_label(o) for o in objects)}); "
+                f"{model_counts(rows)}{only}; preset {preset}. Cells: mean success % over agents [95 % interval: two-level bootstrap over agents "
                 f"and runs]. {scratch_note(rows)}").strip()
         outputs += report.write_table(table, texts[sweep], Path(run_dir) / "tables", f"sweep_{sweep}",
                                       f"Success against {SWEEPS[sweep][2]}", note, caption="")
-        outputs += report.save_figure(curve_figure(table, sweep), run_dir, f"fig_sweep_{sweep}", preset, objects,
-                                      object_set)
+        outputs += report.save_figure(curve_figure(table, sweep, len(lights)), run_dir, f"fig_sweep_{sweep}", preset,
+                                      objects, object_set)
     return outputs, texts
 
 
 def sweep_stage(run_dir, objects, archs, methods, seeds, scratch_seeds, offsets, speeds, trials: int, eval_seed: int,
-                renderer, robot_urdf, t_max, workers: int, preset: str, progress=False, device="cpu"):
+                renderer, robot_urdf, t_max, workers: int, preset: str, progress=False, device="cpu", lights=None):
     """What notebook 07 computes: the runs (``sweeps/runs.csv``), tables and figures; returns
     (runs, the tables' Markdown, the outputs)."""
     from ohpl.manifest import atomic_write
 
     runs = sweep_runs(run_dir, objects, archs, methods, seeds, scratch_seeds, offsets, speeds, trials, eval_seed,
-                      renderer, robot_urdf, t_max, workers, progress, device)
+                      renderer, robot_urdf, t_max, workers, progress, device, lights)
     runs_csv = study.stage_dir(run_dir, "sweeps") / "runs.csv"
     atomic_write(runs_csv, lambda tmp: runs.to_csv(tmp, index=False))
     outputs, texts = write_outputs(runs, run_dir, preset, objects)

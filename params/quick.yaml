@@ -1,7 +1,7 @@
 # Quick smoke run of every stage of the study on whatever assets are present:
 #   ohpl study --params params/quick.yaml
-# Every figure is labelled "QUICK SMOKE RUN — not paper scale". The tables keep the full grid
-# (9 starts x 3 lights) with 1 trial. Budget: at most 15 minutes on a 2-core machine.
+# Every figure is labelled "QUICK SMOKE RUN — not paper scale". The reach tables keep the 9 starts,
+# under one light (of 3) with 1 trial. Budget: at most 15 minutes on a 2-core machine.
 preset: quick
 publish: false  # never overwrites the committed figures/
 run_dir: runs/quick
@@ -30,13 +30,16 @@ stages:
     workers: 2
   static_reach:
     trials: 1
+    lights: [left]  # the robot's runs are about half the preset's time: one light of three
     workers: 2  # two models at once, one thread each
   moving_reach:
     trials: 1
+    lights: [left]
     workers: 2
   sweeps:  # smoke scale: two values of each sweep, short episodes
     offsets: [0.04, 0.12]
     speeds: [0.0, 0.04]
     trials: 1
+    lights: [left]
     t_max: 10
     workers: 2

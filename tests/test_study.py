@@ -435,6 +435,31 @@ def test_a_cached_frame_is_reused_for_its_key_and_computed_afresh_for_another(tm
     assert len(calls) == 2
 
 
+def test_reach_lights_are_checked_and_every_light_keeps_the_default_key():
+    assert study.check_lights(None) is None and study.check_lights(["above", "left", "right"]) is None
+    assert study.check_lights(["right"]) == ["right"] and study.lights_key(["right"]) == {"lights": ["right"]}
+    for bad in ("left", [], ["left", "left"], ["sun"]):
+        with pytest.raises(ValueError, match="lights must be null or a list of distinct names from left, right, above"):
+            study.check_lights(bad)
+
+
+def test_the_committed_reach_runs_keep_their_cache_keys(monkeypatch):
+    """The paper run's cached static and sweep runs are found under the keys the code builds now."""
+    from ohpl import sweeps
+
+    run_dir, keys = runner.REPO / "results" / "paper", []
+    capture = lambda path, key, compute: keys.append((path, key)) or pd.DataFrame()
+    monkeypatch.setattr(study, "cached_frame", capture)
+    monkeypatch.setattr(sweeps, "cached_frame", capture)
+    model = ("ohpl", "base", "baseball", 0)
+    study._reach_model(run_dir, "static_reach", False, 1, 0, "auto", None, 50, "cpu", None, model)
+    sweeps._sweep_job(run_dir, 1, 0, "auto", None, 50, "cpu", None, ("offset", 0.04, model))
+    for path, key in keys:
+        assert key == json.loads(path.with_suffix(".key.json").read_text()), path
+    study._reach_model(run_dir, "static_reach", False, 1, 0, "auto", None, 50, "cpu", ["left"], model)
+    assert keys[-1][1] == {**keys[0][1], "lights": ["left"]}
+
+
 def test_scratch_agents_train_and_reach_in_worker_processes(tmp_path):
     config = DQNConfig(episodes=2, t_max=4, learning_starts=4, batch_size=4, checkpoint_every=1)
     jobs = [{"object": "mug", "arch": arch, "config": replace(config, arch=arch), "progress": False,
@@ -451,6 +476,9 @@ def test_scratch_agents_train_and_reach_in_worker_processes(tmp_path):
     one, two = reach("one", 1), reach("two", 2)
     assert len(one) == 2 * 27 and list(one["arch"]) == ["base"] * 27 + ["full"] * 27
     pd.testing.assert_frame_equal(one, two)
+    lit = study.reach_study(tmp_path, "lit", ["mug"], ["base"], ["scratch"], moving=False, trials=1, seeds=[0], t_max=2,
+                            lights=["above"])
+    assert len(lit) == 9 and set(lit["light"]) == {"above"}
     assert sorted(p.name for p in (tmp_path / "two" / "runs").glob("*.csv")) == ["scratch_base_mug_s0.csv", "scratch_full_mug_s0.csv"]
     with pytest.raises(FileNotFoundError, match="run the train stage"):  # before any worker starts
         study.reach_study(tmp_path, "two", ["mug"], ["base"], ["scratch", "ohpl"], moving=True, trials=1, seeds=[0], workers=2)
