@@ -116,7 +116,19 @@ def stage_parameters(params: dict, notebooks_dir=NOTEBOOKS, where: str = "params
         if "preset" in names:
             values["preset"] = params.get("preset", "custom")
         out[stage] = values
+    _check_lights(out, where)
     return out
+
+
+def _check_lights(per_stage: dict, where: str) -> None:
+    """Refuse a reach stage's bad ``lights`` before any stage runs."""
+    from ohpl.study import check_lights
+
+    for stage in ("static_reach", "moving_reach", "sweeps"):
+        try:
+            check_lights(per_stage.get(stage, {}).get("lights"))
+        except ValueError as err:
+            raise ValueError(f"{stage} in {where}: {err}") from None
 
 
 def stage_hashes(stage_params: dict[str, dict], notebooks_dir=NOTEBOOKS) -> dict[str, str]:

@@ -441,6 +441,9 @@ def test_reach_lights_are_checked_and_every_light_keeps_the_default_key():
     for bad in ("left", [], ["left", "left"], ["sun"]):
         with pytest.raises(ValueError, match="lights must be null or a list of distinct names from left, right, above"):
             study.check_lights(bad)
+    with pytest.raises(ValueError, match="^sweeps in p.yaml: lights must be"):
+        runner.stage_parameters({"stages": {"sweeps": {"lights": ["sun"]}}}, where="p.yaml")
+    assert runner.stage_parameters({"stages": {"sweeps": {"lights": ["left"]}}})["sweeps"]["lights"] == ["left"]
 
 
 def test_the_committed_reach_runs_keep_their_cache_keys(monkeypatch):
