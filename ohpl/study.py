@@ -376,7 +376,7 @@ def reach_stage(run_dir, stage: str, objects, archs, methods, seeds, scratch_see
     per_cell = len(used) * 9 * trials if moving else len(objects) * len(used) * trials
     n_seeds = f"{len(seeds)} OHPL seed(s), {len(scratch_seeds if scratch_seeds is not None else seeds)} Scratch seed(s)"
     only = "" if lights is None else f", light(s) {', '.join(used)} only"
-    note = (f"Ours: {len(objects)} object(s) ({labels}), {n_seeds}{only}, {per_cell} runs per agent and cell, "
+    note = (f"Ours: {len(objects)} object(s) ({labels}), {n_seeds}{only}, {per_cell} run{'s' * (per_cell != 1)} per agent and cell, "
             f"preset {preset}. "
             f"Paper: 8 YCB objects, one agent, n = {81 if moving else 24}. Cells: success % (binomial SE % over runs, "
             f"which treats runs of one agent as independent: see the intervals over agents).")

@@ -22,9 +22,9 @@ def tiny_params(run_dir) -> dict:
             "train": {"episodes": 3, "eval_trials": 2, "train_config": {"learning_starts": 40, "checkpoint_every": 2}},
             "corruption": {"trials": 1, "t_max": 4, "blur_kernels": [7], "noise_variances": [10], "lights": ["right"]},
             "scratch": {"episodes": 2, "random_steps": 20, "scratch_config": {"learning_starts": 20, "t_max": 5}},
-            "static_reach": {"trials": 1, "t_max": 2},
+            "static_reach": {"trials": 1, "t_max": 2, "lights": ["above"]},
             "moving_reach": {"trials": 1, "t_max": 2},
-            "sweeps": {"offsets": [0.12], "speeds": [0.04], "trials": 1, "t_max": 2},
+            "sweeps": {"offsets": [0.12], "speeds": [0.04], "trials": 1, "t_max": 2, "lights": ["above"]},
         },
     }
 
@@ -76,8 +76,11 @@ def test_the_study_runs_every_notebook(tiny_run):
     assert sorted(set(runs["seed"])) == [0, 1] and len(runs) == 2 * 2 * 2 * 27  # methods x archs x seeds x grid
     assert sorted(p.name for p in (run_dir / "train").glob("*.pt")) == [
         f"mug_{a}_s{s}.pt" for a in ("base", "full") for s in (0, 1)]
+    for stage in ("static_reach", "sweeps"):  # under the one light they were given
+        assert set(pd.read_csv(run_dir / stage / "runs.csv")["light"]) == {"above"}, stage
     t1 = (run_dir / "tables" / "table1_static.md").read_text()
     assert "paper" in t1 and "95.8 (4.1)" in t1  # OHPL base at M, beside ours
+    assert "light(s) above only, 1 run per agent and cell" in t1
     for stage in runner.STAGES:
         man = json.loads((run_dir / stage / "manifest.json").read_text())
         assert man["outputs"] and "git_commit" in man and "versions" in man
