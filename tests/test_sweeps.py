@@ -100,6 +100,8 @@ def sweep_frame() -> "pd.DataFrame":
     from ohpl import sweeps
     from ohpl.task import STARTS
 
+    LIGHTS = ("left", "right", "above")
+
     rows = []
     for seed in (0, 1):
         for value in (0.04, 0.12):
@@ -108,11 +110,11 @@ def sweep_frame() -> "pd.DataFrame":
                     fail = sweeps.ROW_OF[start] == "bottom" and value == 0.12 and trial < 2 + seed
                     rows.append({"sweep": "offset", "value": value, "method": "ohpl", "arch": "full", "seed": seed,
                                  "object": "mug", "start": start, "row": sweeps.ROW_OF[start], "trial": trial,
-                                 "success": int(not fail), "renderer": "tiny"})
+                                 "light": LIGHTS[trial % 3], "success": int(not fail), "renderer": "tiny"})
         for value in (0.0, 0.04):
             rows += [{"sweep": "speed", "value": value, "method": "scratch", "arch": "base", "seed": seed,
-                      "object": "mug", "start": "M", "row": "middle", "trial": t, "success": int(value == 0 or t < 1),
-                      "renderer": "tiny"} for t in range(4)]
+                      "object": "mug", "start": "M", "row": "middle", "trial": t, "light": LIGHTS[t % 3],
+                      "success": int(value == 0 or t < 1), "renderer": "tiny"} for t in range(4)]
     return pd.DataFrame(rows)
 
 
@@ -140,6 +142,9 @@ def test_curve_tables_are_means_over_agents_per_row_and_value(tmp_path):
     speed_md, offset_md = ((tmp_path / "tables" / f"sweep_{s}.md").read_text() for s in ("speed", "offset"))
     assert "not retrained" in speed_md and "Scratch-base 2 agents (2 seeds)" in speed_md
     assert "not retrained" not in offset_md and "OHPL-full 2 agents (2 seeds)" in offset_md  # no Scratch in it
+    assert "only" not in offset_md
+    sweeps.write_outputs(runs[runs["light"] == "left"], tmp_path, "test", ["mug"], resamples=20)
+    assert "OHPL-full 2 agents (2 seeds); light(s) left only" in (tmp_path / "tables" / "sweep_offset.md").read_text()
 
 
 def test_sweep_values_are_checked_against_the_scene():
