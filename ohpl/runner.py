@@ -122,7 +122,7 @@ def stage_parameters(params: dict, notebooks_dir=NOTEBOOKS, where: str = "params
 
 def _check_lights(per_stage: dict, where: str) -> None:
     """Refuse a reach stage's bad ``lights`` before any stage runs."""
-    from ohpl.study import check_lights
+    from ohpl.reach import check_lights
 
     for stage in ("static_reach", "moving_reach", "sweeps"):
         try:

@@ -18,7 +18,7 @@ from __future__ import annotations
 from functools import partial
 from pathlib import Path
 
-from ohpl import report, stats, study
+from ohpl import reach, report, stats, study
 from ohpl.objects import object_label
 from ohpl.run_cache import cached_frame
 from ohpl.robot.scene import MOVE_SPEED, START_OFFSET, check_motion
@@ -65,7 +65,7 @@ def _sweep_job(run_dir, trials, eval_seed, renderer, robot_urdf, t_max, device, 
     path = study.agent_path(run_dir, method, obj, arch, seed)
     key = {"agent": agent_digest(path), "sweep": sweep, "value": value, "trials": trials, "seed": eval_seed,
            "renderer": renderer, "robot_urdf": robot_urdf, "t_max": t_max,
-           "code": module_digest("ohpl.robot.deploy", "ohpl.agent"), **study.lights_key(lights)}
+           "code": module_digest("ohpl.robot.deploy", "ohpl.agent"), **reach.lights_key(lights)}
     name = f"{sweep}_{value:g}_{method}_{arch}_{object_label(obj)}_s{seed}.csv"
 
     def compute():
@@ -95,7 +95,7 @@ def sweep_runs(run_dir, objects, archs, methods, seeds, scratch_seeds, offsets, 
     models = [m for m in study.agents_of(methods, archs, objects, seeds, scratch_seeds)
               if not (m[0] == "scratch" and m[1] == "aug")]  # augmentation is OHPL's proxy training
     run = partial(_sweep_job, run_dir, trials, eval_seed, renderer, robot_urdf, t_max, device,
-                  study.check_lights(lights))
+                  reach.check_lights(lights))
     frames = run_jobs(run, sweep_jobs(models, offsets, speeds), workers, "sweeps", "job", progress,
                       ready=partial(_job_ready, run_dir))
     runs = pd.concat(frames, ignore_index=True)
@@ -193,8 +193,8 @@ def write_outputs(runs, run_dir, preset: str, objects, resamples: int = stats.RE
         lights = sorted(set(rows["light"]))
         only = "" if len(lights) == len(LIGHTS) else f"; light(s) {', '.join(lights)} only"
         note = (f"{len(objects)} object(s) ({', '.join(object_label(o) for o in objects)}); "
-                f"{model_counts(rows)}{only}; preset {preset}. Cells: mean success % over agents [95 % interval: two-level bootstrap over agents "
-                f"and runs]. {scratch_note(rows)}").strip()
+                f"{model_counts(rows)}{only}; preset {preset}. Cells: mean success % over agents [95 % interval: "
+                f"two-level bootstrap over agents and runs]. {scratch_note(rows)}").strip()
         outputs += report.write_table(table, texts[sweep], Path(run_dir) / "tables", f"sweep_{sweep}",
                                       f"Success against {SWEEPS[sweep][2]}", note, caption="")
         outputs += report.save_figure(curve_figure(table, sweep, len(lights)), run_dir, f"fig_sweep_{sweep}", preset,

@@ -22,7 +22,7 @@ import torch
 import yaml
 
 from ohpl import params as params_file
-from ohpl import agent_files, report, runner, study
+from ohpl import agent_files, reach, report, runner, study
 from ohpl.agent import DQNConfig, history_csv_path, load_agent, partial_path
 from ohpl.manifest import write_json
 from ohpl.task import standard_error
@@ -436,11 +436,11 @@ def test_a_cached_frame_is_reused_for_its_key_and_computed_afresh_for_another(tm
 
 
 def test_reach_lights_are_checked_and_every_light_keeps_the_default_key():
-    assert study.check_lights(None) is None and study.check_lights(["above", "left", "right"]) is None
-    assert study.check_lights(["right"]) == ["right"] and study.lights_key(["right"]) == {"lights": ["right"]}
+    assert reach.check_lights(None) is None and reach.check_lights(["above", "left", "right"]) is None
+    assert reach.check_lights(["right"]) == ["right"] and reach.lights_key(["right"]) == {"lights": ["right"]}
     for bad in ("left", [], ["left", "left"], ["sun"]):
         with pytest.raises(ValueError, match="lights must be null or a list of distinct names from left, right, above"):
-            study.check_lights(bad)
+            reach.check_lights(bad)
     with pytest.raises(ValueError, match="^sweeps in p.yaml: lights must be"):
         runner.stage_parameters({"stages": {"sweeps": {"lights": ["sun"]}}}, where="p.yaml")
     assert runner.stage_parameters({"stages": {"sweeps": {"lights": ["left"]}}})["sweeps"]["lights"] == ["left"]
@@ -452,14 +452,14 @@ def test_the_committed_reach_runs_keep_their_cache_keys(monkeypatch):
 
     run_dir, keys = runner.REPO / "results" / "paper", []
     capture = lambda path, key, compute: keys.append((path, key)) or pd.DataFrame()
-    monkeypatch.setattr(study, "cached_frame", capture)
+    monkeypatch.setattr(reach, "cached_frame", capture)
     monkeypatch.setattr(sweeps, "cached_frame", capture)
     model = ("ohpl", "base", "baseball", 0)
-    study._reach_model(run_dir, "static_reach", False, 1, 0, "auto", None, 50, "cpu", None, model)
+    reach._reach_model(run_dir, "static_reach", False, 1, 0, "auto", None, 50, "cpu", None, model)
     sweeps._sweep_job(run_dir, 1, 0, "auto", None, 50, "cpu", None, ("offset", 0.04, model))
     for path, key in keys:
         assert key == json.loads(path.with_suffix(".key.json").read_text()), path
-    study._reach_model(run_dir, "static_reach", False, 1, 0, "auto", None, 50, "cpu", ["left"], model)
+    reach._reach_model(run_dir, "static_reach", False, 1, 0, "auto", None, 50, "cpu", ["left"], model)
     assert keys[-1][1] == {**keys[0][1], "lights": ["left"]}
 
 
@@ -474,17 +474,17 @@ def test_scratch_agents_train_and_reach_in_worker_processes(tmp_path):
         assert agent.metadata["progress"]["complete"] and agent.config.arch == job["arch"]
         assert len(pd.read_csv(history_csv_path(job["out"]))) == 2
     # the reach grid: the same runs, in the same order, from two workers as from one
-    reach = lambda stage, workers: study.reach_study(tmp_path, stage, ["mug"], ["base", "full"], ["scratch"],
-                                                     moving=True, trials=1, seeds=[0], t_max=2, workers=workers)
-    one, two = reach("one", 1), reach("two", 2)
+    grid = lambda stage, workers: reach.reach_study(tmp_path, stage, ["mug"], ["base", "full"], ["scratch"],
+                                                    moving=True, trials=1, seeds=[0], t_max=2, workers=workers)
+    one, two = grid("one", 1), grid("two", 2)
     assert len(one) == 2 * 27 and list(one["arch"]) == ["base"] * 27 + ["full"] * 27
     pd.testing.assert_frame_equal(one, two)
-    lit = study.reach_study(tmp_path, "lit", ["mug"], ["base"], ["scratch"], moving=False, trials=1, seeds=[0], t_max=2,
+    lit = reach.reach_study(tmp_path, "lit", ["mug"], ["base"], ["scratch"], moving=False, trials=1, seeds=[0], t_max=2,
                             lights=["above"])
     assert len(lit) == 9 and set(lit["light"]) == {"above"}
     assert sorted(p.name for p in (tmp_path / "two" / "runs").glob("*.csv")) == ["scratch_base_mug_s0.csv", "scratch_full_mug_s0.csv"]
     with pytest.raises(FileNotFoundError, match="run the train stage"):  # before any worker starts
-        study.reach_study(tmp_path, "two", ["mug"], ["base"], ["scratch", "ohpl"], moving=True, trials=1, seeds=[0], workers=2)
+        reach.reach_study(tmp_path, "two", ["mug"], ["base"], ["scratch", "ohpl"], moving=True, trials=1, seeds=[0], workers=2)
     # an agent trained on another task (here: in the older scene) is set aside, never resumed
     out, config, task = jobs[0]["out"], jobs[0]["config"], scratch_task("mug", None, 4)
     assert not agent_files.set_aside_if_stale(out, config, task)
@@ -498,7 +498,7 @@ def test_scratch_agents_train_and_reach_in_worker_processes(tmp_path):
     # on another machine, from what git keeps (histories, records, cached runs) without the weights:
     # the agents are not trained again and their runs come from the cache
     study.train_scratch_agents(jobs, workers=1)  # the agent set aside above, trained again
-    before = reach("two", 1)
+    before = grid("two", 1)
     histories = [history_csv_path(job["out"]).read_bytes() for job in jobs]
     digests = [hashlib.sha256(job["out"].read_bytes()).hexdigest() for job in jobs]
     assert [agent_files.read_record(job["out"])["sha256"] for job in jobs] == digests
@@ -507,10 +507,10 @@ def test_scratch_agents_train_and_reach_in_worker_processes(tmp_path):
     study.train_scratch_agents(jobs, workers=1)
     assert [history_csv_path(job["out"]).read_bytes() for job in jobs] == histories
     assert not any(job["out"].exists() for job in jobs)
-    pd.testing.assert_frame_equal(reach("two", 1), before)
+    pd.testing.assert_frame_equal(grid("two", 1), before)
     (tmp_path / "two" / "runs" / "scratch_full_mug_s0.csv").unlink()  # an evaluation not cached needs the file
     with pytest.raises(FileNotFoundError, match=f"mug_full_s0.pt \\(SHA-256 {digests[1]}\\) is not on this machine"):
-        reach("two", 1)
+        grid("two", 1)
     study.train_scratch_agents([{**jobs[1], "config": replace(jobs[1]["config"], episodes=3)}], workers=1)
     assert load_agent(jobs[1]["out"]).config.episodes == 3  # recorded for other parameters: trained
 
