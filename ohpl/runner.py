@@ -116,18 +116,23 @@ def stage_parameters(params: dict, notebooks_dir=NOTEBOOKS, where: str = "params
         if "preset" in names:
             values["preset"] = params.get("preset", "custom")
         out[stage] = values
-    _check_lights(out, where)
+    _check_values(out, where)
     return out
 
 
-def _check_lights(per_stage: dict, where: str) -> None:
-    """Refuse a reach stage's bad ``lights`` before any stage runs."""
+def _check_values(per_stage: dict, where: str) -> None:
+    """Refuse a reach stage's bad ``lights``, and the sweeps' bad ``offsets`` or ``speeds``, before
+    any stage runs (notebook 07 checks them again, with its defaults)."""
     from ohpl.reach import check_lights
+    from ohpl.sweeps import check_values
 
     for stage in ("static_reach", "moving_reach", "sweeps"):
+        values = per_stage.get(stage, {})
         try:
-            check_lights(per_stage.get(stage, {}).get("lights"))
-        except ValueError as err:
+            check_lights(values.get("lights"))
+            if stage == "sweeps" and (values.get("offsets") or values.get("speeds")):
+                check_values(values.get("offsets"), values.get("speeds"))
+        except (TypeError, ValueError) as err:
             raise ValueError(f"{stage} in {where}: {err}") from None
 
 

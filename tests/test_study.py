@@ -435,7 +435,7 @@ def test_a_cached_frame_is_reused_for_its_key_and_computed_afresh_for_another(tm
     assert len(calls) == 2
 
 
-def test_reach_lights_are_checked_and_every_light_keeps_the_default_key():
+def test_reach_lights_and_sweep_values_are_checked_and_every_light_keeps_the_default_key():
     assert reach.check_lights(None) is None and reach.check_lights(["above", "left", "right"]) is None
     assert reach.check_lights(["right"]) == ["right"] and reach.lights_key(["right"]) == {"lights": ["right"]}
     for bad in ("left", [], ["left", "left"], ["sun"]):
@@ -444,6 +444,10 @@ def test_reach_lights_are_checked_and_every_light_keeps_the_default_key():
     with pytest.raises(ValueError, match="^sweeps in p.yaml: lights must be"):
         runner.stage_parameters({"stages": {"sweeps": {"lights": ["sun"]}}}, where="p.yaml")
     assert runner.stage_parameters({"stages": {"sweeps": {"lights": ["left"]}}})["sweeps"]["lights"] == ["left"]
+    for bad, match in (({"offsets": [0.5]}, "start_offset must be in"), ({"speeds": [0.01, 0.01]}, "repeat"),
+                       ({"offsets": ["near"]}, "could not convert")):
+        with pytest.raises(ValueError, match=f"^sweeps in p.yaml: .*{match}"):
+            runner.stage_parameters({"stages": {"sweeps": bad}}, where="p.yaml")
 
 
 def test_the_committed_reach_runs_keep_their_cache_keys(monkeypatch):
