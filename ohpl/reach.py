@@ -32,6 +32,15 @@ def lights_key(lights) -> dict:
     return {} if lights is None else {"lights": list(lights)}
 
 
+def lights_only(runs, sep: str) -> str:
+    """``sep`` and "light(s) X only" when ``runs`` were made under some of the lights, else "" (for
+    the tables' notes)."""
+    from ohpl.robot.sim import LIGHTS
+
+    used = sorted(set(runs["light"]))
+    return "" if len(used) == len(LIGHTS) else f"{sep}light(s) {', '.join(used)} only"
+
+
 def reach_study(run_dir, stage: str, objects, archs, methods, moving: bool, trials: int, seeds, eval_seed: int = 0,
                 scratch_seeds=None, renderer="auto", robot_urdf=None, t_max=T_MAX, progress=False, workers: int = 1,
                 device="cpu", lights=None):
@@ -72,7 +81,6 @@ def reach_stage(run_dir, stage: str, objects, archs, methods, seeds, scratch_see
     paper-style table beside the paper's numbers; returns (runs, table, its Markdown, outputs)."""
     from ohpl import report
     from ohpl.manifest import atomic_write
-    from ohpl.robot.sim import LIGHTS
 
     moving = stage == "moving_reach"
     runs = reach_study(run_dir, stage, objects, archs, methods, moving, trials, seeds, eval_seed, scratch_seeds,
@@ -81,15 +89,13 @@ def reach_stage(run_dir, stage: str, objects, archs, methods, seeds, scratch_see
     atomic_write(runs_csv, lambda tmp: runs.to_csv(tmp, index=False))
     long, markdown = (report.moving_table if moving else report.static_table)(runs)
     labels = ", ".join(object_label(o) for o in objects)
-    chosen = check_lights(lights)
-    used = chosen or list(LIGHTS)
-    per_cell = len(used) * 9 * trials if moving else len(objects) * len(used) * trials
+    n_lights = runs["light"].nunique()
+    per_cell = n_lights * 9 * trials if moving else len(objects) * n_lights * trials
     n_seeds = f"{len(seeds)} OHPL seed(s), {len(scratch_seeds if scratch_seeds is not None else seeds)} Scratch seed(s)"
-    only = "" if chosen is None else f", light(s) {', '.join(used)} only"
-    note = (f"Ours: {len(objects)} object(s) ({labels}), {n_seeds}{only}, {per_cell} run{'s' * (per_cell != 1)} per "
-            f"agent and cell, preset {preset}. Paper: 8 YCB objects, one agent, n = {81 if moving else 24}. Cells: "
-            f"success % (binomial SE % over runs, which treats runs of one agent as independent: see the intervals "
-            f"over agents).")
+    note = (f"Ours: {len(objects)} object(s) ({labels}), {n_seeds}{lights_only(runs, ', ')}, "
+            f"{per_cell} run{'s' * (per_cell != 1)} per agent and cell, preset {preset}. Paper: 8 YCB objects, one "
+            f"agent, n = {81 if moving else 24}. Cells: success % (binomial SE % over runs, which treats runs of one "
+            f"agent as independent: see the intervals over agents).")
     title = ("Table II: moving object reaching, success per object (pooled over lights, starts, trials, seeds)" if moving
              else "Table I: static object reaching, success per start (pooled over objects, lights, trials, seeds)")
     tables = report.write_table(long, markdown, Path(run_dir) / "tables", "table2_moving" if moving else "table1_static",

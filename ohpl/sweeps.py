@@ -1,9 +1,9 @@
 """The sweeps (stage ``sweeps``, notebook 07): success against the start offset and against the
 floating object's speed, per model, with intervals over agents (``ohpl.stats``).
 
-- Offset sweep: static task, every model from the 9 starts x 3 lights (or ``lights``) x ``trials`` at each
-  ``start_offset`` (``ohpl.robot.scene``: the off-axis distance of the 8 outer starts); success per
-  start row (top T/TL/TR, middle M/ML/MR, bottom B/BL/BR).
+- Offset sweep: static task, every model from the 9 starts x 3 lights (or ``lights``) x ``trials``
+  at each ``start_offset`` (``ohpl.robot.scene``: the off-axis distance of the 8 outer starts);
+  success per start row (top T/TL/TR, middle M/ML/MR, bottom B/BL/BR).
 - Speed sweep: moving task at the default offset, each ``move_speed`` (m per step per axis; 0:
   the object floats in place, no platform under it), the same grid.
 
@@ -22,7 +22,6 @@ from ohpl import reach, report, stats, study
 from ohpl.objects import object_label
 from ohpl.run_cache import cached_frame
 from ohpl.robot.scene import MOVE_SPEED, START_OFFSET, check_motion
-from ohpl.robot.sim import LIGHTS
 from ohpl.task import T_MAX
 
 ROWS = {"top": ("T", "TL", "TR"), "middle": ("M", "ML", "MR"), "bottom": ("B", "BL", "BR")}
@@ -190,15 +189,13 @@ def write_outputs(runs, run_dir, preset: str, objects, resamples: int = stats.RE
         table = curve_table(runs, sweep, resamples)
         texts[sweep] = curve_markdown(table, sweep)
         rows = runs[runs["sweep"] == sweep]
-        lights = sorted(set(rows["light"]))
-        only = "" if len(lights) == len(LIGHTS) else f"; light(s) {', '.join(lights)} only"
         note = (f"{len(objects)} object(s) ({', '.join(object_label(o) for o in objects)}); "
-                f"{model_counts(rows)}{only}; preset {preset}. Cells: mean success % over agents [95 % interval: "
-                f"two-level bootstrap over agents and runs]. {scratch_note(rows)}").strip()
+                f"{model_counts(rows)}{reach.lights_only(rows, '; ')}; preset {preset}. Cells: mean success % over "
+                f"agents [95 % interval: two-level bootstrap over agents and runs]. {scratch_note(rows)}").strip()
         outputs += report.write_table(table, texts[sweep], Path(run_dir) / "tables", f"sweep_{sweep}",
                                       f"Success against {SWEEPS[sweep][2]}", note, caption="")
-        outputs += report.save_figure(curve_figure(table, sweep, len(lights)), run_dir, f"fig_sweep_{sweep}", preset,
-                                      objects, object_set)
+        figure = curve_figure(table, sweep, rows["light"].nunique())
+        outputs += report.save_figure(figure, run_dir, f"fig_sweep_{sweep}", preset, objects, object_set)
     return outputs, texts
 
 

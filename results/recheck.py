@@ -1,13 +1,14 @@
 """A run's committed evaluations, recomputed by the code of this checkout and compared.
 
-    python results/recheck.py                                  # results/paper, offset 0.12 m
-    python results/recheck.py --sweep speed --value 0.04 --out results/recheck/speed_0.04.csv
+    python results/recheck.py                              # results/paper, offset 0.12 m
+    python results/recheck.py --sweep speed --value 0.04   # into results/recheck/speed_0.04.csv
 
 The sample is fixed before anything is recomputed: one sweep job (27 runs) of every seed-0 agent
 whose file is present (the reference agents kept in git). Each job is the study's own
 (``ohpl.sweeps.sweep_runs``), run in a scratch run folder that sees the run's agents and none of
 its cached runs; its runs file and cache key are then compared with the committed ones. Writes
-one row a job to ``--out`` and exits 1 when any job differs. Run from the repository root.
+one row a job to ``--out`` (default ``results/recheck/<sweep>_<value>.csv``) and exits 1 when any
+job differs. Run from the repository root.
 """
 
 from __future__ import annotations
@@ -80,8 +81,9 @@ def main(argv=None) -> int:
     parser.add_argument("--run", type=Path, default=HERE / "paper")
     parser.add_argument("--sweep", choices=list(sweeps.SWEEPS), default="offset")
     parser.add_argument("--value", type=float, default=0.12)
-    parser.add_argument("--out", type=Path, default=HERE / "recheck" / "offset_0.12.csv")
+    parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args(argv)
+    args.out = args.out or HERE / "recheck" / f"{args.sweep}_{args.value:g}.csv"
     table = recheck(args.run, args.sweep, args.value)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     atomic_write(args.out, lambda tmp: table.to_csv(tmp, index=False))
