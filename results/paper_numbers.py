@@ -18,6 +18,7 @@ from pathlib import Path
 
 import pandas as pd
 
+from ohpl.agent_files import SUFFIX as RECORD
 from ohpl.claims import BOTTOM, load_reach_runs
 from ohpl.report import TABLE2_OBJECTS as OBJECTS
 
@@ -83,12 +84,18 @@ def table_two(run: Path, runs: pd.DataFrame) -> None:
 
 
 def scratch_curves(run: Path) -> None:
-    paths = [p for p in sorted((run / "scratch").glob("*.history.csv")) if ".partial." not in p.name]
+    """The histories of the run's finished Scratch agents: those with their file or record here (a
+    history left by an agent whose weights and record are not is not the run's)."""
+    histories = [p for p in sorted((run / "scratch").glob("*.history.csv")) if ".partial." not in p.name]
+    paths = [p for p in histories if any(p.with_name(p.name.replace(".history.csv", end)).is_file()
+                                         for end in (".pt", RECORD))]
     if not paths:
         return
     agents = pd.DataFrame([named(p, ".history.csv") | {"history": pd.read_csv(p)} for p in paths])
     per100 = pd.DataFrame([h.groupby(h["episode"] // 100)["success"].sum() for h in agents["history"]])
-    print(f"Fig. 3 (Scratch), {len(agents)} agents: successes per 100 episodes, min-max over agents: "
+    left = len(histories) - len(paths)
+    left = f" ({left} histories without an agent file or record left out)" if left else ""
+    print(f"Fig. 3 (Scratch), {len(agents)} agents{left}: successes per 100 episodes, min-max over agents: "
           + ", ".join(span(per100[c], "d") for c in per100.columns))
     print(f"  steps per agent {span([h['steps'].sum() for h in agents['history']], ',d')}")
     agents["wall_s"] = [h["wall_s"].iloc[-1] for h in agents["history"]]

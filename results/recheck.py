@@ -1,33 +1,58 @@
 """A run's committed evaluations, recomputed by the code of this checkout and compared.
 
     python results/recheck.py                              # results/paper, offset 0.12 m
-    python results/recheck.py --sweep speed --value 0.04   # into results/recheck/speed_0.04.csv
+    python results/recheck.py --sweep speed --value 0.04   # into results/recheck/speed_0.04_<blas>.csv
 
 The sample is fixed before anything is recomputed: one sweep job (27 runs) of every seed-0 agent
 whose file is present (the reference agents kept in git). Each job is the study's own
 (``ohpl.sweeps.sweep_runs``), run in a scratch run folder that sees the run's agents and none of
 its cached runs; its runs file and cache key are then compared with the committed ones. Writes
-one row a job to ``--out`` (default ``results/recheck/<sweep>_<value>.csv``) and exits 1 when any
-job differs. Run from the repository root.
+one row a job to ``--out`` (default ``results/recheck/<sweep>_<value>_<blas>.csv``) and exits 1 when
+any job differs. Run from the repository root.
+
+Each row names the CPU's x86-64 level and the OpenBLAS kernels numpy ran: OpenBLAS picks them by
+CPU, and a few of its small products round the last bit of a final distance differently from one
+kernel family to another (``OPENBLAS_CORETYPE=Haswell`` runs the AVX2 kernels on an AVX-512 CPU).
 """
 
 from __future__ import annotations
 
 import argparse
+import ctypes
 import json
+import platform
 import sys
 import tempfile
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 from tqdm import tqdm
 
-from ohpl import sweeps
+from ohpl import fused_filter, sweeps
 from ohpl.manifest import atomic_write
 from ohpl.objects import object_label
 
 HERE = Path(__file__).resolve().parent
 COLUMNS = ["success", "steps", "distance"]
+
+
+def cpu_level() -> str:
+    """This CPU's best x86-64 level (``x86-64-v4``: AVX-512, ``x86-64-v3``: AVX2), else its machine name."""
+    cpuinfo = Path("/proc/cpuinfo").read_text() if Path("/proc/cpuinfo").is_file() else ""
+    flags = set(next((line for line in cpuinfo.splitlines() if line.startswith("flags")), "").split())
+    return next((name for name, needs in fused_filter.LEVELS if flags.issuperset(needs)), platform.machine())
+
+
+def blas_core() -> str:
+    """The OpenBLAS kernel family numpy runs here (its bundled library's name for it), or "unknown"."""
+    libs = sorted(Path(np.__file__).parent.with_name("numpy.libs").glob("libscipy_openblas*.so"))
+    try:
+        name = ctypes.CDLL(str(libs[0])).scipy_openblas_get_corename64_
+    except (IndexError, OSError, AttributeError):
+        return "unknown"
+    name.restype = ctypes.c_char_p
+    return name().decode()
 
 
 def sample(run_dir: Path) -> list[tuple[str, str, str]]:
@@ -54,7 +79,7 @@ def compare(name: str, committed: Path, fresh: Path, key: dict) -> dict:
             "steps_differing": int((old["steps"] != new["steps"]).sum()),
             "distance_max_gap": float((old["distance"] - new["distance"]).abs().max()),
             "success_committed": int(old["success"].sum()), "success_now": int(new["success"].sum()),
-            "renderer": ",".join(sorted(set(new["renderer"])))}
+            "renderer": ",".join(sorted(set(new["renderer"]))), "cpu": cpu_level(), "blas": blas_core()}
 
 
 def recheck(run_dir: Path, sweep: str, value: float) -> pd.DataFrame:
@@ -83,7 +108,7 @@ def main(argv=None) -> int:
     parser.add_argument("--value", type=float, default=0.12)
     parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args(argv)
-    args.out = args.out or HERE / "recheck" / f"{args.sweep}_{args.value:g}.csv"
+    args.out = args.out or HERE / "recheck" / f"{args.sweep}_{args.value:g}_{blas_core().lower()}.csv"
     table = recheck(args.run, args.sweep, args.value)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     atomic_write(args.out, lambda tmp: table.to_csv(tmp, index=False))
