@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import ctypes
+import functools
 import json
 import platform
 import sys
@@ -37,13 +38,13 @@ HERE = Path(__file__).resolve().parent
 COLUMNS = ["success", "steps", "distance"]
 
 
+@functools.cache
 def cpu_level() -> str:
     """This CPU's best x86-64 level (``x86-64-v4``: AVX-512, ``x86-64-v3``: AVX2), else its machine name."""
-    cpuinfo = Path("/proc/cpuinfo").read_text() if Path("/proc/cpuinfo").is_file() else ""
-    flags = set(next((line for line in cpuinfo.splitlines() if line.startswith("flags")), "").split())
-    return next((name for name, needs in fused_filter.LEVELS if flags.issuperset(needs)), platform.machine())
+    return fused_filter.marches()[0] or platform.machine()
 
 
+@functools.cache
 def blas_core() -> str:
     """The OpenBLAS kernel family numpy runs here (its bundled library's name for it), or "unknown"."""
     libs = sorted(Path(np.__file__).parent.with_name("numpy.libs").glob("libscipy_openblas*.so"))
