@@ -134,7 +134,7 @@ def _die_with_parent() -> None:
 
 def stop_local() -> None:
     """Stop the cluster ``start_local`` started: its ``ray start`` process, then whatever of its
-    processes (found by its temp folder) outlives it."""
+    processes (found by its temp folder, and their descendants) outlives it."""
     global _LOCAL
     if _LOCAL is None:
         return
@@ -142,17 +142,14 @@ def stop_local() -> None:
     _LOCAL = None
     for name in ("RAY_AUTH_MODE", "RAY_AUTH_TOKEN", LOOPBACK):
         os.environ.pop(name, None)
+    found = node_pids(temp)
     if proc.poll() is None:
         proc.send_signal(signal.SIGTERM)
         try:
             proc.wait(timeout=30)
         except subprocess.TimeoutExpired:
             pass
-    for pid in _pids_with(temp):
-        try:
-            os.kill(pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
+    kill_node(temp, also=tuple(found))
     shutil.rmtree(temp, ignore_errors=True)
 
 
@@ -166,6 +163,35 @@ def _pids_with(text: str) -> list[int]:
         except OSError:
             continue
     return found
+
+
+def node_pids(temp: str) -> list[int]:
+    """The processes of the Ray node(s) with temp folder ``temp``: those whose command line names it
+    and their descendants (the raylet's agents and workers rename themselves ``ray::...`` and name
+    no folder; once the raylet is gone they are no longer found, so collect them before)."""
+    parents = {}
+    for entry in Path("/proc").glob("[0-9]*"):
+        try:
+            parents[int(entry.name)] = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
+        except (OSError, IndexError, ValueError):
+            continue
+    found = set(_pids_with(temp))
+    while more := {pid for pid, parent in parents.items() if parent in found} - found:
+        found |= more
+    found.discard(os.getpid())
+    return sorted(found)
+
+
+def kill_node(temp: str, also: tuple[int, ...] = ()) -> int:
+    """SIGKILL every process of the node(s) with temp folder ``temp`` (and ``also``, those found
+    before its raylet stopped); returns how many there were."""
+    pids = sorted(set(node_pids(temp)) | set(also))
+    for pid in pids:
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+    return len(pids)
 
 
 def _reload_ray_config() -> None:

@@ -2,7 +2,7 @@
 the same runs as the same study run in one process, and a study that survives losing a node.
 
 Each test starts its cluster with ``ray start`` and stops every process of it (found by its temp
-folders) when it ends, whatever happens."""
+folders, with their descendants) when it ends, whatever happens, and checks that none outlives it."""
 
 import os
 import secrets
@@ -34,22 +34,30 @@ def cluster(monkeypatch):
     try:
         subprocess.run(jobs.node_command(temps[0], 1, head_port=port), check=True, capture_output=True, timeout=180)
         subprocess.run(jobs.node_command(temps[1], 1, address=address), check=True, capture_output=True, timeout=180)
+        started = {pid for temp in temps for pid in jobs.node_pids(temp)}
         yield {"address": address, "worker_temp": temps[1], "temps": temps}
     finally:
         for temp in reversed(temps):
-            _kill(temp)
+            jobs.kill_node(temp)
         jobs.shutdown()
+    end = time.monotonic() + 10
+    while running(started) and time.monotonic() < end:
+        time.sleep(0.5)
+    assert not running(started), f"processes of the cluster outlive it: {running(started)}"  # its agents too
 
 
-def _kill(temp: str) -> int:
-    """SIGKILL every process of the node with temp folder ``temp``; returns how many there were."""
-    pids = jobs._pids_with(temp)
+def running(pids) -> list[int]:
+    """Those of ``pids`` still running (not exited, not zombies)."""
+    import psutil
+
+    alive = []
     for pid in pids:
         try:
-            os.kill(pid, 9)
-        except ProcessLookupError:
-            pass
-    return len(pids)
+            if psutil.Process(pid).status() != psutil.STATUS_ZOMBIE:
+                alive.append(pid)
+        except psutil.NoSuchProcess:
+            continue
+    return alive
 
 
 def listening(pids) -> set[str]:
@@ -95,7 +103,7 @@ def test_a_study_on_a_two_node_cluster_gives_the_local_runs(cluster, tmp_path):
     a, b = (pd.read_csv(tmp_path / d / "static_reach" / "runs.csv") for d in ("local", "ray"))
     assert len(a) == 2 * 27 and sorted(set(a["seed"])) == [0, 1]
     pd.testing.assert_frame_equal(a, b)
-    ips = listening([pid for temp in cluster["temps"] for pid in jobs._pids_with(temp)])
+    ips = listening([pid for temp in cluster["temps"] for pid in jobs.node_pids(temp)])
     assert ips and ips <= LOOPBACK_ADDRESSES, ips  # both nodes, their workers included
 
 
@@ -105,7 +113,7 @@ def test_the_cluster_a_study_starts_listens_on_loopback_only(monkeypatch):
     try:
         jobs.connect(workers=1)
         assert jobs.run(abs, [-3]) == [3]  # in a worker of the cluster
-        ips = listening(jobs._pids_with(jobs._LOCAL[1]) + [os.getpid()])
+        ips = listening(jobs.node_pids(jobs._LOCAL[1]) + [os.getpid()])
         assert ips and ips <= LOOPBACK_ADDRESSES, ips
     finally:
         jobs.shutdown()
@@ -124,7 +132,7 @@ def test_a_study_survives_losing_a_worker_node(cluster, tmp_path):
         end = time.monotonic() + 300
         while len(partials()) < 2 and time.monotonic() < end:
             time.sleep(0.2)
-        killed.append((len(partials()), _kill(cluster["worker_temp"])))  # the node and its job, mid-training
+        killed.append((len(partials()), jobs.kill_node(cluster["worker_temp"])))  # the node and its job, mid-training
 
     killer = threading.Thread(target=kill_when_both_train)
     killer.start()
