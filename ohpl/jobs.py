@@ -149,7 +149,7 @@ def stop_local() -> None:
             proc.wait(timeout=30)
         except subprocess.TimeoutExpired:
             pass
-    kill_node(temp, also=tuple(found))
+    _kill(set(found) | set(node_pids(temp)))  # the descendants found before the raylet stopped
     shutil.rmtree(temp, ignore_errors=True)
 
 
@@ -169,23 +169,25 @@ def node_pids(temp: str) -> list[int]:
     """The processes of the Ray node(s) with temp folder ``temp``: those whose command line names it
     and their descendants (the raylet's agents and workers rename themselves ``ray::...`` and name
     no folder; once the raylet is gone they are no longer found, so collect them before)."""
-    parents = {}
-    for entry in Path("/proc").glob("[0-9]*"):
-        try:
-            parents[int(entry.name)] = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
-        except (OSError, IndexError, ValueError):
-            continue
+    import psutil
+
     found = set(_pids_with(temp))
-    while more := {pid for pid, parent in parents.items() if parent in found} - found:
-        found |= more
+    for pid in list(found):
+        try:
+            found.update(child.pid for child in psutil.Process(pid).children(recursive=True))
+        except psutil.NoSuchProcess:
+            continue
     found.discard(os.getpid())
     return sorted(found)
 
 
-def kill_node(temp: str, also: tuple[int, ...] = ()) -> int:
-    """SIGKILL every process of the node(s) with temp folder ``temp`` (and ``also``, those found
-    before its raylet stopped); returns how many there were."""
-    pids = sorted(set(node_pids(temp)) | set(also))
+def kill_node(temp: str) -> int:
+    """SIGKILL every process of the node(s) with temp folder ``temp``; returns how many there were."""
+    return _kill(node_pids(temp))
+
+
+def _kill(pids) -> int:
+    """SIGKILL ``pids``; returns how many there were."""
     for pid in pids:
         try:
             os.kill(pid, signal.SIGKILL)
