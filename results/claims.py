@@ -3,11 +3,12 @@ taken together, so that models of several runs sit side by side (OHPL-aug's run 
 run's models, say). Writes the claims table, the tables over agents, the seed-spread and
 paired-difference figures and, where the folders have a sweeps stage, its curves.
 
-    python results/claims.py      # the one-seed paper run (seed 0 of every model) and results/seed_spread/
-    python results/claims.py --runs results/paper results/paper_aug --out results/claims_with_aug
+    python results/claims.py      # the paper run and OHPL-aug's, into results/claims_with_aug/
+    python results/claims.py --runs results/paper_seed0 results/seed_spread --out results/claims
 
-The default reads results/paper_seed0/ and the OHPL seeds of results/seed_spread/ (1-2 of every
-object and arch, 3-4 of OHPL-full for the mug and the cracker box) into results/claims/.
+The second reads the one-seed run (seed 0 of every model) and the OHPL seeds of
+results/seed_spread/ (1-2 of every object and arch, 3-4 of OHPL-full for the mug and the cracker
+box) into results/claims/.
 """
 
 import argparse
@@ -19,7 +20,7 @@ import pandas as pd
 from ohpl import claims, seed_figures, sweeps
 
 HERE = Path(__file__).resolve().parent
-DEFAULT_RUNS = [HERE / "paper_seed0", HERE / "seed_spread"]
+DEFAULT_RUNS = [HERE / "paper", HERE / "paper_aug"]
 
 
 def proxy_rows(run_dirs) -> pd.DataFrame | None:
@@ -41,7 +42,7 @@ def object_set(run_dirs) -> str:
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", nargs="+", type=Path, default=DEFAULT_RUNS, help="run folders to read together")
-    parser.add_argument("--out", type=Path, default=HERE / "claims", help="where the tables and figures go")
+    parser.add_argument("--out", type=Path, default=HERE / "claims_with_aug", help="where the tables and figures go")
     args = parser.parse_args(argv)
     runs = claims.load_reach_runs(args.runs)
     args.out.mkdir(parents=True, exist_ok=True)
