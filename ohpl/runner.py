@@ -137,14 +137,16 @@ def _check_values(per_stage: dict, where: str) -> None:
 
 
 def stage_hashes(stage_params: dict[str, dict], notebooks_dir=NOTEBOOKS) -> dict[str, str]:
-    """Each stage's key: its parameters, its notebook's bytes, the code it runs (the ``ohpl`` modules
-    the notebook imports and all they reach) and the keys of the stages it reads."""
+    """Each stage's key: its parameters, its notebook's code cells (``ohpl.notebooks.source_digest``:
+    not its metadata, outputs or Markdown), the code it runs (the ``ohpl`` modules the notebook
+    imports and all they reach) and the keys of the stages it reads."""
     from ohpl.code_digest import notebook_digest
+    from ohpl.notebooks import source_digest
 
     hashes: dict[str, str] = {}
     for stage, nb in STAGES.items():
         path = Path(notebooks_dir) / f"{nb}.ipynb"
-        blob = json.dumps({"params": stage_params[stage], "notebook": hashlib.sha256(path.read_bytes()).hexdigest(),
+        blob = json.dumps({"params": stage_params[stage], "notebook": source_digest(path),
                            "code": notebook_digest(path), "upstream": [hashes[d] for d in DEPENDS[stage]]},
                           sort_keys=True, default=str)
         hashes[stage] = hashlib.sha256(blob.encode()).hexdigest()[:16]

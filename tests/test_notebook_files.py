@@ -1,0 +1,120 @@
+"""The committed notebooks as files: kept in normal form, and a save by JupyterLab changes no stage key
+and leaves git clean (``ohpl.notebooks``)."""
+
+import importlib
+import json
+import shutil
+import subprocess
+
+import pytest
+
+from ohpl import notebooks, runner
+from ohpl.params import load_params
+
+LANGUAGE_INFO = {"codemirror_mode": {"name": "ipython", "version": 3}, "file_extension": ".py",
+                 "mimetype": "text/x-python", "name": "python", "nbconvert_exporter": "python",
+                 "pygments_lexer": "ipython3", "version": "3.11.7"}
+WIDGETS = {"application/vnd.jupyter.widget-state+json": {
+    "state": {"0a1b": {"model_module": "@jupyter-widgets/controls", "model_module_version": "2.0.0",
+                       "model_name": "FloatProgressModel", "state": {"value": 3, "max": 7}}},
+    "version_major": 2, "version_minor": 0}}
+
+
+def test_committed_notebooks_are_in_normal_form():
+    for stem in runner.STAGES.values():
+        path = runner.NOTEBOOKS / f"{stem}.ipynb"
+        text = path.read_text()
+        assert text == notebooks.normal_text(text), f"{path} has drifted: normalise it (ohpl.notebooks)"
+        assert all("id" in c for c in json.loads(text)["cells"]), f"{path}: a cell without an id"
+
+
+def jupyterlab_save(root, name, edit=None):
+    """What JupyterLab writes when a notebook is opened, run and saved (the kernel's language_info,
+    widget state, cell metadata, counts and outputs), saved through jupyter_server's contents
+    manager with the extensions its config enables."""
+    from jupyter_server.services.contents.filemanager import FileContentsManager
+
+    cm = FileContentsManager(root_dir=str(root))
+    server = type("ServerApp", (), {"contents_manager": cm})()
+    for module in enabled_server_extensions():
+        importlib.import_module(module)._load_jupyter_server_extension(server)
+    model = cm.get(name, content=True, type="notebook")
+    nb = model["content"]
+    nb.metadata["language_info"] = LANGUAGE_INFO
+    nb.metadata["widgets"] = WIDGETS
+    for k, cell in enumerate(nb.cells):
+        cell.metadata["jupyter"] = {"source_hidden": False}
+        if cell.cell_type == "code":
+            cell.metadata["execution"] = {"iopub.execute_input": "2026-01-01T00:00:00.000Z"}
+            cell.execution_count = k + 1
+            cell.outputs = [{"output_type": "stream", "name": "stdout", "text": ["ran\n"]}]
+            if edit and "parameters" in cell.metadata.get("tags", []):
+                cell.source = edit(cell.source)
+    cm.save(model, name)
+
+
+def enabled_server_extensions():
+    """The ohpl server extensions that jupyter_server's config (environment.txt installs it) enables."""
+    from jupyter_server.extension.config import ExtensionConfigManager
+    from jupyter_server.serverapp import ServerApp
+
+    found = ExtensionConfigManager(read_config_path=ServerApp().config_file_paths).get_jpserver_extensions()
+    return [m for m, on in found.items() if on and m.startswith("ohpl")]
+
+
+def git(repo, *args):
+    return subprocess.run(["git", "-C", str(repo), *args], capture_output=True, text=True, check=True).stdout
+
+
+@pytest.fixture
+def checkout(tmp_path, monkeypatch):
+    """A git checkout of the notebooks, as the study's notebooks folder."""
+    monkeypatch.setenv("JUPYTER_DATA_DIR", str(tmp_path / "jupyter"))  # the notary's signatures
+    repo = tmp_path / "repo"
+    shutil.copytree(runner.NOTEBOOKS, repo / "notebooks")
+    shutil.copy(runner.REPO / ".gitignore", repo / ".gitignore")  # JupyterLab's checkpoints
+    monkeypatch.setattr(notebooks, "FOLDER", (repo / "notebooks").resolve())
+    git(tmp_path, "init", "-q", str(repo))
+    git(repo, "add", "notebooks", ".gitignore")
+    git(repo, "-c", "user.name=t", "-c", "user.email=t@t", "commit", "-q", "-m", "notebooks")
+    return repo
+
+
+def keys(notebooks_dir):
+    params = load_params(runner.REPO / "params" / "paper.yaml")
+    return runner.stage_hashes(runner.stage_parameters(params, notebooks_dir), notebooks_dir)
+
+
+def test_a_jupyterlab_save_changes_no_stage_key_and_leaves_git_clean(checkout, monkeypatch):
+    before = keys(checkout / "notebooks")
+    for stem in runner.STAGES.values():
+        jupyterlab_save(checkout, f"notebooks/{stem}.ipynb")
+    assert git(checkout, "status", "--porcelain") == ""
+    assert keys(checkout / "notebooks") == before
+    monkeypatch.setattr(notebooks, "FOLDER", checkout / "elsewhere")  # without the hook: all JupyterLab adds
+    for stem in runner.STAGES.values():
+        jupyterlab_save(checkout, f"notebooks/{stem}.ipynb")
+    saved = json.loads((checkout / "notebooks" / "01_capture.ipynb").read_text())
+    assert saved["metadata"]["language_info"]["version"] and saved["metadata"]["widgets"]
+    assert keys(checkout / "notebooks") == before  # the key ignores it all
+    assert len(git(checkout, "status", "--porcelain").splitlines()) == len(runner.STAGES)
+
+
+def test_an_edited_parameter_changes_its_stages_keys_and_git_sees_it(checkout):
+    before = keys(checkout / "notebooks")
+    jupyterlab_save(checkout, "notebooks/03_corruption.ipynb", edit=lambda source: source + "\nextra = 1")
+    after = keys(checkout / "notebooks")
+    assert {s for s in runner.STAGES if after[s] != before[s]} == {"corruption"}
+    assert git(checkout, "status", "--porcelain").split() == ["M", "notebooks/03_corruption.ipynb"]
+    committed = git(checkout, "diff")
+    assert "extra = 1" in committed and "language_info" not in committed and "outputs" not in committed
+
+
+def test_jupyter_server_enables_the_extension():
+    assert enabled_server_extensions() == ["ohpl.notebooks"]
+
+
+def test_the_hook_leaves_other_notebooks_alone(tmp_path):
+    model = {"type": "notebook", "content": {"cells": [], "metadata": {"widgets": {}}}}
+    notebooks.pre_save_hook(model, "elsewhere.ipynb", type("CM", (), {"root_dir": str(tmp_path)})())
+    assert model["content"]["metadata"] == {"widgets": {}}
