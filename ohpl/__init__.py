@@ -38,4 +38,4 @@ _register_envs()
 
 from ohpl import threads as _threads  # noqa: E402
 
-_threads.set_wait_policy()  # before PyTorch loads, for whatever imports ohpl first (a notebook, a worker)
+_threads.adopt()  # the thread policy, before PyTorch loads, for whatever imports ohpl (a notebook, a script)

@@ -18,6 +18,8 @@ from datetime import datetime, timezone
 from importlib import metadata
 from pathlib import Path
 
+from ohpl import threads
+
 _PACKAGES = ("ohpl", "torch", "numpy", "pybullet", "gymnasium", "opencv-python-headless", "airo-models")
 
 
@@ -63,6 +65,7 @@ def provenance(params: dict | None = None, renderer: str | None = None) -> dict:
         "versions": package_versions(),
         "renderer": renderer,
         "torch_threads": torch.get_num_threads() if torch else None,
+        "thread_policy": threads.policy(),
         "dynamic_filter": filter_info,
         "host": platform.node(),
         "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),

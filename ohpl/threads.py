@@ -6,9 +6,14 @@ process holds one of the cores the waiting thread spins through its time slice: 
 machine beside one busy process a DQN update took 2-10x longer with two threads than with one.
 ``OHPL_THREADS`` (or ``threads=``, the CLI's ``--threads``) overrides the count.
 
+The policy holds wherever the package runs: ``import ohpl`` sets the variables the libraries read
+when they start (``adopt``), so a notebook's kernel or a script that makes the envs or loads an
+agent gets it as the CLI (``apply``) and the study's jobs do; ``OHPL_THREADS`` or ``apply(N)``
+after the import overrides it, and provenance records it (``policy``).
+
 ``OMP_WAIT_POLICY=PASSIVE`` (unless set) makes waiting OpenMP threads sleep instead of spin: it
 matters only for more than one thread, and libgomp reads it once, when PyTorch is first
-imported, so ``set_wait_policy`` must run before that (``ohpl``'s CLI calls it first thing).
+imported, so ``set_wait_policy`` must run before that (``import ohpl`` calls it).
 The count changes the order of floating-point sums: the same seed gives the same agent only for
 the same count, which provenance records as ``torch_threads``.
 """
@@ -24,6 +29,7 @@ DEFAULT = 1
 WAIT_POLICY = "PASSIVE"
 
 _policy_before_torch: bool | None = None  # was OMP_WAIT_POLICY set before PyTorch was imported?
+_applied: dict = {"threads": None, "source": None, "by": None}  # the policy in force in this process
 
 
 def configured(threads: int | None = None) -> int:
@@ -60,6 +66,30 @@ def prepare_environment(threads: int | None = None) -> int:
     return n
 
 
+def adopt() -> int | None:
+    """The policy for whatever imports ``ohpl`` (a notebook's kernel, a script that makes the envs
+    or loads an agent), run by ``import ohpl``: the variables that PyTorch, OpenCV and llvmpipe read
+    when they start, and the counts of those already started. None when ``$OHPL_THREADS`` is bad
+    (``apply`` and the CLI refuse it with one line)."""
+    global _applied
+    try:
+        n = prepare_environment()
+    except ValueError:
+        return None
+    os.environ["OPENCV_FOR_THREADS_NUM"] = str(n)  # read when OpenCV starts
+    if "torch" in sys.modules:
+        sys.modules["torch"].set_num_threads(n)
+    if "cv2" in sys.modules:
+        sys.modules["cv2"].setNumThreads(n)
+    _applied = {"threads": n, "source": ENV if ENV in os.environ else "default", "by": "import ohpl"}
+    return n
+
+
+def policy() -> dict:
+    """What provenance records: the count, where it came from, and what applied it."""
+    return dict(_applied)
+
+
 def apply(threads: int | None = None) -> int:
     """Apply the policy in this process (PyTorch, OpenCV, and llvmpipe for renderers made after
     this call); returns the thread count."""
@@ -70,6 +100,9 @@ def apply(threads: int | None = None) -> int:
     import cv2
     import torch
 
+    global _applied
     torch.set_num_threads(n)
     cv2.setNumThreads(n)
+    source = "threads=" if threads is not None else ENV if ENV in os.environ else "default"
+    _applied = {"threads": n, "source": source, "by": "ohpl.threads.apply"}
     return n

@@ -1,3 +1,4 @@
+import json
 import os
 import subprocess
 import sys
@@ -71,3 +72,28 @@ def test_cli_threads_option_and_bad_values():
     assert_one_line_error(res, "threads must be a positive integer")
     assert_one_line_error(ohpl("bench", "--no-robot", env={**os.environ, threads.ENV: "many"}),
                           "$OHPL_THREADS must be a positive integer")
+
+
+def test_import_ohpl_applies_the_policy_and_records_it():
+    env = {k: v for k, v in os.environ.items() if not k.startswith("OMP_") and k != threads.ENV}
+    code = ("import ohpl, torch, cv2\nfrom ohpl import manifest\n"
+            "print(torch.get_num_threads(), cv2.getNumThreads(), manifest.provenance()['thread_policy'])")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    assert out.stdout.split(" ", 2)[:2] == ["1", "1"], out.stdout + out.stderr
+    assert "'source': 'default', 'by': 'import ohpl'" in out.stdout
+    code = "import torch, ohpl\nprint(torch.get_num_threads())"  # PyTorch imported first: set at the import
+    assert subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          env={**env, threads.ENV: "2"}).stdout.strip() == "2"
+
+
+@pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason="needs two cores: the busy process holds one")
+def test_after_import_ohpl_an_update_beside_a_busy_process_stays_within_twice_its_quiet_time():
+    env = {k: v for k, v in os.environ.items() if not k.startswith("OMP_") and k != threads.ENV}
+    code = ("import json, ohpl, torch\nfrom ohpl import bench\n"
+            "print(json.dumps({'threads': torch.get_num_threads(), **bench.beside_load(rounds=3, seconds=0.3, "
+            "robot=False)}))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
+    res = json.loads(out.stdout.splitlines()[-1])
+    assert res["threads"] == 1
+    for arch in ("base", "full"):
+        assert res[f"beside_load_update_ms_{arch}_slowdown"] <= 2.0, res
