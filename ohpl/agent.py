@@ -22,6 +22,7 @@ from torch.nn import functional as F
 from tqdm.auto import tqdm
 
 from ohpl import N_ACTIONS, STATE_SIZE
+from ohpl import progress as study_progress
 from ohpl.env import TRAIN_MARGIN, LocalisationEnv
 from ohpl.manifest import atomic_write, provenance, write_text
 from ohpl.network import ARCHS, QNetwork
@@ -348,7 +349,9 @@ def run_dqn(env, task: dict, config: DQNConfig, out, *, resume: bool = False, pr
         if complete:
             _remove_partial(partial)
 
-    bar = tqdm(total=config.episodes, initial=episode, desc=f"train {config.arch}", unit="ep", disable=not progress)
+    in_set = study_progress.in_set()  # a job set's bar shows the episodes instead of a bar of their own
+    bar = tqdm(total=config.episodes, initial=episode, desc=f"train {config.arch}", unit="ep",
+               disable=not progress or in_set)
     start = time.perf_counter() - (history[-1]["wall_s"] if history else 0.0)
     while episode < config.episodes:
         eps, lr = config.epsilon(episode), config.learning_rate(episode)
@@ -376,8 +379,12 @@ def run_dqn(env, task: dict, config: DQNConfig, out, *, resume: bool = False, pr
                         "wall_s": time.perf_counter() - start})
         episode += 1
         recent = history[-50:]
-        bar.set_postfix(success=f"{np.mean([h['success'] for h in recent]):.2f}", eps=f"{eps:.2f}")
+        success = np.mean([h["success"] for h in recent])
+        bar.set_postfix(success=f"{success:.2f}", eps=f"{eps:.2f}")
         bar.update()
+        if in_set:
+            study_progress.running(f"{out.stem} {episode}/{config.episodes} ep, success {success:.2f}",
+                                   force=episode == config.episodes)
         if episode % config.checkpoint_every == 0 and episode < config.episodes:
             save(complete=False)
     bar.close()

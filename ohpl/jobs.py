@@ -351,11 +351,13 @@ def run_jobs(fn, jobs: list, workers: int = 1, desc="jobs", unit="job", progress
 
         apply(threads)
         results = []
-        for job in tqdm(jobs, desc=desc, unit=unit, disable=not progress):
-            study_progress.report(desc, len(results), len(jobs))
-            while ready is not None and not ready(job):
-                time.sleep(POLL_S)
-            results.append(fn(job))
+        with tqdm(total=len(jobs), desc=desc, unit=unit, disable=not progress) as bar, study_progress.set_bar(bar):
+            for job in jobs:  # one bar for the set: its jobs show how far they are on it
+                study_progress.report(desc, len(results), len(jobs))
+                while ready is not None and not ready(job):
+                    time.sleep(POLL_S)
+                results.append(fn(job))
+                bar.update()
         study_progress.report(desc, len(results), len(jobs))
         return results
     connect(workers=workers)

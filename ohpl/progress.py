@@ -43,6 +43,38 @@ def summary(folder) -> str:
     return ", ".join(parts)
 
 
+_SET_BAR = None  # the bar of the job set running in this process (``ohpl.jobs.run_jobs``), when shown
+_RUNNING_EVERY_S = 0.5
+_running_shown = [0.0]
+
+
+@contextmanager
+def set_bar(bar):
+    """While the block runs, ``running`` writes to ``bar``: one bar for a job set, which its jobs
+    (an agent's episodes) move in place instead of opening bars of their own."""
+    global _SET_BAR
+    before, _SET_BAR = _SET_BAR, (bar if not getattr(bar, "disable", True) else None)
+    try:
+        yield
+    finally:
+        _SET_BAR = before
+
+
+def in_set() -> bool:
+    """True when a job set's bar is shown in this process (its jobs then open no bar of their own)."""
+    return _SET_BAR is not None
+
+
+def running(text: str, force: bool = False) -> None:
+    """Show how far the running job is (``mug_full_s0 120/500 ep``) on its set's bar, at most
+    twice a second unless ``force``; nothing without one."""
+    import time
+
+    if _SET_BAR is not None and (force or time.monotonic() - _running_shown[0] >= _RUNNING_EVERY_S):
+        _running_shown[0] = time.monotonic()
+        _SET_BAR.set_postfix_str(text)
+
+
 @contextmanager
 def shown(folder, bar, every_s: float = EVERY_S):
     """While the block runs, jobs report to ``folder`` (emptied first, removed after) and ``bar``'s

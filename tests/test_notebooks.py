@@ -122,3 +122,29 @@ def test_train_notebook_on_your_own_image(tmp_path, scene):
     figures = {p.name for p in (tmp_path / "run" / "figures").iterdir()}
     assert {"proxy_learning_curves.png", "fig4_localisation.png", "dynamic_filter_attention.png"} <= figures
     assert (tmp_path / "run" / "train" / "manifest.json").is_file()
+
+
+def test_a_notebook_run_by_hand_shows_one_bar_updating_in_place_and_nothing_on_stderr(tmp_path, scene):
+    """As in JupyterLab (nbclient, widget state kept): 02_train with its bars on, two agents."""
+    from nbclient import NotebookClient
+    from papermill.iorw import load_notebook_node
+    from papermill.parameterize import parameterize_notebook
+
+    from ohpl.images import save_image
+
+    save_image(tmp_path / "mine.png", scene)
+    nb = parameterize_notebook(load_notebook_node(str(runner.NOTEBOOKS / "02_train.ipynb")), {
+        "run_dir": str(tmp_path / "run"), "preset": "tiny", "image": str(tmp_path / "mine.png"), "box": "150,130,80",
+        "archs": ["base"], "seeds": [0, 1], "episodes": 3, "eval_trials": 2, "progress": True,
+        "train_config": {"learning_starts": 40, "t_max": 10}})
+    NotebookClient(nb, kernel_name=runner.KERNEL, timeout=300, store_widget_state=True,
+                   resources={"metadata": {"path": str(tmp_path)}}).execute()
+    outputs = [o for c in nb.cells for o in c.get("outputs", [])]
+    assert not [o for o in outputs if o["output_type"] == "stream" and o["name"] == "stderr"], outputs
+    bars = [o for o in outputs if "application/vnd.jupyter.widget-view+json" in o.get("data", {})]
+    assert len(bars) == 1  # one bar for the agent set, not one per agent
+    state = nb.metadata["widgets"]["application/vnd.jupyter.widget-state+json"]["state"].values()
+    progress = [w["state"] for w in state if w["model_name"] == "FloatProgressModel"]
+    assert [(p["value"], p["max"]) for p in progress] == [(2, 2)]  # moved in place to the end
+    texts = " ".join(str(w["state"].get("value")) for w in state if w["model_name"] == "HTMLModel").replace("\u2007", " ")
+    assert "OHPL agents" in texts and "mine_base_s1 3/3 ep" in texts
