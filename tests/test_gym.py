@@ -61,3 +61,51 @@ def test_make_reach_passes_check_env_with_success_alias():
         assert r == 1.0 and steps == 29  # the target area begins 0.035 m behind the goal
     finally:
         env.close()
+
+
+VEC = """
+import json, sys, numpy as np, gymnasium as gym, ohpl
+env_id, kwargs = sys.argv[1], json.loads(sys.argv[2])
+if "target_box" in kwargs:
+    kwargs["image"] = np.random.default_rng(0).integers(0, 256, (360, 360, 3), dtype=np.uint8)
+envs = gym.make_vec(env_id, num_envs=2, vectorization_mode="async", **kwargs)
+obs, info = envs.reset(seed=0)
+for _ in range(3):
+    obs, reward, terminated, truncated, info = envs.step(np.array([4, 0]))
+print(json.dumps({"shape": list(obs.shape), "renderers": list(envs.get_attr("renderer")) if "object" in kwargs else []}))
+envs.close()
+"""
+
+
+@pytest.mark.parametrize("env_id, kwargs", [("ohpl/Reach-v0", {"object": "mug", "mode": "moving"}),
+                                            ("ohpl/Localisation-v0", {"target_box": [150, 130, 80]})])
+def test_make_vec_async_resets_and_steps_within_a_minute(env_id, kwargs):
+    import json
+
+    out = subprocess.run([sys.executable, "-c", VEC, env_id, json.dumps(kwargs)], capture_output=True, text=True,
+                         timeout=60)
+    assert out.returncode == 0, out.stderr
+    res = json.loads(out.stdout.splitlines()[-1])
+    assert res["shape"] == [2, 84, 84, 3]
+    if "object" in kwargs:  # the workers draw with the renderer a process of their own gets
+        env = ReachEnv("mug")
+        try:
+            assert res["renderers"] == [env.renderer] * 2
+        finally:
+            env.close()
+
+
+def test_a_process_forked_after_egl_started_falls_back_instead_of_hanging(monkeypatch):
+    from ohpl.robot.sim import Sim
+
+    monkeypatch.setattr(Sim, "_egl_started", True)
+    monkeypatch.setattr(Sim, "_egl_forked", False)
+    monkeypatch.setattr(Sim, "_egl_client", None)
+    Sim._after_fork_in_child()  # as os.fork runs it in the child
+    sim = Sim("auto")
+    try:
+        assert sim.renderer == "tiny"
+    finally:
+        sim.close()
+    with pytest.raises(ValueError, match="forked from one that had started EGL.*spawn"):
+        Sim("egl")

@@ -22,7 +22,7 @@ from ohpl.images import to_state
 from ohpl.robot import scene as sc
 from ohpl.robot.arm import REST_POSE, quat_from_matrix
 from ohpl.robot.camera import Intrinsics, view_matrix
-from ohpl.robot.sim import LIGHTS, Sim, check_choice
+from ohpl.robot.sim import LIGHTS, RENDERERS, Sim, check_choice
 from ohpl.task import T_MAX, is_success, reward
 
 _MOVES = {  # robot action -> (right, up, forward) in steps
@@ -45,25 +45,58 @@ class ReachEnv(gym.Env):
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"unknown render_mode {render_mode!r}; valid: rgb_array")
         self.render_mode, self.mode, self.light, self.max_steps = render_mode, mode, light, int(max_steps)
-        self.sim = Sim(renderer)
+        check_choice("renderer", renderer, RENDERERS)
+        if renderer == "egl" and not Sim.egl_possible():
+            raise ValueError(Sim.egl_unavailable())
+        self._scene_in = lambda sim: sc.Scene(sim, object, mode, robot_urdf, gripper_link, intrinsics,
+                                              start_offset, move_speed, move_range)
+        self._pending = None if renderer == "tiny" else renderer  # EGL starts at the first reset or render
+        self.sim = Sim("tiny")
         try:
-            self.scene = sc.Scene(self.sim, object, mode, robot_urdf, gripper_link, intrinsics,
-                                  start_offset, move_speed, move_range)
+            self.scene = self._scene_in(self.sim)
             self.start = start
             self.scene.start_position(start)  # refuses unknown or unreachable starts now
         except Exception:
             self.sim.close()
             raise
-        self.renderer = self.sim.renderer
         self.observation_space = gym.spaces.Box(0, 255, (STATE_SIZE, STATE_SIZE, 3), np.uint8)
         self.action_space = gym.spaces.Discrete(len(ACTIONS))
         self._projection = intrinsics.projection()
         self._image = None
 
+    @property
+    def renderer(self) -> str:
+        """What draws the images: ``egl`` or ``tiny``."""
+        self._start_renderer()
+        return self.sim.renderer
+
+    def _start_renderer(self) -> None:
+        """The scene is built in a TinyRenderer client for the checks at construction; the renderer
+        asked for starts at the first reset, render or read of ``renderer``, with the scene rebuilt
+        in its client. A process that only builds the env, as ``AsyncVectorEnv`` does before it forks
+        its workers, so starts no EGL, and the workers can (``ohpl.robot.sim``)."""
+        wanted, self._pending = self._pending, None
+        if wanted is None or not Sim.egl_possible():
+            if wanted == "egl":
+                raise ValueError(Sim.egl_unavailable())
+            return
+        sim = Sim(wanted)
+        if sim.renderer == "tiny":  # auto: the plugin did not load
+            sim.close()
+            return
+        try:
+            scene = self._scene_in(sim)
+        except Exception:
+            sim.close()
+            raise
+        self.sim.close()
+        self.sim, self.scene = sim, scene
+
     # -- gymnasium API ---------------------------------------------------------------------
     def reset(self, *, seed=None, options=None):
         """Options ``start`` and ``light`` switch the start pose and light without rebuilding."""
         super().reset(seed=seed)
+        self._start_renderer()
         options = options or {}
         light = options.get("light", self.light)
         check_choice("light", light, tuple(LIGHTS))
@@ -100,11 +133,13 @@ class ReachEnv(gym.Env):
 
     # -- views -----------------------------------------------------------------------------
     def hand_eye_view(self, light=None, segmentation=False):
+        self._start_renderer()
         pos, rot = self.scene.arm.camera_pose()
         return self.sim.render(IMAGE_SIZE, IMAGE_SIZE, view_matrix(rot, pos), self._projection,
                                light or self.light, segmentation)
 
     def workspace_view(self, width=360, height=360):
+        self._start_renderer()
         return self.scene.workspace_view(width, height, self.light)
 
     def _observe(self):

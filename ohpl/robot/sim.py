@@ -5,6 +5,11 @@
 loaded every ``getCameraImage`` of the client goes to it, so ``Sim.renderer`` records what
 actually draws the images.
 
+A process forked from one that had started EGL cannot use it (llvmpipe's state does not survive
+a fork: rendering there hangs): there ``"auto"`` falls back to tiny and ``"egl"`` is refused
+(``ReachEnv`` starts EGL only at its first reset or render, so that the env that
+``gymnasium.vector.AsyncVectorEnv`` builds before it forks its workers starts none).
+
 Lights are directions towards the light in the world frame (the camera looks along +x, its left
 is +y). With pybullet's default coefficients the direction hardly changes the shading, so the
 ambient term is low and the diffuse term high: the lit side of the object is clearly brighter.
@@ -16,6 +21,7 @@ The shadows were faint in the hand-eye view; the light direction still shades ev
 
 from __future__ import annotations
 
+import os
 import pkgutil
 import warnings
 
@@ -43,6 +49,8 @@ class Sim:
     """A DIRECT PyBullet client with a chosen renderer; ``render`` draws one camera image."""
 
     _egl_client: int | None = None
+    _egl_started = False  # this process loaded the plugin (its forked children cannot)
+    _egl_forked = False  # this process was forked from one that had
 
     def __init__(self, renderer: str = "auto"):
         check_choice("renderer", renderer, RENDERERS)
@@ -55,14 +63,28 @@ class Sim:
                 self.renderer = "egl"
             elif renderer == "egl":
                 self.close()
-                raise ValueError("renderer 'egl' unavailable: the eglRenderer plugin did not load, or another "
-                                 "EGL client is open in this process (close it first)")
+                raise ValueError(self.egl_unavailable())
+
+    @staticmethod
+    def egl_possible() -> bool:
+        """Whether a new client could load the plugin now (a found plugin, no other EGL client open
+        in this process, and not a process forked from one that had started EGL)."""
+        # Two EGL clients in one process crash on render: the second one falls back.
+        return pkgutil.get_loader("eglRenderer") is not None and Sim._egl_client is None and not Sim._egl_forked
+
+    @staticmethod
+    def egl_unavailable() -> str:
+        if Sim._egl_forked:
+            return ("renderer 'egl' unavailable: this process was forked from one that had started EGL; "
+                    "start it with spawn (gymnasium: vector_kwargs={'context': 'spawn'})")
+        return ("renderer 'egl' unavailable: the eglRenderer plugin did not load, or another "
+                "EGL client is open in this process (close it first)")
 
     def _load_egl(self) -> bool:
-        # Two EGL clients in one process crash on render: the second one falls back.
         loader = pkgutil.get_loader("eglRenderer")
-        if loader is None or Sim._egl_client is not None:
+        if self.client is None or not self.egl_possible():
             return False
+        Sim._egl_started = True
         with quiet((1, 2)):  # the plugin reports its device on stderr
             ok = self.bullet.loadPlugin(loader.get_filename(), "_eglRendererPlugin") >= 0
         if ok:
@@ -88,6 +110,11 @@ class Sim:
             return rgb
         return rgb, np.asarray(seg, dtype=np.int32).reshape(height, width)
 
+    @staticmethod
+    def _after_fork_in_child() -> None:
+        Sim._egl_forked = Sim._egl_forked or Sim._egl_started
+        Sim._egl_client = None
+
     def close(self) -> None:
         if self.client is not None and self.bullet.isConnected():
             with quiet():
@@ -101,3 +128,6 @@ class Sim:
             self.close()
         except Exception:  # interpreter shutdown
             pass
+
+
+os.register_at_fork(after_in_child=Sim._after_fork_in_child)
