@@ -16,7 +16,7 @@ from functools import lru_cache
 from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parent
-EXTRA_SOURCES = ("filter_kernel.c",)  # compiled at run time by ohpl.fused_filter
+EXTRA_SOURCES = ("filter_kernel.c", "filter_kernel_legacy.c")  # compiled at run time by ohpl.fused_filter
 
 
 def _source(module: str) -> Path | None:

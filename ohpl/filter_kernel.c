@@ -2,8 +2,15 @@
 
    y = x * sigmoid(out(relu(conv4(relu(conv3(relu(conv2(relu(conv1(x))))))))))
    with conv1..4 3x3, 3 -> 3 maps, dilations OHPL_DILATIONS (set by fused_filter.py from
-   network.FILTER_DILATIONS), and out a 1x1 conv: the math of DynamicFilter in ohpl/network.py. With 3 channels the work is too thin for a GEMM; here one pass
-   computes the 3 output maps of 4 rows x 16 pixels at once, in registers.
+   network.FILTER_DILATIONS), and out a 1x1 conv: the math of DynamicFilter in ohpl/network.py.
+   With 3 channels the work is too thin for a GEMM; here one pass computes the 3 output maps of a
+   tile of TILE_ROWS rows x TILE_VECS vectors at once, in registers.
+
+   Vectors are the instruction set's own width (VW floats: 16 with AVX-512, 8 with AVX, 4
+   otherwise) and the tile is sized to its register file, so no level spills. Every level
+   computes the same bits: each pixel's sum runs over the taps in one fixed order, and every
+   reduction over pixels keeps BLOCK (16) partial sums, pixel j in partial j % 16, added in order
+   at the end, whatever VW is (with -ffp-contract=off, as fused_filter.py builds it).
 
    Each image's activations live in a per-thread scratch that stays in cache, as zero-bordered
    planes (4 rows above and below; 16 columns on the left, so that runs start aligned; rows padded
@@ -12,8 +19,30 @@
    summed by the caller, so results do not depend on the number of threads. */
 #include <string.h>
 
-enum { C = 3, K = 3, PAD = 4, LEFT = 16, BLOCK = 16, ROWS = 4, LAYERS = 4, SLOTS = LAYERS + 1, MAX_THREADS = 64 };
+#ifdef VW /* given on the command line (the tests build the AVX-512 shape on any CPU) */
+#elif defined(__AVX512F__)
+#define VW 16
+#elif defined(__AVX__)
+#define VW 8
+#else
+#define VW 4
+#endif
+/* Tile of a conv pass: 3 * TILE_ROWS * TILE_VECS accumulators, beside 3 weights, a load and a
+   product (no fused multiply-add): 17 of 32 registers with AVX-512, 14 of 16 otherwise. */
+#ifndef TILE_ROWS
+#if VW == 16
+#define TILE_ROWS 4
+#else
+#define TILE_ROWS 3
+#endif
+#endif
+#ifndef TILE_VECS
+#define TILE_VECS 1
+#endif
+
+enum { C = 3, K = 3, PAD = 4, LEFT = 16, BLOCK = 16, LAYERS = 4, SLOTS = LAYERS + 1, MAX_THREADS = 64 };
 enum { TAPS = C * K * K, CONV_WEIGHTS = C * TAPS, CONV_PARAMS = CONV_WEIGHTS + C, N_PARAMS = LAYERS * CONV_PARAMS + C * C + C };
+_Static_assert(BLOCK % VW == 0, "a block is a whole number of vectors");
 #ifndef OHPL_DILATIONS
 #error "build with -DOHPL_DILATIONS=d1,d2,d3,d4 (ohpl/fused_filter.py does)"
 #endif
@@ -34,7 +63,9 @@ static Geometry geometry(int h, int w) {
 int ohpl_filter_n_params(void) { return N_PARAMS; }
 int ohpl_filter_max_threads(void) { return MAX_THREADS; }
 
-/* The instruction sets the compiler was allowed to use (for the provenance). */
+#define STR_(x) #x
+#define STR(x) STR_(x)
+/* The instruction sets the compiler was allowed to use and the tile (for the provenance). */
 const char *ohpl_filter_target(void) {
   return ""
 #if defined(__x86_64__)
@@ -62,7 +93,7 @@ const char *ohpl_filter_target(void) {
 #ifdef __ARM_NEON
          " neon"
 #endif
-      ;
+         "; vectors of " STR(VW) " floats, tiles of " STR(TILE_ROWS) " rows x " STR(TILE_VECS) " vectors";
 }
 
 /* Pixel (i, j) of a padded plane. */
@@ -78,18 +109,24 @@ static void zero_border(float *plane, Geometry g) {
   memset(plane + (g.h + PAD) * g.pw, 0, sizeof(float) * PAD * g.pw);
 }
 
-/* 16 floats: GCC/Clang vector extensions, lowered to AVX-512, AVX2, SSE or NEON. */
-typedef float vec __attribute__((vector_size(BLOCK * sizeof(float))));
-typedef int mask_vec __attribute__((vector_size(BLOCK * sizeof(int))));
-typedef float unaligned_vec __attribute__((vector_size(BLOCK * sizeof(float)), aligned(4), may_alias));
+/* VW floats: GCC/Clang vector extensions at the instruction set's width. */
+typedef float vec __attribute__((vector_size(VW * sizeof(float))));
+typedef int mask_vec __attribute__((vector_size(VW * sizeof(int))));
+typedef float unaligned_vec __attribute__((vector_size(VW * sizeof(float)), aligned(4), may_alias));
 
 static vec load(const float *p) { return *(const unaligned_vec *)p; }
+static void store(float *p, vec v) { *(unaligned_vec *)p = v; }
+static vec splat(float s) {
+  vec v;
+  for (int t = 0; t < VW; t++) v[t] = s;
+  return v;
+}
 static vec keep_where_positive(vec v, vec test) { return (vec)((mask_vec)v & (test > 0.0f)); }
 static vec select(mask_vec m, vec a, vec b) { return (vec)(((mask_vec)a & m) | ((mask_vec)b & ~m)); }
 
 /* 1 / (1 + e^-v): e^u as 2^k e^r with |r| <= ln(2)/2 and Cephes' polynomial (relative error ~1e-7). */
-static vec sigmoid(vec v) {
-  const vec lo = (vec){0} - 87.0f, hi = (vec){0} + 88.0f, shifter = (vec){0} + 12582912.0f;  /* 1.5 * 2^23 */
+static inline __attribute__((always_inline)) vec sigmoid(vec v) {
+  const vec lo = splat(-87.0f), hi = splat(88.0f), shifter = splat(12582912.0f);  /* 1.5 * 2^23 */
   vec u = -v;
   u = select(u < lo, lo, select(u > hi, hi, u));
   const vec k = (u * 1.44269504088896341f + shifter) - shifter;  /* round(u / ln 2) */
@@ -104,53 +141,84 @@ static vec sigmoid(vec v) {
   return 1.0f / (1.0f + p * scale);
 }
 
-static float sum(vec v) {
+/* BLOCK partial sums, added in order. */
+static float sum(const float partial[BLOCK]) {
   float s = 0.0f;
-  for (int t = 0; t < BLOCK; t++) s += v[t];
+  for (int t = 0; t < BLOCK; t++) s += partial[t];
   return s;
 }
 
-/* Rows i0 .. i0+rows-1 of out[co](i, j) = b[co] + sum over ci, ky, kx of
-   w[co][ci][ky][kx] * in[ci](i + (ky-1)d, j + (kx-1)d), then RELU: max(v, 0); RELU_MASK: v where
-   mask[co] > 0, else 0 (ReLU's backward); LINEAR: v. Writes the image interior only. Called with a
-   constant `rows`, so the compiler keeps the rows x 3 accumulators in registers. */
+/* Sum over the image of a[co](i, j) * b(i, j), b = NULL for 1: BLOCK partial sums per
+   co (pixel j in partial j % BLOCK), summed in order. */
+static void plane_sums(const float *a, const float *b, float out[C], Geometry g) {
+  for (int co = 0; co < C; co++) {
+    float partial[BLOCK];
+    for (int h = 0; h < BLOCK; h += VW) {
+      vec acc = {0};
+      for (int i = 0; i < g.h; i++) {
+        const float *ai = const_at(a + co * g.plane, g, i, h), *bi = b ? const_at(b, g, i, h) : NULL;
+        for (int j0 = 0; j0 < g.w; j0 += BLOCK) acc += bi ? load(ai + j0) * load(bi + j0) : load(ai + j0);
+      }
+      store(partial + h, acc);
+    }
+    out[co] = sum(partial);
+  }
+}
+
+/* Rows i0 .. i0+rows-1, columns j0 .. j0 + vecs * VW - 1 of out[co](i, j) = b[co] + sum over
+   ci, ky, kx of w[co][ci][ky][kx] * in[ci](i + (ky-1)d, j + (kx-1)d), then RELU: max(v, 0);
+   RELU_MASK: v where mask[co] > 0, else 0 (ReLU's backward); LINEAR: v. Writes the image interior
+   only. Called with constant `rows` and `vecs`, so the accumulators stay in registers. */
+static inline __attribute__((always_inline)) void conv3x3_tile(
+    const float *in, float *out, const float *w, const float *b, const int *off, int mode, const float *mask,
+    Geometry g, int i0, int j0, const int rows, const int vecs) {
+  vec acc[TILE_ROWS][TILE_VECS][C];
+  for (int r = 0; r < rows; r++)
+    for (int v = 0; v < vecs; v++)
+      for (int co = 0; co < C; co++) acc[r][v][co] = (vec){0} + (b ? b[co] : 0.0f);
+  const float *base = const_at(in, g, i0, j0);
+#pragma GCC unroll 3
+  for (int tap = 0; tap < TAPS; tap++) {  /* unrolled whole, the code outgrows the CPU's decoded-op cache */
+    const float w0 = w[tap], w1 = w[TAPS + tap], w2 = w[2 * TAPS + tap], *src = base + off[tap];
+    for (int r = 0; r < rows; r++)
+      for (int v = 0; v < vecs; v++) {
+        const vec x = load(src + r * g.pw + v * VW);
+        acc[r][v][0] += w0 * x;
+        acc[r][v][1] += w1 * x;
+        acc[r][v][2] += w2 * x;
+      }
+  }
+  for (int r = 0; r < rows; r++)
+    for (int v = 0; v < vecs; v++) {
+      const int j = j0 + v * VW, n = g.w - j < VW ? g.w - j : VW;
+      for (int co = 0; co < C; co++) {
+        vec y = acc[r][v][co];
+        if (mode == RELU) y = keep_where_positive(y, y);
+        if (mode == RELU_MASK) y = keep_where_positive(y, load(const_at(mask + co * g.plane, g, i0 + r, j)));
+        float *dst = at(out + co * g.plane, g, i0 + r, j);
+        if (n == VW) store(dst, y);
+        else for (int t = 0; t < n; t++) dst[t] = y[t];
+      }
+    }
+}
+
 static inline __attribute__((always_inline)) void conv3x3_rows(
     const float *in, float *out, const float *w, const float *b, int d, int mode, const float *mask,
     Geometry g, int i0, const int rows) {
-  for (int j0 = 0; j0 < g.w; j0 += BLOCK) {
-    vec acc[ROWS][C];
-    for (int r = 0; r < rows; r++)
-      for (int co = 0; co < C; co++) acc[r][co] = (vec){0} + (b ? b[co] : 0.0f);
-    for (int ci = 0; ci < C; ci++)
-      for (int ky = 0; ky < K; ky++)
-        for (int kx = 0; kx < K; kx++) {
-          const int tap = (ci * K + ky) * K + kx;
-          const float w0 = w[tap], w1 = w[TAPS + tap], w2 = w[2 * TAPS + tap];
-          const float *src = const_at(in + ci * g.plane, g, i0 + (ky - 1) * d, j0 + (kx - 1) * d);
-          for (int r = 0; r < rows; r++) {
-            const vec v = load(src + r * g.pw);
-            acc[r][0] += w0 * v;
-            acc[r][1] += w1 * v;
-            acc[r][2] += w2 * v;
-          }
-        }
-    const int n = g.w - j0 < BLOCK ? g.w - j0 : BLOCK;
-    for (int r = 0; r < rows; r++)
-      for (int co = 0; co < C; co++) {
-        vec v = acc[r][co];
-        if (mode == RELU) v = keep_where_positive(v, v);
-        if (mode == RELU_MASK) v = keep_where_positive(v, load(const_at(mask + co * g.plane, g, i0 + r, j0)));
-        float *dst = at(out + co * g.plane, g, i0 + r, j0);
-        if (n == BLOCK) *(unaligned_vec *)dst = v;
-        else for (int t = 0; t < n; t++) dst[t] = v[t];
-      }
-  }
+  int off[TAPS];  /* where each tap reads, from the output pixel */
+  for (int ci = 0; ci < C; ci++)
+    for (int ky = 0; ky < K; ky++)
+      for (int kx = 0; kx < K; kx++) off[(ci * K + ky) * K + kx] = ci * g.plane + (ky - 1) * d * g.pw + (kx - 1) * d;
+  const int width = (g.w + VW - 1) / VW * VW;
+  int j0 = 0;
+  for (; j0 + TILE_VECS * VW <= width; j0 += TILE_VECS * VW) conv3x3_tile(in, out, w, b, off, mode, mask, g, i0, j0, rows, TILE_VECS);
+  for (; j0 < g.w; j0 += VW) conv3x3_tile(in, out, w, b, off, mode, mask, g, i0, j0, rows, 1);
 }
 
 static void conv3x3(const float *in, float *out, const float *w, const float *b, int d, int mode,
                     const float *mask, Geometry g) {
   int i = 0;
-  for (; i + ROWS <= g.h; i += ROWS) conv3x3_rows(in, out, w, b, d, mode, mask, g, i, ROWS);
+  for (; i + TILE_ROWS <= g.h; i += TILE_ROWS) conv3x3_rows(in, out, w, b, d, mode, mask, g, i, TILE_ROWS);
   for (; i < g.h; i++) conv3x3_rows(in, out, w, b, d, mode, mask, g, i, 1);
 }
 
@@ -160,26 +228,26 @@ static void conv3x3(const float *in, float *out, const float *w, const float *b,
 static void conv3x3_grad(const float *in, const float *grad, float *gw, float *gb, int d, Geometry g) {
   for (int ci = 0; ci < C; ci++)
     for (int ky = 0; ky < K; ky++) {
-      vec acc[C][K] = {{{0}}};
-      for (int i = 0; i < g.h; i++) {
-        const float *src = const_at(in + ci * g.plane, g, i + (ky - 1) * d, -d), *g0 = const_at(grad, g, i, 0);
-        for (int j0 = 0; j0 < g.w; j0 += BLOCK) {
-          const vec grads[C] = {load(g0 + j0), load(g0 + g.plane + j0), load(g0 + 2 * g.plane + j0)};
-          for (int kx = 0; kx < K; kx++) {
-            const vec v = load(src + j0 + kx * d);
-            for (int co = 0; co < C; co++) acc[co][kx] += grads[co] * v;
+      float partial[C][K][BLOCK];
+      for (int h = 0; h < BLOCK; h += VW) {
+        vec acc[C][K] = {{{0}}};
+        for (int i = 0; i < g.h; i++) {
+          const float *src = const_at(in + ci * g.plane, g, i + (ky - 1) * d, h - d), *g0 = const_at(grad, g, i, h);
+          for (int j0 = 0; j0 < g.w; j0 += BLOCK) {
+            const vec grads[C] = {load(g0 + j0), load(g0 + g.plane + j0), load(g0 + 2 * g.plane + j0)};
+            for (int kx = 0; kx < K; kx++) {
+              const vec v = load(src + j0 + kx * d);
+              for (int co = 0; co < C; co++) acc[co][kx] += grads[co] * v;
+            }
           }
         }
+        for (int co = 0; co < C; co++)
+          for (int kx = 0; kx < K; kx++) store(partial[co][kx] + h, acc[co][kx]);
       }
       for (int co = 0; co < C; co++)
-        for (int kx = 0; kx < K; kx++) gw[((co * C + ci) * K + ky) * K + kx] = sum(acc[co][kx]);
+        for (int kx = 0; kx < K; kx++) gw[((co * C + ci) * K + ky) * K + kx] = sum(partial[co][kx]);
     }
-  for (int co = 0; co < C; co++) {
-    vec acc = {0};
-    for (int i = 0; i < g.h; i++)
-      for (int j0 = 0; j0 < g.w; j0 += BLOCK) acc += load(const_at(grad + co * g.plane, g, i, j0));
-    gb[co] = sum(acc);
-  }
+  plane_sums(grad, NULL, gb, g);
 }
 
 /* w[ci][co][2-ky][2-kx] from w[co][ci][ky][kx]: the transposed conv as a conv3x3. */
@@ -192,16 +260,31 @@ static void flip(const float *w, float *flipped) {
 }
 
 typedef struct {
-  const float *params, *x, *grad_y;  /* x, y, grad_y, grad_x: (n, h, w, 3), channels last */
-  float *y, *grad_x, *grad_params, *scratch;  /* grad_x may be NULL */
+  const float *params, *x, *grad_y;  /* x, y, grad_x: (n, h, w, 3), channels last; grad_y: any strides */
+  float *y, *grad_x, *grad_params, *scratch, *saved;  /* grad_x, saved may be NULL */
   Geometry g;
+  long gy_stride[4];  /* grad_y's strides (n, c, h, w), in floats */
 } Batch;
 
 /* Pixel (i, j) of image n in a channels-last tensor. */
 static size_t pixel(Geometry g, int n, int i, int j) { return (((size_t)n * g.h + i) * g.w + j) * C; }
 
-/* Image n: x into slot 0, the four convs' outputs into slots 1..4. */
-static void convs(const Batch *b, float *slots, int n) {
+/* The interiors of slots 1..4 of image n, packed: what a forward saves for its backward. */
+static float *saved_image(const Batch *b, int n) { return b->saved + (size_t)n * LAYERS * C * b->g.h * b->g.w; }
+
+/* Copies the interiors of planes 0 .. LAYERS*C-1 to packed memory (save) or back (restore). */
+static void pack(float *planes, float *packed, Geometry g, int restore) {
+  for (int p = 0; p < LAYERS * C; p++)
+    for (int i = 0; i < g.h; i++) {
+      float *row = at(planes + p * g.plane, g, i, 0), *packed_row = packed + ((size_t)p * g.h + i) * g.w;
+      if (restore) memcpy(row, packed_row, sizeof(float) * g.w);
+      else memcpy(packed_row, row, sizeof(float) * g.w);
+    }
+}
+
+/* Image n: x into slot 0, the four convs' outputs into slots 1..4 (computed, or restored from
+   what the forward saved when `restore`). */
+static void convs(const Batch *b, float *slots, int n, int restore) {
   const Geometry g = b->g;
   for (int p = 0; p < SLOTS * C; p++) zero_border(slots + p * g.plane, g);
   for (int i = 0; i < g.h; i++) {
@@ -211,13 +294,18 @@ static void convs(const Batch *b, float *slots, int n) {
       for (int j = 0; j < g.w; j++) dst[j] = src[j * C + c];
     }
   }
+  if (restore) {
+    pack(slots + C * g.plane, saved_image(b, n), g, 1);
+    return;
+  }
   for (int l = 0; l < LAYERS; l++) {
     const float *w = b->params + l * CONV_PARAMS;
     conv3x3(slots + l * C * g.plane, slots + (l + 1) * C * g.plane, w, w + CONV_WEIGHTS, DILATION[l], RELU, NULL, g);
   }
+  if (b->saved) pack(slots + C * g.plane, saved_image(b, n), g, 0);
 }
 
-/* The attention map of map co at pixels (i, j0 .. j0+15): sigmoid of the 1x1 conv of slot 4. */
+/* The attention map of map co at pixels (i, j0 .. j0+VW-1): sigmoid of the 1x1 conv of slot 4. */
 static inline __attribute__((always_inline)) vec attention(const Batch *b, const float *slots, int co, int i, int j0) {
   const Geometry g = b->g;
   const float *w = b->params + LAYERS * CONV_PARAMS + co * C, bias = b->params[LAYERS * CONV_PARAMS + C * C + co];
@@ -229,69 +317,80 @@ static void forward_images(Batch *b, int thread, int begin, int end) {
   const Geometry g = b->g;
   float *slots = b->scratch + (size_t)thread * SLOTS * C * g.plane;
   for (int n = begin; n < end; n++) {
-    convs(b, slots, n);
+    convs(b, slots, n, 0);
     for (int i = 0; i < g.h; i++)
-      for (int j0 = 0; j0 < g.w; j0 += BLOCK) {
+      for (int j0 = 0; j0 < g.w; j0 += VW) {
         vec y[C];
         for (int c = 0; c < C; c++) y[c] = load(const_at(slots + c * g.plane, g, i, j0)) * attention(b, slots, c, i, j0);
         float *dst = b->y + pixel(g, n, i, j0);
-        for (int t = 0; t < BLOCK && j0 + t < g.w; t++)
+        for (int t = 0; t < VW && j0 + t < g.w; t++)
           for (int c = 0; c < C; c++) dst[t * C + c] = y[c][t];
       }
   }
 }
 
-/* Recomputes the forward pass per image (nothing is kept between forward and backward: cheaper
-   than a round trip through memory), then goes back through it. */
+/* Through the product and the sigmoid, image n: gz = dL/dy * x * a * (1 - a); dL/dx starts as
+   dL/dy * a. `gy` receives dL/dy as planes (zero outside the image). */
+static void backward_pointwise(const Batch *b, const float *slots, float *gy, float *gz, int n) {
+  const Geometry g = b->g;
+  const long *s = b->gy_stride;
+  for (int c = 0; c < C; c++)
+    for (int i = 0; i < g.h; i++) {
+      const float *src = b->grad_y + n * s[0] + c * s[1] + i * s[2];
+      float *dst = at(gy + c * g.plane, g, i, 0);
+      if (s[3] == 1) memcpy(dst, src, sizeof(float) * g.w);
+      else for (int j = 0; j < g.w; j++) dst[j] = src[j * s[3]];
+    }
+  for (int i = 0; i < g.h; i++)
+    for (int j0 = 0; j0 < g.w; j0 += VW) {
+      const int m = g.w - j0 < VW ? g.w - j0 : VW;
+      vec ga[C];
+      for (int c = 0; c < C; c++) {
+        const vec a = attention(b, slots, c, i, j0), x = load(const_at(slots + c * g.plane, g, i, j0));
+        const vec grad_y = load(const_at(gy + c * g.plane, g, i, j0));
+        const vec v = grad_y * x * a * (1.0f - a);
+        float *dst = at(gz + c * g.plane, g, i, j0);
+        if (m == VW) store(dst, v);
+        else for (int t = 0; t < m; t++) dst[t] = v[t];
+        ga[c] = grad_y * a;
+      }
+      if (b->grad_x) {
+        float *gx = b->grad_x + pixel(g, n, i, j0);
+        for (int t = 0; t < m; t++)
+          for (int c = 0; c < C; c++) gx[t * C + c] = ga[c][t];
+      }
+    }
+}
+
+/* Goes back through the forward pass of each image: its planes as the forward saved them, or
+   recomputed when saved is NULL. */
 static void backward_images(Batch *b, int thread, int begin, int end) {
   const Geometry g = b->g;
   const float *out_w = b->params + LAYERS * CONV_PARAMS;
   float flipped[LAYERS][CONV_WEIGHTS];
   for (int l = 0; l < LAYERS; l++) flip(b->params + l * CONV_PARAMS, flipped[l]);
   float *slots = b->scratch + (size_t)thread * (SLOTS + 3) * C * g.plane;
-  float *gz = slots + SLOTS * C * g.plane, *grad = gz + C * g.plane, *other = grad + C * g.plane;
+  float *gz = slots + SLOTS * C * g.plane, *grad = gz + C * g.plane, *other = grad + C * g.plane, *gy = other;
   memset(gz, 0, sizeof(float) * 3 * C * g.plane);  /* only interiors are written below */
   for (int n = begin; n < end; n++) {
-    convs(b, slots, n);
+    convs(b, slots, n, b->saved != NULL);
     const float *h = slots + LAYERS * C * g.plane;
     float *gp = b->grad_params + (size_t)n * N_PARAMS, *gp_out = gp + LAYERS * CONV_PARAMS;
-    /* Through the product and the sigmoid: gz = dL/dy * x * a * (1 - a); dL/dx starts as dL/dy * a. */
-    for (int i = 0; i < g.h; i++)
-      for (int j0 = 0; j0 < g.w; j0 += BLOCK) {
-        const int m = g.w - j0 < BLOCK ? g.w - j0 : BLOCK;
-        const float *gy = b->grad_y + pixel(g, n, i, j0);
-        float *gx = b->grad_x ? b->grad_x + pixel(g, n, i, j0) : NULL;
-        for (int c = 0; c < C; c++) {
-          const vec a = attention(b, slots, c, i, j0), x = load(const_at(slots + c * g.plane, g, i, j0));
-          vec grad_y = {0};
-          for (int t = 0; t < m; t++) grad_y[t] = gy[t * C + c];
-          const vec v = grad_y * x * a * (1.0f - a);
-          float *dst = at(gz + c * g.plane, g, i, j0);
-          for (int t = 0; t < m; t++) dst[t] = v[t];
-          if (gx) for (int t = 0; t < m; t++) gx[t * C + c] = grad_y[t] * a[t];
-        }
-      }
+    backward_pointwise(b, slots, gy, gz, n);  /* gy: `other`, free until the convs */
     /* The 1x1 conv: weight and bias gradients, and the gradient at the last ReLU's output. */
     for (int co = 0; co < C; co++) {
-      for (int ci = 0; ci < C; ci++) {
-        vec acc = {0};
-        for (int i = 0; i < g.h; i++)
-          for (int j0 = 0; j0 < g.w; j0 += BLOCK)
-            acc += load(const_at(gz + co * g.plane, g, i, j0)) * load(const_at(h + ci * g.plane, g, i, j0));
-        gp_out[co * C + ci] = sum(acc);
-      }
-      vec acc = {0};
-      for (int i = 0; i < g.h; i++)
-        for (int j0 = 0; j0 < g.w; j0 += BLOCK) acc += load(const_at(gz + co * g.plane, g, i, j0));
-      gp_out[C * C + co] = sum(acc);
+      float sums[C];
+      plane_sums(h, gz + co * g.plane, sums, g);
+      for (int ci = 0; ci < C; ci++) gp_out[co * C + ci] = sums[ci];
     }
+    plane_sums(gz, NULL, gp_out + C * C, g);
     for (int ci = 0; ci < C; ci++)
       for (int i = 0; i < g.h; i++) {
         const float *hi = const_at(h + ci * g.plane, g, i, 0), *g0 = const_at(gz, g, i, 0);
         float *dst = at(grad + ci * g.plane, g, i, 0);
-        for (int j = 0; j < g.w; j++) {
-          const float v = out_w[ci] * g0[j] + out_w[C + ci] * g0[j + g.plane] + out_w[2 * C + ci] * g0[j + 2 * g.plane];
-          dst[j] = hi[j] > 0.0f ? v : 0.0f;
+        for (int j = 0; j < g.w; j += VW) {  /* columns past the image: hi is 0 there, so 0 is written */
+          const vec v = out_w[ci] * load(g0 + j) + out_w[C + ci] * load(g0 + j + g.plane) + out_w[2 * C + ci] * load(g0 + j + 2 * g.plane);
+          store(dst + j, keep_where_positive(v, load(hi + j)));
         }
       }
     /* The four convs, last first; `grad` holds the gradient at the conv's output, after ReLU's mask. */
@@ -328,20 +427,44 @@ static void parallel(void (*run)(Batch *, int, int, int), Batch *batch, int n, i
   for (int t = 0; t < threads; t++) run(batch, t, n * t / threads, n * (t + 1) / threads);
 }
 
+/* Floats per image that a forward saves for the backward. */
+long ohpl_filter_saved(int h, int w) { return (long)LAYERS * C * h * w; }
+
 /* Floats of scratch per thread that forward and backward need. */
 long ohpl_filter_scratch(int h, int w, int backward) {
   return (long)(backward ? SLOTS + 3 : SLOTS) * C * geometry(h, w).plane;
 }
 
-/* y = x * attention(x); x, y: (n, h, w, 3) contiguous (threads: at most min(n, MAX_THREADS) are used). */
-void ohpl_filter_forward(const float *params, const float *x, float *y, float *scratch, int n, int h, int w, int threads) {
-  Batch b = {params, x, NULL, y, NULL, NULL, scratch, geometry(h, w)};
+/* y = x * attention(x); x, y: (n, h, w, 3) contiguous (threads: at most min(n, MAX_THREADS) are used).
+   saved: NULL, or n * ohpl_filter_saved(h, w) floats that receive each image's activations for the backward. */
+void ohpl_filter_forward(const float *params, const float *x, float *y, float *scratch, float *saved, int n, int h, int w, int threads) {
+  Batch b = {params, x, NULL, y, NULL, NULL, scratch, saved, geometry(h, w), {0}};
   parallel(forward_images, &b, n, threads);
 }
 
-/* grad_params: (n, N_PARAMS), one row per image; grad_x may be NULL. */
-void ohpl_filter_backward(const float *params, const float *x, const float *grad_y, float *grad_x, float *grad_params,
-                          float *scratch, int n, int h, int w, int threads) {
-  Batch b = {params, x, grad_y, NULL, grad_x, grad_params, scratch, geometry(h, w)};
+/* grad_params: (n, N_PARAMS), one row per image; grad_x may be NULL; grad_y_strides: 4 longs;
+   saved: what the forward saved, or NULL to recompute it. */
+void ohpl_filter_backward(const float *params, const float *x, const float *grad_y, const long *grad_y_strides,
+                          float *grad_x, float *grad_params, float *scratch, float *saved, int n, int h, int w, int threads) {
+  Batch b = {params, x, grad_y, NULL, grad_x, grad_params, scratch, saved, geometry(h, w),
+             {grad_y_strides[0], grad_y_strides[1], grad_y_strides[2], grad_y_strides[3]}};
   parallel(backward_images, &b, n, threads);
+}
+
+/* dst (n, c, h, w), contiguous: pixel_shuffle(src, f) zero-padded to (h, w); src (n, c * f * f, bh,
+   bw) with strides `st` (the input gradient of a conv of stride f, cut into f x f blocks). */
+void ohpl_unshuffle(const float *src, const long *st, int n, int c, int f, int bh, int bw, float *dst, int h, int w) {
+  for (int m = 0; m < n; m++)
+    for (int ch = 0; ch < c; ch++)
+      for (int i = 0; i < h; i++) {
+        float *row = dst + (((size_t)m * c + ch) * h + i) * w;
+        if (i >= bh * f) {
+          memset(row, 0, sizeof(float) * w);
+          continue;
+        }
+        const float *block_row = src + m * st[0] + (ch * f * f + i % f * f) * st[1] + i / f * st[2];
+        for (int sx = 0; sx < f; sx++)
+          for (int bx = 0, j = sx; bx < bw; bx++, j += f) row[j] = block_row[sx * st[1] + bx * st[3]];
+        for (int j = bw * f; j < w; j++) row[j] = 0.0f;
+      }
 }

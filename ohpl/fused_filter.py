@@ -5,12 +5,16 @@ dilations and OpenMP runtime. A cached library is loaded only if it is a regular
 user that nobody else can write; any build or load failure leaves ``available()`` false with the
 reason, and ``ohpl.network`` falls back to PyTorch's convs with a warning.
 
-Every build computes the same bits: no fused multiply-add contraction (``-ffp-contract=off``) and
-no reassociation, so wider vectors change the speed, never the numbers (the tests compare a
-portable build with one for the host). By default the best of a few fixed instruction-set levels
-the CPU has is used (``x86-64-v4``: AVX-512, several times faster than the baseline; ``x86-64-v3``; the
-compiler's baseline); ``OHPL_KERNEL_MARCH`` picks one (``portable``, ``native`` or any ``-march``
-value), or ``legacy``: the earlier host-dependent build, to reproduce the agents it trained. It is linked to the OpenMP runtime bundled with PyTorch, so it runs on PyTorch's threads.
+Every build computes the same bits: no fused multiply-add contraction (``-ffp-contract=off``), no
+reassociation, and sums over pixels kept in 16 partial sums whatever the vector width, so the
+instruction set changes the speed, never the numbers (the tests compare the portable build, the
+levels this CPU runs and the AVX-512 code shape built for this CPU). The source sizes its vectors
+and register tiles to the level it is compiled for (``ohpl_filter_target`` says which, in the
+provenance). By default the best of a few fixed instruction-set levels the CPU has is used
+(``x86-64-v4``: AVX-512; ``x86-64-v3``: AVX2; the compiler's baseline); ``OHPL_KERNEL_MARCH`` picks
+one (``portable``, ``native`` or any ``-march`` value), or ``legacy``: the one-seed run's
+host-dependent build of its own source (``filter_kernel_legacy.c``), to reproduce the agents it
+trained. It is linked to the OpenMP runtime bundled with PyTorch, so it runs on PyTorch's threads.
 
 ``dynamic_filter(x, params)`` is ``DynamicFilter``'s math (four dilated 3x3 convs with ReLU, a 1x1
 conv, sigmoid, product with x) with its own backward.
@@ -31,6 +35,7 @@ from pathlib import Path
 import torch
 
 SOURCE = Path(__file__).with_name("filter_kernel.c")
+LEGACY_SOURCE = Path(__file__).with_name("filter_kernel_legacy.c")
 FLAGS = ("-O3", "-fPIC", "-ffp-contract=off")
 MARCH_VAR = "OHPL_KERNEL_MARCH"
 _SYMBOLS = ("ohpl_filter_n_params", "ohpl_filter_max_threads", "ohpl_filter_target", "ohpl_filter_scratch",
@@ -57,9 +62,9 @@ LEGACY = "legacy"  # the build of the committed paper run: -march=native with th
 
 def build_flags(march: str) -> list[str]:
     """Compiler flags: the fixed ones, ``-march=<march>`` unless ``march`` is "" (the portable
-    baseline), and the network's dilations. ``legacy`` is the earlier build (``-O3 -march=native``,
-    contraction left to the compiler), whose numbers depend on the host CPU: it reproduces, on a
-    CPU like theirs, the agents that build trained."""
+    baseline), and the network's dilations. ``legacy`` is the one-seed run's build (``-O3
+    -march=native`` of ``LEGACY_SOURCE``, contraction left to the compiler), whose numbers depend on
+    the host CPU: it reproduces, on a CPU like theirs, the agents that build trained."""
     from ohpl.network import FILTER_DILATIONS
 
     dilations = f"-DOHPL_DILATIONS={','.join(map(str, FILTER_DILATIONS))}"
@@ -87,24 +92,28 @@ def marches() -> list[str]:
     return [name for name, needs in LEVELS if os.uname().machine == "x86_64" and flags.issuperset(needs)] + [""]
 
 
-def library_path(folder: Path, march: str) -> Path:
-    compiler, flags = os.environ.get("CC", "cc"), build_flags(march)
+def source(march: str) -> Path:
+    return LEGACY_SOURCE if march == LEGACY else SOURCE
+
+
+def library_path(folder: Path, march: str, extra: tuple[str, ...] = ()) -> Path:
+    compiler, flags = os.environ.get("CC", "cc"), [*build_flags(march), *extra]
     host = "" if march in ("", *(name for name, _ in LEVELS)) else _host_cpu()  # e.g. native: this CPU only
     key = "\n".join([compiler, *flags, str(openmp_runtime()), host]).encode()
-    return folder / f"filter_kernel-{hashlib.sha256(SOURCE.read_bytes() + key).hexdigest()[:16]}.so"
+    return folder / f"filter_kernel-{hashlib.sha256(source(march).read_bytes() + key).hexdigest()[:16]}.so"
 
 
-def build(folder: Path, march: str) -> Path:
+def build(folder: Path, march: str, extra: tuple[str, ...] = ()) -> Path:
     """The kernel library in ``folder``, compiled unless already there (raises OSError or
-    CalledProcessError)."""
+    CalledProcessError); ``extra``: more compiler flags (the tests set the vector width)."""
     compiler, openmp = os.environ.get("CC", "cc"), openmp_runtime()  # no OpenMP: one thread
-    path = library_path(folder, march)
+    path = library_path(folder, march, extra)
     if not path.exists():
         with tempfile.TemporaryDirectory(dir=folder) as tmp:  # build aside, then rename: safe for parallel runs
             obj, built = Path(tmp) / "kernel.o", Path(tmp) / path.name
             omp_compile = ["-fopenmp"] if openmp else []
             omp_link = [str(openmp), f"-Wl,-rpath,{openmp.parent}"] if openmp else []
-            for command in ([compiler, *build_flags(march), *omp_compile, "-c", str(SOURCE), "-o", str(obj)],
+            for command in ([compiler, *build_flags(march), *extra, *omp_compile, "-c", str(source(march)), "-o", str(obj)],
                             [compiler, "-shared", str(obj), *omp_link, "-o", str(built)]):
                 subprocess.run(command, check=True, capture_output=True, text=True)
             built.chmod(0o700)
@@ -128,8 +137,15 @@ def load(path: Path) -> ctypes.CDLL | str:
     ptr, i32 = ctypes.c_void_p, ctypes.c_int
     lib.ohpl_filter_target.restype = ctypes.c_char_p
     lib.ohpl_filter_scratch.argtypes, lib.ohpl_filter_scratch.restype = [i32, i32, i32], ctypes.c_long
-    lib.ohpl_filter_forward.argtypes = [ptr] * 4 + [i32] * 4
-    lib.ohpl_filter_backward.argtypes = [ptr] * 6 + [i32] * 4
+    lib.ohpl_legacy = not hasattr(lib, "ohpl_filter_saved")  # LEGACY_SOURCE: recomputes, channels-last grad_y
+    if lib.ohpl_legacy:
+        lib.ohpl_filter_forward.argtypes = [ptr] * 4 + [i32] * 4
+        lib.ohpl_filter_backward.argtypes = [ptr] * 6 + [i32] * 4
+    else:
+        lib.ohpl_filter_saved.argtypes, lib.ohpl_filter_saved.restype = [i32, i32], ctypes.c_long
+        lib.ohpl_filter_forward.argtypes = [ptr] * 5 + [i32] * 4
+        lib.ohpl_filter_backward.argtypes = [ptr] * 8 + [i32] * 4
+        lib.ohpl_unshuffle.argtypes = [ptr, ptr, i32, i32, i32, i32, i32, ptr, i32, i32]
     return lib
 
 
@@ -203,11 +219,31 @@ def _channels_last(t: torch.Tensor) -> torch.Tensor:
     return t.contiguous(memory_format=torch.channels_last)  # a no-op for prepare()'s states
 
 
-def _forward(x: torch.Tensor, params: torch.Tensor) -> torch.Tensor:
+_free_saves: list[torch.Tensor] = []  # buffers of finished backward passes, reused (fresh pages are slow)
+
+
+class _Saved:
+    """A forward's planes for its backward: a buffer taken from ``_free_saves`` and given back
+    when the graph that holds it is freed (so ``retain_graph`` keeps it)."""
+
+    def __init__(self, size: int):
+        fits = [i for i, t in enumerate(_free_saves) if t.numel() >= size]
+        self.buffer = _free_saves.pop(fits[0]) if fits else torch.empty(size)
+
+    def __del__(self):
+        if len(_free_saves) < 4:
+            _free_saves.append(self.buffer)
+
+
+def _forward(x: torch.Tensor, params: torch.Tensor, saved: _Saved | None = None) -> torch.Tensor:
     n, c, h, w = x.shape
-    threads = _threads(n)
+    lib, threads = _lib(), _threads(n)
     y = torch.empty(n, c, h, w, memory_format=torch.channels_last)  # also the layout conv1 is fastest on
-    _lib().ohpl_filter_forward(_ptr(params), _ptr(x), _ptr(y), _ptr(_scratch(threads, h, w, False)), n, h, w, threads)
+    scratch = _ptr(_scratch(threads, h, w, False))
+    if lib.ohpl_legacy:
+        lib.ohpl_filter_forward(_ptr(params), _ptr(x), _ptr(y), scratch, n, h, w, threads)
+    else:
+        lib.ohpl_filter_forward(_ptr(params), _ptr(x), _ptr(y), scratch, saved and _ptr(saved.buffer), n, h, w, threads)
     return y
 
 
@@ -215,19 +251,40 @@ class _Filter(torch.autograd.Function):
     @staticmethod
     def forward(ctx, x, params):
         ctx.save_for_backward(x, params)
-        return _forward(x, params)
+        n, _, h, w = x.shape
+        ctx.planes = None if _lib().ohpl_legacy else _Saved(n * _lib().ohpl_filter_saved(h, w))
+        return _forward(x, params, ctx.planes)
 
     @staticmethod
     def backward(ctx, grad_y):
         x, params = ctx.saved_tensors
         n, c, h, w = x.shape
         threads = _threads(n)
-        grad_y = _channels_last(grad_y)
         grad_x = torch.empty(n, c, h, w, memory_format=torch.channels_last) if ctx.needs_input_grad[0] else None
         grad_params = torch.empty(n, params.numel())
-        _lib().ohpl_filter_backward(_ptr(params), _ptr(x), _ptr(grad_y), _ptr(grad_x), _ptr(grad_params),
-                                    _ptr(_scratch(threads, h, w, True)), n, h, w, threads)
+        lib, scratch = _lib(), _ptr(_scratch(threads, h, w, True))
+        if lib.ohpl_legacy:
+            lib.ohpl_filter_backward(_ptr(params), _ptr(x), _ptr(_channels_last(grad_y)), _ptr(grad_x),
+                                     _ptr(grad_params), scratch, n, h, w, threads)
+        else:  # grad_y in any layout: conv1's input gradient comes as NCHW
+            strides = (ctypes.c_long * 4)(*grad_y.stride())
+            lib.ohpl_filter_backward(_ptr(params), _ptr(x), _ptr(grad_y), strides, _ptr(grad_x), _ptr(grad_params),
+                                     scratch, _ptr(ctx.planes.buffer), n, h, w, threads)
         return grad_x, grad_params.sum(0)
+
+
+def unshuffle(blocks: torch.Tensor, channels: int, f: int, size) -> torch.Tensor | None:
+    """``pixel_shuffle(blocks, f)`` zero-padded to ``size`` (h, w), contiguous, in one pass over
+    ``blocks`` in its own layout (PyTorch's strided copy of a channels-last ``blocks`` is several
+    times slower); None where the kernel cannot (legacy build, not float32 on the CPU)."""
+    lib = _library()
+    if isinstance(lib, str) or lib.ohpl_legacy or blocks.dtype != torch.float32 or blocks.device.type != "cpu":
+        return None
+    n, _, bh, bw = blocks.shape
+    out = torch.empty(n, channels, *size)
+    strides = (ctypes.c_long * 4)(*blocks.stride())
+    lib.ohpl_unshuffle(_ptr(blocks), strides, n, channels, f, bh, bw, _ptr(out), *size)
+    return out
 
 
 def dynamic_filter(x: torch.Tensor, params: torch.Tensor) -> torch.Tensor:

@@ -104,10 +104,21 @@ class _StridedConv(torch.autograd.Function):
             c_out, c_in, k, _ = weight.shape
             r = k // s
             blocks = weight.reshape(c_out, c_in, r, s, r, s).permute(0, 1, 3, 5, 2, 4).reshape(c_out, c_in * s * s, r, r)
-            covered = F.pixel_shuffle(F.conv_transpose2d(grad_y, blocks), s)  # rows and columns the kernel reached
-            h, w = x.shape[2:]
-            grad_x = covered if covered.shape[2:] == (h, w) else F.pad(covered, (0, w - covered.shape[3], 0, h - covered.shape[2]))
+            grad_x = _unshuffle(F.conv_transpose2d(grad_y, blocks), c_in, s, x.shape[2:])
         return grad_x, grad_w, grad_b, None
+
+
+def _unshuffle(blocks: torch.Tensor, channels: int, s: int, size) -> torch.Tensor:
+    """pixel_shuffle(blocks, s) zero-padded to ``size``, in one copy (the C kernel's where it runs)."""
+    fast = fused_filter.unshuffle(blocks, channels, s, size)
+    if fast is not None:
+        return fast
+    n, _, bh, bw = blocks.shape
+    h, w = size
+    shuffled = blocks.reshape(n, channels, s, s, bh, bw).permute(0, 1, 4, 2, 5, 3).reshape(n, channels, bh * s, bw * s)
+    if (bh * s, bw * s) != (h, w):  # rows and columns the kernel never reached
+        shuffled = F.pad(shuffled, (0, w - bw * s, 0, h - bh * s))
+    return shuffled
 
 
 class StridedConv2d(nn.Conv2d):

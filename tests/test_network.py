@@ -139,24 +139,59 @@ def _run_with(lib, monkeypatch, net, x):
     return _filter_grads(net, x)
 
 
+# Every build the tests compile: (march, extra flags). "" is the portable baseline; VW=16 is the
+# AVX-512 code shape (16-float vectors, 4-row tiles) lowered to whatever this CPU has.
+def _builds():
+    levels = [m for m in fused_filter.marches() if m]
+    return [("", ()), *((m, ()) for m in levels), ("native", ()), ("", ("-DVW=16",)), ("", ("-DVW=8",))]
+
+
 def test_every_build_gives_the_same_bits(tmp_path, monkeypatch):
-    """The portable build (no -march), the levels this CPU has (default: the best) and a build
-    for this CPU (wider vectors, maybe FMA units) compute the same forward and backward bits."""
+    """The portable build (no -march), the levels this CPU has (default: the best), a build for
+    this CPU (maybe FMA units) and the other vector widths compute the same forward and backward
+    bits; each build says which vector width and tile it was compiled with."""
     folder = tmp_path / "kernels"
     folder.mkdir()
-    marches = ["", *(m for m in fused_filter.marches() if m), "native"]
-    libs = [fused_filter.load(fused_filter.build(folder, march)) for march in marches]
+    builds = _builds()
+    libs = [fused_filter.load(fused_filter.build(folder, march, extra)) for march, extra in builds]
+    widths = {lib.ohpl_filter_target().decode().split("vectors of ")[1].split()[0] for lib in libs}
+    assert {"4", "8", "16"} <= widths
     assert "-march=native" in fused_filter.build_flags("native")
     assert not any(f.startswith("-march") for f in fused_filter.build_flags(""))
     monkeypatch.delenv(fused_filter.MARCH_VAR, raising=False)
     assert fused_filter.marches()[-1] == "" and "native" not in fused_filter.marches()
     torch.manual_seed(4)
     net = QNetwork("full", filter_impl="fused")
-    x = torch.rand(3, 3, 37, 53)
-    (y, gx, gp), *others = (_run_with(lib, monkeypatch, net, x) for lib in libs)
-    for march, (y2, gx2, gp2) in zip(marches[1:], others):
-        assert torch.equal(y, y2) and torch.equal(gx, gx2), march
-        assert all(torch.equal(a, b) for a, b in zip(gp, gp2)), march
+    for shape in [(3, 3, 37, 53), (2, 3, 84, 84)]:
+        x = torch.rand(*shape)
+        (y, gx, gp), *others = (_run_with(lib, monkeypatch, net, x) for lib in libs)
+        for build, (y2, gx2, gp2) in zip(builds[1:], others):
+            assert torch.equal(y, y2) and torch.equal(gx, gx2), build
+            assert all(torch.equal(a, b) for a, b in zip(gp, gp2)), build
+
+
+def test_every_build_matches_the_reference_gradients(tmp_path, monkeypatch):
+    """Relative error of the fused forward and gradients against PyTorch's convs at most 1e-5, at
+    every build level this CPU runs, the forced portable baseline included."""
+    folder = tmp_path / "kernels"
+    folder.mkdir()
+    torch.manual_seed(5)
+    ref = QNetwork("full", filter_impl="reference")
+    fused = QNetwork("full", filter_impl="fused")
+    fused.load_state_dict(ref.state_dict())
+    x = torch.rand(4, 84, 84, 3).permute(0, 3, 1, 2)
+    y_ref, gx_ref, gp_ref = _filter_grads(ref, x)
+    for march, extra in _builds():
+        lib = fused_filter.load(fused_filter.build(folder, march, extra))
+        y, gx, gp = _run_with(lib, monkeypatch, fused, x)
+        for a, b in zip([y, gx, *gp], [y_ref, gx_ref, *gp_ref]):
+            assert (a - b).norm() <= 1e-5 * b.norm(), (march, extra)
+
+
+def test_the_legacy_build_compiles_its_own_source():
+    assert fused_filter.source("legacy") == fused_filter.LEGACY_SOURCE != fused_filter.SOURCE
+    assert fused_filter.source("") == fused_filter.source("x86-64-v3") == fused_filter.SOURCE
+    assert "-ffp-contract=off" not in fused_filter.build_flags("legacy")
 
 
 def test_kernel_dilations_come_from_the_network():
