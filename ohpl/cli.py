@@ -10,11 +10,57 @@ from pathlib import Path
 from ohpl import threads
 
 DEVICES = ("auto", "cpu", "cuda")
+ARCHS = ("base", "full", "aug")  # aug: full, trained with --augment (OHPL-aug)
+EPISODES, CHECKPOINT_EVERY = 500, 50  # DQNConfig's defaults, without importing PyTorch for --help (a test checks)
 
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message):  # one clear line, no usage dump
         raise SystemExit(_fail(f"{self.prog}: {message}"))
+
+
+class _Formatter(argparse.HelpFormatter):
+    """Descriptions wrapped; an epilog of examples kept line by line, so each stays one command."""
+
+    def _fill_text(self, text, width, indent):
+        if text.startswith("example"):
+            return "".join(indent + line for line in text.splitlines(keepends=True))
+        return super()._fill_text(text, width, indent)
+
+
+# Each subcommand's description and one example (``ohpl COMMAND --help``); a test runs every example's parse.
+COMMANDS = {
+    "train": ("Train a DQN agent on the single-image localisation task: it learns to shift and zoom a square "
+              "region of interest over one RGB image until it overlaps the target box (J > 0.8). Writes the agent "
+              "file and its history (CSV; --log-dir adds TensorBoard logs), checkpoints as it goes and resumes "
+              "with --resume.",
+              "ohpl train --image my_view.png --box 120,120,120 --arch full --out agent.pt"),
+    "localise": ("Run an agent, or the oracle or random policy, on the localisation task from seeded start boxes: "
+                 "success at each overlap threshold J and the mean steps to J > 0.8; --gif draws an episode.",
+                 "ohpl localise --agent agent.pt --image my_view.png --box 120,120,120 --trials 100 --gif episode.gif"),
+    "bench": ("Performance figures: env steps, the DQN update, acting, rendering and a robot step (medians of "
+              "interleaved rounds: compare ratios within one run).",
+              "ohpl bench --json --no-robot"),
+    "capture": ("Capture an object in the robot workspace: the single image I from the M start, its target box "
+                "(the goal view projected through the intrinsics) and the test images of 9 starts x 3 lights.",
+                "ohpl capture --object mug --out runs/mug"),
+    "reach": ("Deploy an agent zero-shot in the simulated robot workspace: the policy moves the hand-eye camera "
+              "until the gripper is in the target area in front of the object, static or moving.",
+              "ohpl reach --agent mug.pt --object mug --start BL --light right --trials 3 --gif reach.gif"),
+    "fetch-ycb": (None, "ohpl fetch-ycb --dest data/ycb --objects mug apple"),
+    "study": ("Run the study's notebooks (01_capture ... 07_sweeps) in order with papermill into one run folder; "
+              "a stage whose parameters, notebook code and package code are unchanged is skipped.",
+              "ohpl study --params params/quick.yaml"),
+}
+
+
+def _document(sub) -> None:
+    for name, parser in sub.choices.items():
+        description, example = COMMANDS.get(name, (None, None))
+        parser.description = parser.description or description
+        parser.formatter_class = _Formatter
+        if example:
+            parser.epilog = f"example:\n  {example}"
 
 
 def _fail(message: str) -> int:
@@ -26,18 +72,25 @@ def build_parser() -> argparse.ArgumentParser:
     from ohpl.fetch_ycb import add_command as add_fetch_ycb
     from ohpl.robot.cli import add_commands as add_robot_commands
 
-    parser = _Parser(prog="ohpl", description="OHPL: One-shot Hand-eye Policy Learner")
+    parser = _Parser(prog="ohpl", description="OHPL: One-shot Hand-eye Policy Learner: train a DQN to localise an "
+                     "object in one hand-eye image, then reach it with a simulated arm.", formatter_class=_Formatter,
+                     epilog="example (a committed agent, under a minute):\n  ohpl localise --agent "
+                     "results/paper/train/mug_full_s0.pt --image results/paper/capture/mug/image.png --box "
+                     "results/paper/capture/mug/target.json --gif mug.gif\nmore: ohpl COMMAND --help")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     tr = sub.add_parser("train", help="train a DQN on the single-image localisation task")
     tr.add_argument("--image", required=True, help="RGB image file (I)")
     tr.add_argument("--box", required=True, help="target box 'x,y,w' or a target.json")
-    tr.add_argument("--arch", default="full", help="base (plain DQN) or full (with the dynamic filter)")
-    tr.add_argument("--episodes", type=int, default=None, help="training episodes (default: DQNConfig)")
-    tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument("--arch", default="full", choices=ARCHS,
+                    help="base (plain DQN), full (with the dynamic filter) or aug (full, trained with --augment; "
+                         "default full)")
+    tr.add_argument("--episodes", type=int, default=None, help=f"training episodes (default {EPISODES})")
+    tr.add_argument("--seed", type=int, default=0, help="seed of the network, exploration and episodes (default 0)")
     tr.add_argument("--margin", type=int, default=None,
                     help="pixels the RoI may leave the image, mirrored there (default 60; 0: the paper's proxy)")
-    tr.add_argument("--checkpoint-every", type=int, default=None, help="episodes between checkpoints")
+    tr.add_argument("--checkpoint-every", type=int, default=None,
+                    help=f"episodes between checkpoints (default {CHECKPOINT_EVERY})")
     tr.add_argument("--out", required=True, help="agent file to write (agent.pt)")
     tr.add_argument("--resume", action="store_true", help="go on from the last checkpoint (--out's .partial.pt)")
     tr.add_argument("--augment", action="store_true",
@@ -49,10 +102,10 @@ def build_parser() -> argparse.ArgumentParser:
     who = lo.add_mutually_exclusive_group(required=True)
     who.add_argument("--agent", help="agent file")
     who.add_argument("--policy", help="reference policy: oracle or random")
-    lo.add_argument("--image", required=True)
+    lo.add_argument("--image", required=True, help="RGB image file (I)")
     lo.add_argument("--box", required=True, help="target box 'x,y,w' or a target.json")
-    lo.add_argument("--trials", type=int, default=100, help="seeded start boxes")
-    lo.add_argument("--seed", type=int, default=0)
+    lo.add_argument("--trials", type=int, default=100, help="seeded start boxes (default 100)")
+    lo.add_argument("--seed", type=int, default=0, help="seed of the start boxes and the steps (default 0)")
     lo.add_argument("--json", action="store_true", help="print one JSON object")
     lo.add_argument("--gif", default=None, help="write the first episode as a GIF")
     lo.set_defaults(func=run_localise)
@@ -65,7 +118,8 @@ def build_parser() -> argparse.ArgumentParser:
     be.add_argument("--parts", action="store_true", help="also time one Scratch step part by part, and its levers")
     be.add_argument("--peer", default=None, help="sb3: also train stable-baselines3's DQN beside ohpl's on the "
                     "same env and budget")
-    be.add_argument("--peer-episodes", type=int, default=200, help="training episodes for --peer (each trainer)")
+    be.add_argument("--peer-episodes", type=int, default=200,
+                    help="training episodes for --peer (each trainer; default 200)")
     be.set_defaults(func=run_bench)
 
     add_robot_commands(sub)
@@ -74,6 +128,7 @@ def build_parser() -> argparse.ArgumentParser:
     for name in ("train", "localise", "bench", "reach"):
         add_threads_option(sub.choices[name])
     add_device_option(sub.choices["reach"])
+    _document(sub)
     return parser
 
 
@@ -102,7 +157,8 @@ def run_train(args) -> int:
     if out.is_dir():
         raise ValueError(f"--out {out} is a folder: give the agent file to write (e.g. {out / 'agent.pt'})")
     check_writable_dir(out.parent, "--out folder")
-    config = DQNConfig(arch=args.arch, seed=args.seed)
+    augment = args.augment or args.arch == "aug"
+    config = DQNConfig(arch="full" if args.arch == "aug" else args.arch, seed=args.seed)
     if args.episodes is not None:
         config = replace(config, episodes=args.episodes)
     if args.checkpoint_every is not None:
@@ -110,7 +166,7 @@ def run_train(args) -> int:
     DQNConfig(**vars(config))  # re-validate after replace
     margin = TRAIN_MARGIN if args.margin is None else args.margin
     train(image, box, config, args.out, resume=args.resume, extra_metadata={"image": str(args.image)}, margin=margin,
-          device=args.device, augment=args.augment or None)
+          device=args.device, augment=augment or None)
     agent = load_agent(args.out)
     done, share = agent.metadata["progress"], parameter_counts(agent.net)
     print(f"wrote {args.out}: {config.arch}, {done['episode']} episodes, {done['step']} steps; "
@@ -148,7 +204,9 @@ def run_localise(args) -> int:
         s = result["success"]
         print(f"{result['policy']}: " + ", ".join(f"J>={t}: {100 * v['success']:.1f}% (SE {100 * v['se']:.1f})"
                                               for t, v in s.items()))
-        print(f"mean steps to J>0.8: {result['mean_steps_to_success']}, trials {result['trials']}")
+        steps = result["mean_steps_to_success"]
+        print(f"mean steps to J>0.8: {'none succeeded' if steps is None else f'{steps:.1f}'}, "
+              f"trials {result['trials']}")
     return 0
 
 

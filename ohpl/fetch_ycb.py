@@ -64,7 +64,7 @@ def add_command(subparsers) -> None:
     cmd.add_argument("--dest", type=Path, help=f"target folder (default: ${ENV_VAR} if set, else ./data/ycb)")
     cmd.add_argument("--objects", nargs="+", metavar="NAME",
                      help=f"short names or YCB ids (default: all of {', '.join(PAPER_OBJECTS)})")
-    cmd.add_argument("--base-url", default=DEFAULT_BASE_URL, help="folder that holds the .tgz files")
+    cmd.add_argument("--base-url", default=DEFAULT_BASE_URL, help=f"folder that holds the .tgz files (default {DEFAULT_BASE_URL})")
     cmd.set_defaults(func=_run)
 
 

@@ -55,7 +55,7 @@ def test_train_refuses_bad_input(files, image, box, fragments):
 
 def test_bad_arguments_are_one_line(files):
     assert_one_line_error(ohpl("train", "--image", files / "scene.png", "--box", BOX, "--out", files / "x.pt",
-                               "--arch", "huge"), "arch must be one of base, full")
+                               "--arch", "huge"), "invalid choice: 'huge'", "'aug'")
     assert_one_line_error(ohpl("train", "--image", files / "scene.png"), "required")
     assert_one_line_error(ohpl("train", "--image", files / "scene.png", "--box", BOX, "--out", files / "x.pt",
                                "--episodes", "zero"), "invalid int")
