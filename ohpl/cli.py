@@ -48,6 +48,10 @@ COMMANDS = {
               "until the gripper is in the target area in front of the object, static or moving.",
               "ohpl reach --agent mug.pt --object mug --start BL --light right --trials 3 --gif reach.gif"),
     "fetch-ycb": (None, "ohpl fetch-ycb --dest data/ycb --objects mug apple"),
+    "export": ("Write an agent's Q-network as ONNX (the dynamic filter included, as plain ONNX ops) for robot "
+               "stacks that load it: input state uint8 (N, 84, 84, 3), output q_values (N, 7); compared with "
+               "PyTorch on 100 states. Needs the onnx extra: pip install -e '.[onnx]'.",
+               "ohpl export --agent agent.pt --onnx policy.onnx"),
     "study": ("Run the study's notebooks (01_capture ... 07_sweeps) in order with papermill into one run folder; "
               "a stage whose parameters, notebook code and package code are unchanged is skipped.",
               "ohpl study --params params/quick.yaml"),
@@ -121,6 +125,13 @@ def build_parser() -> argparse.ArgumentParser:
     be.add_argument("--peer-episodes", type=int, default=200,
                     help="training episodes for --peer (each trainer; default 200)")
     be.set_defaults(func=run_bench)
+
+    ex = sub.add_parser("export", help="write an agent's Q-network as ONNX for a robot stack")
+    ex.add_argument("--agent", required=True, help="agent file (agent.pt)")
+    ex.add_argument("--onnx", required=True, help="ONNX file to write (policy.onnx)")
+    ex.add_argument("--no-check", action="store_true",
+                    help="skip the comparison with PyTorch on 100 states (it needs onnxruntime)")
+    ex.set_defaults(func=run_export)
 
     add_robot_commands(sub)
     add_fetch_ycb(sub)
@@ -207,6 +218,18 @@ def run_localise(args) -> int:
         steps = result["mean_steps_to_success"]
         print(f"mean steps to J>0.8: {'none succeeded' if steps is None else f'{steps:.1f}'}, "
               f"trials {result['trials']}")
+    return 0
+
+
+def run_export(args) -> int:
+    from ohpl.export import export_onnx, parity
+
+    if not Path(args.agent).is_file():
+        raise ValueError(f"agent file not found: {args.agent}")
+    res = export_onnx(args.agent, args.onnx)
+    check = "not compared" if args.no_check else f"max |ONNX - PyTorch| {parity(args.agent, args.onnx):.1e} on 100 states"
+    print(f"wrote {res['onnx']}: arch {res['arch']}, opset {res['opset']}, input {res['input']}, output "
+          f"{res['output']} (argmax: the action); {check}")
     return 0
 
 

@@ -1,5 +1,17 @@
-"""Zero-shot deployment, the robot's evaluation: run a policy (obs 84x84x3 uint8 -> action) in
-``ReachEnv``; the proxy's is ``ohpl.evaluate``.
+"""Zero-shot deployment, the robot's evaluation: run a policy (obs 84x84x3 uint8 -> action) on a
+robot; the proxy's is ``ohpl.evaluate``.
+
+The deploy loop (``deploy``) uses a robot through three methods only (``Robot``), so a real arm and
+camera plug in by implementing them:
+
+- ``observe() -> image``: the hand-eye camera's RGB image, (H, W, 3) uint8 (360x360 in the study;
+  the state is its resize to 84x84, ``ohpl.images.to_state``, as in training);
+- ``move(action) -> None``: one of the 7 actions of ``ohpl.ACTIONS`` (robot names: move left,
+  right, up, down, forward, backward, stop: 0.02 m in the camera's frame in the study);
+- ``reached() -> bool``: the gripper is in the target area.
+
+``PyBulletRobot`` implements them over ``ReachEnv``; ``ReplayRobot`` replays recorded images (a
+fake camera, for testing a deployment without an arm).
 
 Success ratio ``p`` over ``n`` runs is reported with its standard error ``sqrt(p (1 - p) / n)``
 (``ohpl.task.success_stats``), as in the paper's Tables I and II.
@@ -7,8 +19,11 @@ Success ratio ``p`` over ``n`` runs is reported with its standard error ``sqrt(p
 
 from __future__ import annotations
 
+from typing import Protocol
+
 import numpy as np
 
+from ohpl.images import to_state
 from ohpl.objects import object_label
 from ohpl.robot.env import ReachEnv
 from ohpl.robot.sim import LIGHTS
@@ -16,17 +31,80 @@ from ohpl.task import STARTS, T_MAX, success_stats
 from ohpl.viz import save_gif
 
 
+class Robot(Protocol):
+    """What the deploy loop needs of a robot with a hand-eye camera."""
+
+    def observe(self) -> np.ndarray: ...
+
+    def move(self, action: int) -> None: ...
+
+    def reached(self) -> bool: ...
+
+
+def deploy(policy, robot: Robot, t_max: int = T_MAX, on_step=None) -> dict:
+    """Observe, act, move until ``robot.reached()`` or ``t_max`` moves; ``on_step(t, action)`` is
+    called before each move and once at the end (action None). Returns success, steps, actions."""
+    actions = []
+    reached = False
+    while not reached and len(actions) < t_max:
+        action = int(policy(to_state(robot.observe())))
+        if on_step is not None:
+            on_step(len(actions), action)
+        robot.move(action)
+        actions.append(action)
+        reached = bool(robot.reached())
+    if on_step is not None:
+        on_step(len(actions), None)
+    return {"success": reached, "steps": len(actions), "actions": actions}
+
+
+class PyBulletRobot:
+    """``Robot`` over the simulated workspace: ``env`` (a ``ReachEnv``) as reset by its owner, and
+    ``info``, the reset's; then the last step's (distance to the goal, view Jaccard)."""
+
+    def __init__(self, env: ReachEnv, info: dict):
+        self.env, self.info = env, info
+
+    def observe(self) -> np.ndarray:
+        return self.env.render()
+
+    def move(self, action: int) -> None:
+        self.info = self.env.step(action)[4]
+
+    def reached(self) -> bool:
+        return bool(self.info["is_success"])
+
+
+class ReplayRobot:
+    """A fake camera: ``observe`` gives the recorded ``images`` one per move (the last one again
+    after the end); ``reached`` is True after ``reached_after`` moves (never when None); ``moves``
+    keeps the actions it was given."""
+
+    def __init__(self, images, reached_after: int | None = None):
+        self.images, self.reached_after, self.moves = list(images), reached_after, []
+        if not self.images:
+            raise ValueError("ReplayRobot needs at least one image")
+
+    def observe(self) -> np.ndarray:
+        return self.images[min(len(self.moves), len(self.images) - 1)]
+
+    def move(self, action: int) -> None:
+        self.moves.append(int(action))
+
+    def reached(self) -> bool:
+        return self.reached_after is not None and len(self.moves) >= self.reached_after
+
+
 def run_episode(env: ReachEnv, policy, seed=None, options=None, frames=None) -> dict:
-    """One episode; appends workspace | hand-eye frames to ``frames`` when given."""
-    obs, info = env.reset(seed=seed, options=options)
-    done = False
-    while not done:
-        if frames is not None:
-            frames.append(np.hstack([env.workspace_view(), env.render()]))
-        obs, _, terminated, truncated, info = env.step(int(policy(obs)))
-        done = terminated or truncated
-    if frames is not None:
+    """One episode in ``env`` through ``deploy``; appends workspace | hand-eye frames to ``frames``
+    when given."""
+    robot = PyBulletRobot(env, env.reset(seed=seed, options=options)[1])
+
+    def record(t, action):
         frames.append(np.hstack([env.workspace_view(), env.render()]))
+
+    deploy(policy, robot, env.max_steps, record if frames is not None else None)
+    info = robot.info
     return {"success": bool(info["is_success"]), "steps": env.t, "distance": info["distance"],
             "jaccard": info["jaccard"]}
 
