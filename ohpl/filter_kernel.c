@@ -231,14 +231,14 @@ static void conv3x3_grad(const float *in, const float *grad, float *gw, float *g
       float partial[C][K][BLOCK];
       for (int h = 0; h < BLOCK; h += VW) {
         vec acc[C][K] = {{{0}}};
-        for (int i = 0; i < g.h; i++) {
-          const float *src = const_at(in + ci * g.plane, g, i + (ky - 1) * d, h - d), *g0 = const_at(grad, g, i, h);
-          for (int j0 = 0; j0 < g.w; j0 += BLOCK) {
-            const vec grads[C] = {load(g0 + j0), load(g0 + g.plane + j0), load(g0 + 2 * g.plane + j0)};
-            for (int kx = 0; kx < K; kx++) {
-              const vec v = load(src + j0 + kx * d);
-              for (int co = 0; co < C; co++) acc[co][kx] += grads[co] * v;
-            }
+        const float *src = const_at(in + ci * g.plane, g, (ky - 1) * d, h - d), *g0 = const_at(grad, g, 0, h);
+        const int blocks = (g.w + BLOCK - 1) / BLOCK;
+        for (int k = 0, j0 = 0; k < g.h * blocks; k++, j0 += BLOCK) {  /* rows i, runs j0: one loop */
+          if (j0 == blocks * BLOCK) j0 = 0, src += g.pw, g0 += g.pw;
+          const vec grads[C] = {load(g0 + j0), load(g0 + g.plane + j0), load(g0 + 2 * g.plane + j0)};
+          for (int kx = 0; kx < K; kx++) {
+            const vec v = load(src + j0 + kx * d);
+            for (int co = 0; co < C; co++) acc[co][kx] += grads[co] * v;
           }
         }
         for (int co = 0; co < C; co++)
@@ -320,8 +320,8 @@ static void forward_images(Batch *b, int thread, int begin, int end) {
     convs(b, slots, n, 0);
     for (int i = 0; i < g.h; i++)
       for (int j0 = 0; j0 < g.w; j0 += VW) {
-        vec y[C];
-        for (int c = 0; c < C; c++) y[c] = load(const_at(slots + c * g.plane, g, i, j0)) * attention(b, slots, c, i, j0);
+        float y[C][VW];  /* interleaved into channels-last from memory: lane extracts are slower */
+        for (int c = 0; c < C; c++) store(y[c], load(const_at(slots + c * g.plane, g, i, j0)) * attention(b, slots, c, i, j0));
         float *dst = b->y + pixel(g, n, i, j0);
         for (int t = 0; t < VW && j0 + t < g.w; t++)
           for (int c = 0; c < C; c++) dst[t * C + c] = y[c][t];
