@@ -121,13 +121,18 @@ class LocalisationEnv(gym.Env):
         self._source, m = image, self.margin
         self._grown = cv2.copyMakeBorder(image, m, m, m, m, cv2.BORDER_REFLECT_101) if m else image
         self._grown_f32 = self._grown.astype(np.float32)
+        self._last = None  # (box, state) of the last state cut, from this image
 
     def _info(self, iou: float) -> dict:
         return {"box": self.box, "jaccard": iou, "t": self.t, "is_success": is_success(iou, self.success_iou)}
 
     def state(self) -> np.ndarray:
-        x, y, w = self.box
-        return to_state(self._grown, (x + self.margin, y + self.margin, w), self._grown_f32)
+        """The RoI resized to 84x84x3; the last one again (a copy) when neither box nor image changed
+        (the no-op, a refused move)."""
+        if self._last is None or self._last[0] != self.box:
+            x, y, w = self.box
+            self._last = self.box, to_state(self._grown, (x + self.margin, y + self.margin, w), self._grown_f32)
+        return self._last[1].copy()
 
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)
@@ -140,7 +145,9 @@ class LocalisationEnv(gym.Env):
         return self.state(), self._info(jaccard(self.box, self.target))
 
     def step(self, action):
-        if not self.action_space.contains(action):
+        if isinstance(action, np.ndarray) and action.shape == ():
+            action = action.item()
+        if isinstance(action, bool) or not isinstance(action, (int, np.integer)) or not 0 <= action < N_ACTIONS:
             raise ValueError(f"action must be an integer in [0, {N_ACTIONS}), got {action!r}")
         sigma = float(self.np_random.uniform(*self.sigma_range))
         self.box = transition(self.box, int(action), sigma, self.image.shape, self.max_w, self.margin)

@@ -166,3 +166,27 @@ def test_bad_boxes(scene, box, msg):
 def test_bad_images(image, msg):
     with pytest.raises(ValueError, match=msg):
         LocalisationEnv(image, TARGET)
+
+
+def test_every_state_is_the_crop_of_its_box_also_after_no_ops_and_refused_moves(scene):
+    """States are reused when the box did not change: each is still the resized crop of its own
+    box, and a caller's writes into a returned state do not reach the next one."""
+    env = LocalisationEnv(scene, TARGET)
+    env.reset(seed=3, options={"box": (0, 0, 360)})
+    rng = np.random.default_rng(3)
+    grown = env._grown
+    for action in [6, 6, 5, 5, *rng.integers(0, 7, 60)]:
+        state, *_, info = env.step(int(action))
+        x, y, w = info["box"]
+        m = env.margin
+        assert np.array_equal(state, to_state(grown, (x + m, y + m, w))), info["box"]
+        state[:] = 0
+
+
+@pytest.mark.parametrize("action", [7, -1, 1.0, True, "1", np.float32(2), np.array([1])])
+def test_step_refuses_what_is_not_an_action(scene, action):
+    env = LocalisationEnv(scene, TARGET)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"action must be an integer in \[0, 7\)"):
+        env.step(action)
+    assert env.step(np.int64(6))[4]["t"] == 1 and env.step(np.array(6))[4]["t"] == 2
