@@ -71,6 +71,56 @@ def update_ms(variants: dict[str, tuple[str, str | None]], rounds: int = 5, seco
     return {name: float(np.median(t)) for name, t in times.items()}
 
 
+def _conv_flops(conv: torch.nn.Conv2d, out_hw: tuple[int, int]) -> int:
+    """Multiply-adds of one image through ``conv``, times 2."""
+    return 2 * conv.out_channels * out_hw[0] * out_hw[1] * conv.in_channels * conv.kernel_size[0] * conv.kernel_size[1]
+
+
+def filter_parts(batch: int = 32, seconds: float = 0.5) -> dict:
+    """The dynamic filter's forward and forward + backward at ``batch`` states (ms, and GFLOP/s of
+    its convs' multiply-adds), beside the base network's two convs on the same states and a
+    square matrix product (the core's practical peak); medians of interleaved rounds."""
+    torch.manual_seed(0)
+    net, base = QNetwork("full"), QNetwork("base")
+    states = torch.randint(0, 256, (batch, 84, 84, 3), dtype=torch.uint8)
+    x = QNetwork.prepare(states)
+    conv = _conv_flops(net.filter.convs[0], (84, 84))
+    filter_fwd = batch * (len(net.filter.convs) * conv + _conv_flops(net.filter.out, (84, 84)))
+    filter_bwd = batch * (2 * len(net.filter.convs) - 1) * conv  # weight gradients; input gradients but the first's
+    conv1, conv2 = base.features[0], base.features[2]
+    base_fwd = batch * (_conv_flops(conv1, (20, 20)) + _conv_flops(conv2, (9, 9)))
+    base_bwd = batch * (_conv_flops(conv1, (20, 20)) + 2 * _conv_flops(conv2, (9, 9)))  # no input gradient for conv1
+    a = torch.rand(512, 512)
+
+    def filter_forward():
+        with torch.no_grad():
+            net.filter(x)
+
+    def filter_both():
+        net.filter(x).sum().backward()
+
+    def base_forward():
+        with torch.no_grad():
+            base.features(x)
+
+    def base_both():
+        base.features(x).sum().backward()
+
+    fns = {"filter_forward": filter_forward, "filter_forward_backward": filter_both, "base_convs_forward": base_forward,
+           "base_convs_forward_backward": base_both, "matmul_512": lambda: a @ a}
+    ms = {name: [] for name in fns}
+    for _ in range(3):
+        for name, fn in fns.items():
+            ms[name].append(1000 * _per_call_s(fn, seconds))
+    ms = {name: float(np.median(t)) for name, t in ms.items()}
+    flops = {"filter_forward": filter_fwd, "filter_forward_backward": filter_fwd + filter_bwd,
+             "base_convs_forward": base_fwd, "base_convs_forward_backward": base_fwd + base_bwd,
+             "matmul_512": 2 * 512 ** 3}
+    out = {f"{name}_ms": t for name, t in ms.items() if name != "matmul_512"}
+    out |= {f"{name}_gflops": flops[name] / ms[name] / 1e6 for name in ms}
+    return out
+
+
 def act_ms(arch: str, seconds: float = 1.0) -> float:
     net = QNetwork(arch).eval()
     obs = torch.zeros(1, 84, 84, 3, dtype=torch.uint8)
@@ -168,6 +218,7 @@ def bench(robot: bool = True, beside: bool = False, parts: bool = False, peer: s
     out["full_over_base"] = out["update_ms_full"] / out["update_ms_base"]
     out["filter_impl"] = default
     out["act_ms_base"], out["act_ms_full"] = act_ms("base"), act_ms("full")
+    out.update(filter_parts())
     if robot:
         from ohpl.robot.bench import robot_bench
 

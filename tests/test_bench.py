@@ -99,3 +99,12 @@ def test_peer_comparison_keys():
     for key in ("peer_ohpl_s_per_1k_steps", "peer_sb3_s_per_1k_steps", "peer_sb3_over_ohpl_time"):
         assert figures[key] > 0, key
     assert 0 <= figures["peer_ohpl_success"] <= 1 and 0 <= figures["peer_sb3_success"] <= 1
+
+
+def test_filter_parts_report_time_and_gflops_beside_the_base_convs():
+    from ohpl.bench import filter_parts
+
+    out = filter_parts(batch=2, seconds=0.01)
+    for name in ("filter_forward", "filter_forward_backward", "base_convs_forward", "base_convs_forward_backward"):
+        assert out[f"{name}_ms"] > 0 and out[f"{name}_gflops"] > 0, name
+    assert out["matmul_512_gflops"] > 0
