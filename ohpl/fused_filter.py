@@ -172,15 +172,25 @@ def _library() -> ctypes.CDLL | str:
     return reason
 
 
+def cpu_model() -> str:
+    """The host CPU's model name (``/proc/cpuinfo``), or the machine type."""
+    try:
+        lines = Path("/proc/cpuinfo").read_text().splitlines()
+    except OSError:
+        lines = []
+    names = [line.split(":", 1)[1].strip() for line in lines if line.startswith("model name")]
+    return names[0] if names else os.uname().machine
+
+
 def build_info() -> dict:
-    """What the kernel was built for: compiler, flags, the instruction sets the compiler targeted,
-    and the OpenMP runtime; or why it is not available."""
+    """What the kernel was built for: compiler, flags, the instruction sets, vector width and tile
+    the compiler targeted, the OpenMP runtime and the CPU; or why it is not available."""
     lib = _library()
     if isinstance(lib, str):
-        return {"available": False, "reason": lib}
+        return {"available": False, "reason": lib, "cpu": cpu_model()}
     openmp = openmp_runtime()
     return {"available": True, "compiler": os.environ.get("CC", "cc"), "flags": build_flags(lib.ohpl_march),
-            "target": lib.ohpl_filter_target().decode(), "openmp": openmp.name if openmp else None}
+            "target": lib.ohpl_filter_target().decode(), "openmp": openmp.name if openmp else None, "cpu": cpu_model()}
 
 
 def available() -> tuple[bool, str]:

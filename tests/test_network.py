@@ -5,7 +5,7 @@ import torch
 from torch.nn import functional as F
 
 from ohpl import fused_filter
-from ohpl.network import FILTER_IMPLS, QNetwork, StridedConv2d, parameter_counts
+from ohpl.network import FILTER_IMPLS, QNetwork, StridedConv2d, filter_provenance, parameter_counts
 
 
 def test_shapes_and_parameter_counts():
@@ -206,3 +206,8 @@ def test_openmp_is_the_runtime_bundled_with_torch():
     if runtime is not None:
         assert runtime.name.startswith(("libgomp", "libiomp")) and "torch" in str(runtime.parent)
     assert "/proc/self/maps" not in Path(fused_filter.__file__).read_text()
+
+
+def test_provenance_records_the_kernel_variant_and_cpu():
+    kernel = filter_provenance()["kernel"]
+    assert kernel["cpu"] and "vectors of" in kernel["target"] and "tiles of" in kernel["target"]
