@@ -261,15 +261,41 @@ def localisation_task(image: np.ndarray, target_box, margin: int, augment=None) 
 
 def train(image: np.ndarray, target_box, config: DQNConfig, out, resume: bool = False,
           progress: bool = True, extra_metadata: dict | None = None, margin: int = TRAIN_MARGIN,
-          device="cpu", augment=None) -> Agent:
+          device="cpu", augment=None, log_dir=None) -> Agent:
     """Train a DQN on the proxy task over ``image``; checkpoints go to ``out`` (resumable).
+    ``log_dir``: TensorBoard event files there too (``TensorBoardLog``).
     ``margin``: how far (px) the RoI may leave the image (``ohpl.env``); 0 is the paper's proxy.
     ``device``: where the networks train (``resolve_device``). ``augment``: OHPL-aug's settings
     (``ohpl.augment.settings``: True for the defaults), None for plain training."""
     env = LocalisationEnv(image, target_box, t_max=config.t_max, margin=margin, augment=augment)
     task = localisation_task(env.image, env.target, env.margin, env.augment)
     return run_dqn(env, task, config, out, resume=resume, progress=progress, extra_metadata=extra_metadata,
-                   device=device)
+                   device=device, log_dir=log_dir)
+
+
+class TensorBoardLog:
+    """Each episode's figures as TensorBoard scalars in ``log_dir`` (``torch.utils.tensorboard``),
+    beside the history CSV: episode return, success, steps and final J; the mean loss, epsilon and
+    learning rate. A resumed run drops what was logged after its checkpoint (``purge_step``)."""
+
+    TAGS = {"return": "episode/return", "success": "episode/success", "steps": "episode/steps",
+            "final_jaccard": "episode/final_jaccard", "loss": "train/loss", "eps": "train/epsilon",
+            "lr": "train/learning_rate"}
+
+    def __init__(self, log_dir, first_episode: int = 0):
+        try:
+            from torch.utils.tensorboard import SummaryWriter
+        except ImportError:
+            raise ValueError("--log-dir needs the tensorboard package (environment.txt pins it)") from None
+        self.writer = SummaryWriter(str(log_dir), purge_step=first_episode or None, flush_secs=10)
+
+    def episode(self, row: dict) -> None:
+        for key, tag in self.TAGS.items():
+            if np.isfinite(row[key]):
+                self.writer.add_scalar(tag, row[key], row["episode"])
+
+    def close(self) -> None:
+        self.writer.close()
 
 
 @contextmanager
@@ -289,7 +315,8 @@ def flushing_denormals():
 
 @flushing_denormals()
 def run_dqn(env, task: dict, config: DQNConfig, out, *, resume: bool = False, progress: bool = True,
-            extra_metadata: dict | None = None, random_steps: int = 0, reset_options=None, device="cpu") -> Agent:
+            extra_metadata: dict | None = None, random_steps: int = 0, reset_options=None, device="cpu",
+            log_dir=None) -> Agent:
     """The DQN loop over any env with 84x84x3 uint8 observations and 7 actions.
 
     ``random_steps``: uniformly random actions for the first steps (Scratch's exploration phase);
@@ -349,6 +376,7 @@ def run_dqn(env, task: dict, config: DQNConfig, out, *, resume: bool = False, pr
         if complete:
             _remove_partial(partial)
 
+    board = TensorBoardLog(log_dir, episode) if log_dir is not None else None
     in_set = study_progress.in_set()  # a job set's bar shows the episodes instead of a bar of their own
     bar = tqdm(total=config.episodes, initial=episode, desc=f"train {config.arch}", unit="ep",
                disable=not progress or in_set)
@@ -377,6 +405,8 @@ def run_dqn(env, task: dict, config: DQNConfig, out, *, resume: bool = False, pr
                         "final_jaccard": float(info.get("jaccard", float("nan"))), "eps": eps,
                         "lr": lr, "loss": float(np.mean(losses)) if losses else float("nan"),
                         "wall_s": time.perf_counter() - start})
+        if board is not None:
+            board.episode(history[-1])
         episode += 1
         recent = history[-50:]
         success = np.mean([h["success"] for h in recent])
@@ -388,6 +418,8 @@ def run_dqn(env, task: dict, config: DQNConfig, out, *, resume: bool = False, pr
         if episode % config.checkpoint_every == 0 and episode < config.episodes:
             save(complete=False)
     bar.close()
+    if board is not None:
+        board.close()
     save(complete=True)
     return Agent(q, config, {**metadata, "task": task}, dev)
 

@@ -97,6 +97,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help=f"episodes between checkpoints (default {CHECKPOINT_EVERY})")
     tr.add_argument("--out", required=True, help="agent file to write (agent.pt)")
     tr.add_argument("--resume", action="store_true", help="go on from the last checkpoint (--out's .partial.pt)")
+    tr.add_argument("--log-dir", default=None,
+                    help="also write TensorBoard event files there (return, success, loss, epsilon, learning rate)")
     tr.add_argument("--augment", action="store_true",
                     help="OHPL-aug: paint the surround of the box in I during training (ohpl.augment)")
     add_device_option(tr)
@@ -111,7 +113,9 @@ def build_parser() -> argparse.ArgumentParser:
     lo.add_argument("--trials", type=int, default=100, help="seeded start boxes (default 100)")
     lo.add_argument("--seed", type=int, default=0, help="seed of the start boxes and the steps (default 0)")
     lo.add_argument("--json", action="store_true", help="print one JSON object")
-    lo.add_argument("--gif", default=None, help="write the first episode as a GIF")
+    lo.add_argument("--gif", default=None, help="write the first episode as a GIF (boxes, step, J, action)")
+    lo.add_argument("--full-episode", action="store_true",
+                    help="the GIF runs all T_max steps instead of stopping at success")
     lo.set_defaults(func=run_localise)
 
     be = sub.add_parser("bench", help="measure performance figures")
@@ -176,8 +180,9 @@ def run_train(args) -> int:
         config = replace(config, checkpoint_every=args.checkpoint_every)
     DQNConfig(**vars(config))  # re-validate after replace
     margin = TRAIN_MARGIN if args.margin is None else args.margin
-    train(image, box, config, args.out, resume=args.resume, extra_metadata={"image": str(args.image)}, margin=margin,
-          device=args.device, augment=augment or None)
+    metadata = {"image": str(args.image), **box_object(args.box)}
+    train(image, box, config, args.out, resume=args.resume, extra_metadata=metadata, margin=margin,
+          device=args.device, augment=augment or None, log_dir=args.log_dir)
     agent = load_agent(args.out)
     done, share = agent.metadata["progress"], parameter_counts(agent.net)
     print(f"wrote {args.out}: {config.arch}, {done['episode']} episodes, {done['step']} steps; "
@@ -185,10 +190,19 @@ def run_train(args) -> int:
     return 0
 
 
+def box_object(box: str) -> dict:
+    """``{"object": record}`` when ``box`` is a capture's target.json (``ohpl capture``), which
+    names its object (``ohpl.objects.object_record``): the agent records what it was trained on."""
+    if Path(box).suffix != ".json":
+        return {}
+    record = json.loads(Path(box).read_text()).get("object")
+    return {"object": record} if isinstance(record, dict) and {"set", "name", "sha256"} <= set(record) else {}
+
+
 def run_localise(args) -> int:
     from ohpl.agent import load_agent
     from ohpl.env import LocalisationEnv
-    from ohpl.evaluate import localise, make_policy, rollout, start_boxes
+    from ohpl.evaluate import localise, make_policy, start_boxes
     from ohpl.images import check_box, load_image, parse_box
     from ohpl.viz import check_gif_path
 
@@ -202,12 +216,12 @@ def run_localise(args) -> int:
     result = localise(policy, image, box, trials=args.trials, seed=args.seed)
     result["policy"] = args.agent or args.policy
     if args.gif:
-        from ohpl.viz import episode_frames, save_gif
+        from ohpl.viz import localisation_gif_frames, save_gif
 
         env = LocalisationEnv(image, box, terminate_on_success=False)
         pol = policy if not isinstance(policy, str) else make_policy(policy, env, args.seed)
-        run = rollout(env, pol, start_boxes(image.shape, box, 1, args.seed)[0], args.seed, keep_states=True)
-        save_gif(args.gif, episode_frames(image, run["boxes"], run["states"]))
+        save_gif(args.gif, localisation_gif_frames(env, pol, start_boxes(image.shape, box, 1, args.seed)[0], args.seed,
+                                                   args.full_episode))
         result["gif"] = args.gif
     if args.json:
         print(json.dumps(result))

@@ -1,5 +1,10 @@
 """The objects to reach: YCB from ``$OHPL_YCB_DIR``, textured ``pybullet_data`` objects, or any URDF/OBJ.
 
+A name means one object of one set: a paper name is YCB's object when ``$OHPL_YCB_DIR`` is set, else
+``pybullet_data``'s of that name (``mug``); ``ycb:NAME`` or ``pybullet_data:NAME`` asks for one set
+whatever is installed. Outputs name the set. ``object_record`` says what an agent was trained on
+(set, name, file digest), and ``ohpl reach`` compares it with the object it is asked to reach.
+
 YCB layouts read: the official ``<id>/google_16k/{textured.obj,textured.mtl,texture_map.png}``
 (a URDF is generated for each object) and the same folders with ``<name>.urdf`` files at the root,
 which are used as they are.
@@ -47,6 +52,7 @@ FALLBACK_OBJECTS = {
 }
 
 _MASS = 0.2  # kg, for generated URDFs and bare OBJ files
+SETS = ("ycb:", "pybullet_data:")  # a name's set, given explicitly
 
 
 @dataclass(frozen=True)
@@ -94,7 +100,15 @@ def resolve_object(name_or_path: str) -> ObjectSpec:
         is_urdf = path.suffix.lower() == ".urdf"
         return ObjectSpec(path.stem, path if is_urdf else None, None if is_urdf else path, "path")
 
+    wanted, _, name = name_or_path.rpartition(":") if name_or_path.startswith(SETS) else ("", "", name_or_path)
+    if wanted == "pybullet_data" or (not wanted and name not in PAPER_OBJECTS and name in FALLBACK_OBJECTS):
+        if name not in FALLBACK_OBJECTS:
+            raise ValueError(f"unknown object {name_or_path!r}; pybullet_data has {', '.join(FALLBACK_OBJECTS)}")
+        return ObjectSpec(name, Path(pybullet_data.getDataPath()) / FALLBACK_OBJECTS[name], None, "pybullet_data")
+    name_or_path = name
     root = ycb_dir()
+    if root is None and wanted == "ycb":
+        raise ValueError(f"{name!r} of the YCB set: {ENV_VAR} is unset; {FETCH_HINT}")
     if root is None:
         if name_or_path in FALLBACK_OBJECTS:
             urdf = Path(pybullet_data.getDataPath()) / FALLBACK_OBJECTS[name_or_path]
@@ -213,6 +227,21 @@ def _obj_bounds(obj: Path) -> tuple[np.ndarray, np.ndarray]:
     if vertices is None or not np.isfinite(vertices).all():
         raise ValueError(f"{obj} is not a mesh OHPL can read: it needs 'v x y z' vertex lines of finite numbers")
     return vertices.min(axis=0), vertices.max(axis=0)
+
+
+def object_record(spec: ObjectSpec) -> dict:
+    """What identifies an object: its set, name and the SHA-256 of its mesh (else its URDF) file."""
+    source = spec.obj if spec.obj is not None else spec.urdf
+    digest = hashlib.sha256()
+    with open(source, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return {"set": spec.source, "name": spec.name, "sha256": digest.hexdigest()}
+
+
+def describe(record: dict) -> str:
+    """``mug (ycb, sha256 1a2b3c4d)``."""
+    return f"{record['name']} ({record['set']}, sha256 {record['sha256'][:8]})"
 
 
 def object_label(name: str) -> str:

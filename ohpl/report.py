@@ -169,7 +169,8 @@ def save_figure(fig, run_dir, name: str, preset: str, objects, object_set: str |
                  bbox={"facecolor": "white", "edgecolor": "red", "alpha": 0.85})
     out = Path(run_dir) / "figures"
     paths = []
-    for ext, metadata in (("png", None), ("pdf", {"CreationDate": None})):  # no date: a re-run's PDF is the same
+    for ext, metadata in (("png", {"Description": footer}),  # the footer, readable by a program too
+                          ("pdf", {"CreationDate": None, "Subject": footer})):  # no date: a re-run's PDF is the same
         paths.append(atomic_write(out / f"{name}.{ext}", lambda tmp, ext=ext, metadata=metadata: fig.savefig(
             tmp, format=ext, dpi=150, bbox_inches="tight", metadata=metadata)))
     plt.close(fig)

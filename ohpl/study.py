@@ -121,11 +121,12 @@ def load_capture(run_dir, obj) -> dict:
 
     d = require(Path(run_dir) / "capture" / object_label(obj), "capture")
     image = load_image(require(d / "image.png", "capture"))
-    box = check_box([json.loads((d / "target.json").read_text())[k] for k in "xyw"], image.shape)
+    target = json.loads((d / "target.json").read_text())
+    box = check_box([target[k] for k in "xyw"], image.shape)
     test_boxes = json.loads(require(d / "test" / "boxes.json", "capture").read_text())
     return {"dir": d, "image": image, "box": box,
             "test": {name: (d / "test" / f"{name}.png", tuple(b[k] for k in "xyw")) for name, b in test_boxes.items()},
-            "renderer": json.loads((d / "manifest.json").read_text()).get("renderer")}
+            "renderer": json.loads((d / "manifest.json").read_text()).get("renderer"), "object": target.get("object")}
 
 
 def agent_path(run_dir, method: str, obj, arch: str, seed: int) -> Path:
@@ -147,9 +148,11 @@ def agents_of(methods, archs, objects, seeds, scratch_seeds=None) -> list[tuple[
 
 
 def train_agent(image, box, config, out, progress=False, log=print, margin: int | None = None, device="cpu",
-                augment=None):
+                augment=None, metadata=None, log_dir=None):
     """``ohpl.agent.train`` with ``resume=True``; an agent file made for other parameters (image,
-    box, margin, augmentation, config or code) is moved aside to ``*.stale.pt`` and trained afresh."""
+    box, margin, augmentation, config or code) is moved aside to ``*.stale.pt`` and trained afresh.
+    ``metadata`` goes into the agent (the object it learns, ``ohpl.objects.object_record``);
+    ``log_dir``: TensorBoard event files (``ohpl.agent.TensorBoardLog``)."""
     from ohpl.agent import localisation_task, train
     from ohpl.agent_files import set_aside, stale_reason
     from ohpl.env import TRAIN_MARGIN
@@ -164,7 +167,7 @@ def train_agent(image, box, config, out, progress=False, log=print, margin: int 
     elif ckpt and not ckpt["progress"]["complete"]:
         log(f"{out.name}: resuming at episode {ckpt['progress']['episode']} of {config.episodes}")
     return train(image, box, config, out, resume=True, progress=progress, margin=margin, device=device,
-                 augment=augment)
+                 augment=augment, extra_metadata=metadata, log_dir=log_dir)
 
 
 def _proxy_job(job: dict) -> dict:
@@ -180,7 +183,8 @@ def _proxy_job(job: dict) -> dict:
     task = localisation_task(job["image"], job["box"], job["margin"], job["augment"])
     if not agent_files.recorded_only(job["out"], job["config"], task):  # else trained, weights elsewhere
         train_agent(job["image"], job["box"], job["config"], job["out"], progress=job["progress"],
-                    margin=job["margin"], device=job["device"], augment=job["augment"])
+                    margin=job["margin"], device=job["device"], augment=job["augment"],
+                    metadata={"object": job["object"]} if job.get("object") else None, log_dir=job.get("log_dir"))
         agent_files.write_record(job["out"])
     hist = pd.read_csv(history_csv_path(job["out"]))
 
@@ -200,10 +204,12 @@ def _proxy_job(job: dict) -> dict:
 
 
 def train_agents(run_dir, captures: dict, archs, seeds, episodes: int, margin: int, train_config: dict,
-                 eval_trials: int, eval_seed: int = 0, workers: int = 1, progress=False, device="cpu", augment=None):
+                 eval_trials: int, eval_seed: int = 0, workers: int = 1, progress=False, device="cpu", augment=None,
+                 tensorboard: bool = False):
     """Every OHPL agent (object x arch x seed) trained and evaluated on the proxy, ``workers`` at a
     time; returns the proxy table (one row an agent) and the agents' files. Arch ``aug``: the full
-    network trained with the augmentation ``augment`` (``ohpl.augment.settings``; None: its defaults)."""
+    network trained with the augmentation ``augment`` (``ohpl.augment.settings``; None: its defaults).
+    ``tensorboard``: each agent's TensorBoard event files in ``train/tensorboard/<agent>/``."""
     import pandas as pd
 
     from ohpl.agent import DQNConfig, history_csv_path
@@ -215,11 +221,12 @@ def train_agents(run_dir, captures: dict, archs, seeds, episodes: int, margin: i
                 net = "full" if arch == AUG_ARCH else arch
                 config = DQNConfig.from_dict({**train_config, "arch": net, "episodes": episodes, "seed": seed})
                 aug = (augment or True) if arch == AUG_ARCH else None
+                out = agent_path(run_dir, "ohpl", obj, arch, seed)
                 jobs.append({"image": cap["image"], "box": cap["box"], "config": config, "margin": margin,
-                             "arch": arch, "augment": aug,
-                             "out": agent_path(run_dir, "ohpl", obj, arch, seed), "label": object_label(obj),
+                             "arch": arch, "augment": aug, "out": out, "label": object_label(obj),
                              "eval_trials": eval_trials, "eval_seed": eval_seed, "progress": progress and workers == 1,
-                             "device": device})
+                             "device": device, "object": cap.get("object"),
+                             "log_dir": str(Path(run_dir) / "train" / "tensorboard" / out.stem) if tensorboard else None})
     from ohpl.jobs import run_jobs
 
     rows = run_jobs(_proxy_job, _longest_first(jobs), workers, "OHPL agents", "agent", progress, defer=_to_train,

@@ -35,6 +35,43 @@ def episode_frames(image: np.ndarray, boxes, states, strip: int = 8) -> list[np.
     return frames
 
 
+TARGET_COLOUR, ROI_COLOUR = (40, 200, 40), (255, 210, 0)  # RGB: the target box, the agent's box
+GIF_COLOURS = 64  # palette size: GIF frames of a few tens of KB
+GIF_FRAMES = 60  # at most this many frames (an episode has at most T_MAX + 1)
+
+
+def caption(frame: np.ndarray, *lines: str) -> np.ndarray:
+    """``frame`` above a white strip with ``lines`` of text."""
+    strip = np.full((18 * len(lines) + 6, frame.shape[1], 3), 255, np.uint8)
+    for k, line in enumerate(lines):
+        cv2.putText(strip, line, (6, 16 + 18 * k), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
+    return np.concatenate([frame, strip], axis=0)
+
+
+def localisation_frame(image: np.ndarray, target, box, t: int, jaccard: float, action: str | None) -> np.ndarray:
+    """One step of a localisation episode: the target box (green) and the agent's (yellow) on
+    ``image``, with the step, J and the action about to be taken."""
+    drawn = draw_boxes(image, [target, box], [TARGET_COLOUR, ROI_COLOUR])
+    return caption(drawn, f"t={t}  J={jaccard:.2f}  next: {action or 'done'}", "green: target box, yellow: agent's box")
+
+
+def localisation_gif_frames(env, policy, start_box, seed: int, full_episode: bool = False) -> list[np.ndarray]:
+    """Frames of one episode of ``policy`` in ``env`` (a ``LocalisationEnv``) from ``start_box``:
+    it stops at success (J > 0.8) unless ``full_episode``, and at ``env.t_max`` steps."""
+    from ohpl import ACTIONS
+
+    obs, info = env.reset(seed=seed, options={"box": start_box})
+    frames, done, t = [], False, 0
+    while not done:
+        action = int(policy(obs, info))
+        frames.append(localisation_frame(env.image, env.target, info["box"], t, info["jaccard"], ACTIONS[action][0]))
+        obs, _, _, truncated, info = env.step(action)
+        t += 1
+        done = truncated or t >= env.t_max or (info["is_success"] and not full_episode)
+    frames.append(localisation_frame(env.image, env.target, info["box"], t, info["jaccard"], None))
+    return frames
+
+
 def check_gif_path(path) -> Path:
     """``path`` if a GIF may be written there: a ``.gif`` name in a writable folder, and no
     existing file there other than a GIF (a ``--gif agent.pt`` would destroy the agent)."""
@@ -51,14 +88,24 @@ def check_gif_path(path) -> Path:
     return path
 
 
-def save_gif(path, frames, fps: float = 4.0) -> Path:
-    import imageio.v3 as iio
+def save_gif(path, frames, fps: float = 4.0, colours: int = GIF_COLOURS, max_frames: int = GIF_FRAMES) -> Path:
+    """``frames`` (RGB uint8) as a looping GIF of one ``colours``-entry palette; at most
+    ``max_frames`` of them, evenly spaced, the first and last kept."""
+    from PIL import Image
 
     path = check_gif_path(path)
     if not frames:
         raise ValueError("no frames to write")
-    return atomic_write(path, lambda tmp: iio.imwrite(tmp, np.stack(frames), extension=".gif",
-                                                      duration=1000.0 / fps, loop=0))
+    if len(frames) > max_frames:
+        frames = [frames[i] for i in np.linspace(0, len(frames) - 1, max_frames).round().astype(int)]
+    fixed = [TARGET_COLOUR, ROI_COLOUR, (0, 0, 0), (255, 255, 255)]  # the drawing's colours, exactly
+    sample = Image.fromarray(np.concatenate(frames[:: max(1, len(frames) // 8)], axis=0))
+    rgb = sample.quantize(colours - len(fixed)).getpalette()[: 3 * (colours - len(fixed))] + [c for f in fixed for c in f]
+    palette = Image.new("P", (1, 1))
+    palette.putpalette(rgb + [0] * (768 - len(rgb)))
+    images = [Image.fromarray(f).quantize(palette=palette, dither=Image.Dither.NONE) for f in frames]
+    return atomic_write(path, lambda tmp: images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:],
+                                                         duration=int(1000 / fps), loop=0, optimize=True))
 
 
 def plot_episode(ax_image, axes_states, image, boxes, states):

@@ -122,6 +122,11 @@ def test_train_notebook_on_your_own_image(tmp_path, scene):
     figures = {p.name for p in (tmp_path / "run" / "figures").iterdir()}
     assert {"proxy_learning_curves.png", "fig4_localisation.png", "dynamic_filter_attention.png"} <= figures
     assert (tmp_path / "run" / "train" / "manifest.json").is_file()
+    from PIL import Image
+
+    for name in ("proxy_learning_curves", "fig4_localisation", "dynamic_filter_attention"):  # labelled as one's own
+        assert Image.open(tmp_path / "run" / "figures" / f"{name}.png").info["Description"].startswith(
+            "object set: own image (mine)"), name
 
 
 def test_a_notebook_run_by_hand_shows_one_bar_updating_in_place_and_nothing_on_stderr(tmp_path, scene):

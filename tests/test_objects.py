@@ -141,8 +141,15 @@ def test_unknown_name_lists_names(tmp_path, monkeypatch):
     (tmp_path / "055_baseball" / "google_16k").mkdir(parents=True)
     (tmp_path / "055_baseball" / "google_16k" / "textured.obj").write_text("v 0 0 0\n")
     monkeypatch.setenv("OHPL_YCB_DIR", str(tmp_path))
-    with pytest.raises(ValueError, match="unknown object 'duck'.*available in .*: baseball, or a path"):
-        resolve_object("duck")
+    assert resolve_object("duck").source == "pybullet_data"  # a name only pybullet_data has
+    assert resolve_object("pybullet_data:mug").source == "pybullet_data"
+    assert resolve_object("baseball").source == resolve_object("ycb:baseball").source == "ycb"
+    monkeypatch.delenv("OHPL_YCB_DIR")
+    assert resolve_object("mug").source == "pybullet_data"
+    with pytest.raises(ValueError, match="'mug' of the YCB set: OHPL_YCB_DIR is unset.*fetch-ycb"):
+        resolve_object("ycb:mug")
+    with pytest.raises(ValueError, match="pybullet_data has duck"):
+        resolve_object("pybullet_data:banana")
 
 
 def test_missing_folder_says_how_to_fetch(tmp_path, monkeypatch):

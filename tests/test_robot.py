@@ -10,6 +10,7 @@ import pytest
 
 from ohpl import ACTIONS
 from ohpl.images import jaccard, to_state
+from ohpl.objects import object_record, resolve_object
 from ohpl.robot import ReachEnv
 from ohpl.robot import scene as sc
 from ohpl.robot.arm import REST_POSE
@@ -273,7 +274,8 @@ def test_forward_policy_reaches_from_M_and_stats(env, tmp_path):
 def test_capture_writes_I_box_tests_and_manifest(tmp_path):
     res = capture(OBJECT, tmp_path, test_images=False)
     box = json.loads((tmp_path / "target.json").read_text())
-    assert box == dict(zip("xyw", res["box"])) and res["silhouette_mask_jaccard"] >= 0.9
+    assert {k: box[k] for k in "xyw"} == dict(zip("xyw", res["box"])) and res["silhouette_mask_jaccard"] >= 0.9
+    assert box["object"] == object_record(resolve_object(OBJECT))  # what an agent trained on it records
     assert box["x"] == box["y"] and 100 <= box["w"] <= 120  # centred; the mug's outline is nearer than its centre
     manifest = json.loads((tmp_path / "manifest.json").read_text())
     assert manifest["params"]["box_at_object_centre"] == [120, 120, 120]

@@ -19,6 +19,7 @@ import numpy as np
 
 from ohpl.images import save_image, to_state
 from ohpl.manifest import provenance, write_json
+from ohpl.objects import object_record
 from ohpl.robot import scene as sc
 from ohpl.robot.env import ReachEnv
 from ohpl.robot.sim import LIGHTS
@@ -79,7 +80,7 @@ def capture(object, out_dir, light="left", renderer="auto", robot_urdf=None, tes
         env.reset(seed=0)
         box = target_box(env, depth)
         save_image(out / "image.png", image)
-        write_json(out / "target.json", dict(zip("xyw", box)))
+        write_json(out / "target.json", {**dict(zip("xyw", box)), "object": object_record(env.scene.spec)})
         boxes = {}
         if test_images:
             for start in sc.STARTS:

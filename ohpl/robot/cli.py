@@ -35,6 +35,8 @@ def add_commands(subparsers) -> None:
     rea.add_argument("--robot-urdf", default=None, help="arm-with-gripper URDF (default: airo-models UR5e + 2F-85)")
     rea.add_argument("--json", action="store_true", help="print one JSON object")
     rea.add_argument("--gif", default=None, help="save the first trial as a GIF (workspace | hand-eye)")
+    rea.add_argument("--other-object", action="store_true",
+                     help="deploy even on an object other than the one the agent was trained on")
     rea.set_defaults(func=run_reach)
 
 
@@ -42,6 +44,19 @@ def _check(args) -> None:
     for name, value, valid in (("light", args.light, LIGHTS), ("renderer", args.renderer, RENDERERS),
                                ("start", getattr(args, "start", "M"), STARTS)):
         check_choice(name, value, tuple(valid))
+
+
+def check_object(trained: dict | None, name: str, other_ok: bool) -> None:
+    """Refuse to deploy an agent on an object other than the one it records (``--other-object``
+    allows it); an agent that records none (trained on one's own image) is not checked."""
+    from ohpl.objects import describe, object_record, resolve_object
+
+    if not trained or other_ok:
+        return
+    target = object_record(resolve_object(name))
+    if target != trained:
+        raise ValueError(f"the agent was trained on {describe(trained)}, --object {name} is {describe(target)}: "
+                         f"pass --other-object to deploy it there")
 
 
 def run_capture(args) -> int:
@@ -74,13 +89,14 @@ def run_reach(args) -> int:
     if not Path(args.agent).is_file():
         raise ValueError(f"agent file not found: {args.agent}")
     agent = load_agent(args.agent, device=args.device)
+    check_object(agent.metadata.get("object"), args.object, args.other_object)
     res = reach(agent.act, args.object, args.start, args.light, args.moving, args.trials, args.seed,
                 args.renderer, args.robot_urdf, args.gif, progress=True, start_offset=args.start_offset,
                 move_speed=args.move_speed)
     if args.json:
         print(json.dumps(res))
     else:
-        print(f"{res['object']} {res['mode']} start {res['start']} light {res['light']}: "
+        print(f"{res['object']} ({res['object_set']}) {res['mode']} start {res['start']} light {res['light']}: "
               f"success {100 * res['success_ratio']:.1f}% (SE {100 * res['se']:.1f}) over {res['trials']} "
               f"trials, mean {res['mean_steps']:.1f} of {T_MAX} steps")
     return 0

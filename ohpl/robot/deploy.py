@@ -23,6 +23,7 @@ from typing import Protocol
 
 import numpy as np
 
+from ohpl.env import draw_boxes
 from ohpl.images import to_state
 from ohpl.objects import object_label
 from ohpl.robot.env import ReachEnv
@@ -95,13 +96,26 @@ class ReplayRobot:
         return self.reached_after is not None and len(self.moves) >= self.reached_after
 
 
+def reach_frame(env: ReachEnv, info: dict, t: int, action: int | None) -> np.ndarray:
+    """The workspace beside the hand-eye view with the goal view's box (green), above the step, the
+    action about to be taken, the view Jaccard J and the distance to the goal."""
+    from ohpl import ACTIONS
+    from ohpl.robot.capture import target_box
+    from ohpl.viz import TARGET_COLOUR, caption
+
+    hand_eye = draw_boxes(env.render(), [target_box(env)], [TARGET_COLOUR])
+    return caption(np.hstack([env.workspace_view(), hand_eye]),
+                   f"t={t}  next: {ACTIONS[action][1] if action is not None else 'done'}  J={info['jaccard']:.2f}  "
+                   f"distance {info['distance']:.3f} m", "right: hand-eye view, green: the goal view's box")
+
+
 def run_episode(env: ReachEnv, policy, seed=None, options=None, frames=None) -> dict:
     """One episode in ``env`` through ``deploy``; appends workspace | hand-eye frames to ``frames``
     when given."""
     robot = PyBulletRobot(env, env.reset(seed=seed, options=options)[1])
 
     def record(t, action):
-        frames.append(np.hstack([env.workspace_view(), env.render()]))
+        frames.append(reach_frame(env, robot.info, t, action))
 
     deploy(policy, robot, env.max_steps, record if frames is not None else None)
     info = robot.info
@@ -126,7 +140,7 @@ def reach(policy, object="mug", start="M", light="left", moving=False, trials=1,
         if gif:
             save_gif(gif, frames, fps=5)
         ratio, se = success_stats([e["success"] for e in episodes])
-        return {"object": env.scene.spec.name, "start": start, "light": light,
+        return {"object": env.scene.spec.name, "object_set": env.scene.spec.source, "start": start, "light": light,
                 "mode": env.mode, "trials": len(episodes), "success_ratio": ratio, "se": se,
                 "mean_steps": float(np.mean([e["steps"] for e in episodes])),
                 "renderer": env.renderer, "episodes": episodes}
