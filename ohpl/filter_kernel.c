@@ -427,8 +427,9 @@ static void parallel(void (*run)(Batch *, int, int, int), Batch *batch, int n, i
   for (int t = 0; t < threads; t++) run(batch, t, n * t / threads, n * (t + 1) / threads);
 }
 
-/* Floats per image that a forward saves for the backward. */
-long ohpl_filter_saved(int h, int w) { return (long)LAYERS * C * h * w; }
+/* Floats per image that a forward saves for the backward; 0 where recomputing them is faster (with
+   AVX-512, measured: 22.8 against 27.6 ms per update; with AVX2 saving is faster). */
+long ohpl_filter_saved(int h, int w) { return VW == 16 ? 0 : (long)LAYERS * C * h * w; }
 
 /* Floats of scratch per thread that forward and backward need. */
 long ohpl_filter_scratch(int h, int w, int backward) {

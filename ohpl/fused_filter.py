@@ -262,7 +262,8 @@ class _Filter(torch.autograd.Function):
     def forward(ctx, x, params):
         ctx.save_for_backward(x, params)
         n, _, h, w = x.shape
-        ctx.planes = None if _lib().ohpl_legacy else _Saved(n * _lib().ohpl_filter_saved(h, w))
+        size = 0 if _lib().ohpl_legacy else n * _lib().ohpl_filter_saved(h, w)
+        ctx.planes = _Saved(size) if size else None  # None: the backward recomputes them
         return _forward(x, params, ctx.planes)
 
     @staticmethod
@@ -279,7 +280,7 @@ class _Filter(torch.autograd.Function):
         else:  # grad_y in any layout: conv1's input gradient comes as NCHW
             strides = (ctypes.c_long * 4)(*grad_y.stride())
             lib.ohpl_filter_backward(_ptr(params), _ptr(x), _ptr(grad_y), strides, _ptr(grad_x), _ptr(grad_params),
-                                     scratch, _ptr(ctx.planes.buffer), n, h, w, threads)
+                                     scratch, ctx.planes and _ptr(ctx.planes.buffer), n, h, w, threads)
         return grad_x, grad_params.sum(0)
 
 
