@@ -241,7 +241,8 @@ def object_record(spec: ObjectSpec) -> dict:
 
 def describe(record: dict) -> str:
     """``mug (ycb, sha256 1a2b3c4d)``."""
-    return f"{record['name']} ({record['set']}, sha256 {record['sha256'][:8]})"
+    digest = f", sha256 {record['sha256'][:8]}" if record.get("sha256") else ""
+    return f"{record['name']} ({record['set']}{digest})"
 
 
 def object_label(name: str) -> str:

@@ -2,12 +2,15 @@
 
 import json
 import os
+from pathlib import Path
 
 from conftest import TARGET, synthetic_scene
 from test_cli import assert_one_line_error, ohpl
 
 from ohpl.agent import DQNConfig, load_agent, train
 from ohpl.objects import describe, object_record, resolve_object
+
+REPO = Path(__file__).resolve().parents[1]
 
 
 def tiny_agent(path, metadata):
@@ -41,3 +44,11 @@ def test_an_agent_trained_on_a_capture_records_its_object(tmp_path):
                "--episodes", "1", "--out", out)
     assert res.returncode == 0, res.stderr
     assert load_agent(out).metadata["object"] == record
+
+
+def test_a_committed_paper_agent_is_refused_on_the_fallback_mug(tmp_path):
+    """The agents of ``results/paper`` name no object themselves: their run folder's capture does."""
+    agent = REPO / "results" / "paper" / "train" / "mug_full_s0.pt"
+    fallback = {k: v for k, v in os.environ.items() if k != "OHPL_YCB_DIR"}
+    res = ohpl("reach", "--agent", agent, "--object", "mug", "--renderer", "tiny", env=fallback)
+    assert_one_line_error(res, "trained on mug (ycb)", "--object mug is mug (pybullet_data, sha256")

@@ -46,15 +46,34 @@ def _check(args) -> None:
         check_choice(name, value, tuple(valid))
 
 
+def trained_object(agent_path, agent) -> dict | None:
+    """The object an agent was trained on: the one it records, else, for an agent of a study's run
+    folder (``<run>/train/<object>_<arch>_s<seed>.pt``), its capture's (set and name, no digest)."""
+    import json
+
+    if agent.metadata.get("object"):
+        return agent.metadata["object"]
+    path = Path(agent_path)
+    label = path.stem.rsplit("_", 2)[0]
+    manifest = path.parent.parent / "capture" / label / "manifest.json"
+    if path.parent.name != "train" or not manifest.is_file():
+        return None
+    params = json.loads(manifest.read_text()).get("params", {})
+    if params.get("object") != label or not params.get("object_source"):
+        return None
+    return {"set": params["object_source"], "name": label, "sha256": None}
+
+
 def check_object(trained: dict | None, name: str, other_ok: bool) -> None:
-    """Refuse to deploy an agent on an object other than the one it records (``--other-object``
-    allows it); an agent that records none (trained on one's own image) is not checked."""
+    """Refuse to deploy an agent on an object other than the one it was trained on (``--other-object``
+    allows it); an agent trained on one's own image names none and is not checked."""
     from ohpl.objects import describe, object_record, resolve_object
 
     if not trained or other_ok:
         return
     target = object_record(resolve_object(name))
-    if target != trained:
+    same = (target["set"], target["name"]) == (trained["set"], trained["name"])
+    if not same or trained["sha256"] not in (None, target["sha256"]):
         raise ValueError(f"the agent was trained on {describe(trained)}, --object {name} is {describe(target)}: "
                          f"pass --other-object to deploy it there")
 
@@ -89,7 +108,7 @@ def run_reach(args) -> int:
     if not Path(args.agent).is_file():
         raise ValueError(f"agent file not found: {args.agent}")
     agent = load_agent(args.agent, device=args.device)
-    check_object(agent.metadata.get("object"), args.object, args.other_object)
+    check_object(trained_object(args.agent, agent), args.object, args.other_object)
     res = reach(agent.act, args.object, args.start, args.light, args.moving, args.trials, args.seed,
                 args.renderer, args.robot_urdf, args.gif, progress=True, start_offset=args.start_offset,
                 move_speed=args.move_speed)
