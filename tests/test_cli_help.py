@@ -84,3 +84,25 @@ def test_the_flags_the_docs_use_are_the_parsers(doc):
     everywhere = set().union(*flags.values())
     for flag in loose:
         assert flag in everywhere, f"{doc.name}: {flag} is no option of any subcommand"
+
+
+def test_the_readme_try_a_trained_agent_commands_run_within_a_minute_each(tmp_path):
+    """The README's first commands use a committed agent; reaching needs the YCB mug."""
+    import os
+    import subprocess
+    import sys
+    import time
+
+    section = (REPO / "README.md").read_text().split("## Try a trained agent", 1)[1].split("\n## ", 1)[0]
+    commands = [line for line in re.findall(r"```bash\n(.*?)```", section, re.S)[0].splitlines() if line.strip()]
+    assert [c.split()[1] for c in commands] == ["localise", "reach"]
+    for command in commands:
+        if " reach " in command and not os.environ.get("OHPL_YCB_DIR"):
+            continue
+        argv = [w.replace("results/", f"{REPO}/results/") for w in shlex.split(command)]
+        start = time.monotonic()
+        res = subprocess.run([sys.executable, "-m", "ohpl", *argv[1:]], capture_output=True, text=True, cwd=tmp_path,
+                             timeout=120)
+        assert res.returncode == 0, res.stderr
+        assert time.monotonic() - start < 60, command
+    assert (tmp_path / "mug.gif").is_file()
