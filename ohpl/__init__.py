@@ -23,15 +23,15 @@ STATE_SIZE = 84  # side of the agent's input state
 
 def _register_envs() -> None:
     """``gymnasium.make("ohpl/Localisation-v0", image=..., target_box=...)`` and
-    ``gymnasium.make("ohpl/Reach-v0", object=..., mode=...)``: the envs load on first make."""
+    ``gymnasium.make("ohpl/Reach-v0", object=..., mode=...)``: the envs load on first make. Each
+    env truncates its own episodes (``t_max``, ``max_steps``; default ``T_MAX``), so no TimeLimit
+    wrapper caps a longer one."""
     import gymnasium
-
-    from ohpl.task import T_MAX
 
     for env_id, entry_point in (("ohpl/Localisation-v0", "ohpl.env:LocalisationEnv"),
                                 ("ohpl/Reach-v0", "ohpl.robot.env:ReachEnv")):
         if env_id not in gymnasium.registry:
-            gymnasium.register(env_id, entry_point=entry_point, max_episode_steps=T_MAX)
+            gymnasium.register(env_id, entry_point=entry_point)
 
 
 _register_envs()

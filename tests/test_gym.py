@@ -20,7 +20,20 @@ def test_importing_ohpl_registers_both_ids_without_torch_or_pybullet():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split("\n")
     assert out[:2] == ["['ohpl/Localisation-v0', 'ohpl/Reach-v0']", "[]"]
     for env_id in ("ohpl/Localisation-v0", "ohpl/Reach-v0"):
-        assert gymnasium.spec(env_id).max_episode_steps == T_MAX
+        assert gymnasium.spec(env_id).max_episode_steps is None  # the envs truncate themselves
+
+
+@pytest.mark.parametrize("t_max", [T_MAX, 80])
+def test_make_localisation_runs_its_own_t_max(scene, t_max):
+    env = gymnasium.make("ohpl/Localisation-v0", image=scene, target_box=TARGET, t_max=t_max)
+    env.reset(seed=0, options={"box": (0, 0, 360)})
+    steps = 0
+    while True:
+        steps += 1
+        *_, terminated, truncated, _ = env.step(6)  # no-op: never succeeds from here
+        if terminated or truncated:
+            break
+    assert steps == t_max and truncated and not terminated
 
 
 def test_make_localisation_passes_check_env_and_reports_is_success(scene):
