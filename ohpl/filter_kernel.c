@@ -226,27 +226,35 @@ static void conv3x3(const float *in, float *out, const float *w, const float *b,
    grad[co](i, j) * in[ci](i + (ky-1)d, j + (kx-1)d). grad is zero outside the image, so every
    16-pixel run can be summed whole. */
 static void conv3x3_grad(const float *in, const float *grad, float *gw, float *gb, int d, Geometry g) {
-  for (int ci = 0; ci < C; ci++)
-    for (int ky = 0; ky < K; ky++) {
-      float partial[C][K][BLOCK];
-      for (int h = 0; h < BLOCK; h += VW) {
-        vec acc[C][K] = {{{0}}};
-        const float *src = const_at(in + ci * g.plane, g, (ky - 1) * d, h - d), *g0 = const_at(grad, g, 0, h);
-        const int blocks = (g.w + BLOCK - 1) / BLOCK;
-        for (int k = 0, j0 = 0; k < g.h * blocks; k++, j0 += BLOCK) {  /* rows i, runs j0: one loop */
-          if (j0 == blocks * BLOCK) j0 = 0, src += g.pw, g0 += g.pw;
-          const vec grads[C] = {load(g0 + j0), load(g0 + g.plane + j0), load(g0 + 2 * g.plane + j0)};
-          for (int kx = 0; kx < K; kx++) {
-            const vec v = load(src + j0 + kx * d);
-            for (int co = 0; co < C; co++) acc[co][kx] += grads[co] * v;
+  enum { STRIP = 4 };  /* rows a pass: the grad and input rows it reads stay in the L1 cache */
+  float partial[C][K][C][K][BLOCK] = {{{{{0}}}}};  /* [ci][ky][co][kx]: pixel j's sums in partial j % 16 */
+  const int blocks = (g.w + BLOCK - 1) / BLOCK;
+  for (int i0 = 0; i0 < g.h; i0 += STRIP) {
+    const int rows = g.h - i0 < STRIP ? g.h - i0 : STRIP;
+    for (int ci = 0; ci < C; ci++)
+      for (int ky = 0; ky < K; ky++)
+        for (int h = 0; h < BLOCK; h += VW) {
+          float (*sums)[K][BLOCK] = partial[ci][ky];
+          vec acc[C][K];
+          for (int co = 0; co < C; co++)
+            for (int kx = 0; kx < K; kx++) acc[co][kx] = load(sums[co][kx] + h);
+          const float *src = const_at(in + ci * g.plane, g, i0 + (ky - 1) * d, h - d), *g0 = const_at(grad, g, i0, h);
+          for (int k = 0, j0 = 0; k < rows * blocks; k++, j0 += BLOCK) {  /* rows i, runs j0: one loop */
+            if (j0 == blocks * BLOCK) j0 = 0, src += g.pw, g0 += g.pw;
+            const vec grads[C] = {load(g0 + j0), load(g0 + g.plane + j0), load(g0 + 2 * g.plane + j0)};
+            for (int kx = 0; kx < K; kx++) {
+              const vec v = load(src + j0 + kx * d);
+              for (int co = 0; co < C; co++) acc[co][kx] += grads[co] * v;
+            }
           }
+          for (int co = 0; co < C; co++)
+            for (int kx = 0; kx < K; kx++) store(sums[co][kx] + h, acc[co][kx]);
         }
-        for (int co = 0; co < C; co++)
-          for (int kx = 0; kx < K; kx++) store(partial[co][kx] + h, acc[co][kx]);
-      }
+  }
+  for (int ci = 0; ci < C; ci++)
+    for (int ky = 0; ky < K; ky++)
       for (int co = 0; co < C; co++)
-        for (int kx = 0; kx < K; kx++) gw[((co * C + ci) * K + ky) * K + kx] = sum(partial[co][kx]);
-    }
+        for (int kx = 0; kx < K; kx++) gw[((co * C + ci) * K + ky) * K + kx] = sum(partial[ci][ky][co][kx]);
   plane_sums(grad, NULL, gb, g);
 }
 
@@ -270,11 +278,12 @@ typedef struct {
 static size_t pixel(Geometry g, int n, int i, int j) { return (((size_t)n * g.h + i) * g.w + j) * C; }
 
 /* The interiors of slots 1..4 of image n, packed: what a forward saves for its backward. */
-static float *saved_image(const Batch *b, int n) { return b->saved + (size_t)n * LAYERS * C * b->g.h * b->g.w; }
+enum { SAVED = (LAYERS + 1) * C };  /* planes saved per image: the four convs' outputs and the attention map */
+static float *saved_image(const Batch *b, int n) { return b->saved + (size_t)n * SAVED * b->g.h * b->g.w; }
 
-/* Copies the interiors of planes 0 .. LAYERS*C-1 to packed memory (save) or back (restore). */
+/* Copies the interiors of planes 0 .. SAVED-1 to packed memory (save) or back (restore). */
 static void pack(float *planes, float *packed, Geometry g, int restore) {
-  for (int p = 0; p < LAYERS * C; p++)
+  for (int p = 0; p < SAVED; p++)
     for (int i = 0; i < g.h; i++) {
       float *row = at(planes + p * g.plane, g, i, 0), *packed_row = packed + ((size_t)p * g.h + i) * g.w;
       if (restore) memcpy(row, packed_row, sizeof(float) * g.w);
@@ -282,11 +291,11 @@ static void pack(float *planes, float *packed, Geometry g, int restore) {
     }
 }
 
-/* Image n: x into slot 0, the four convs' outputs into slots 1..4 (computed, or restored from
-   what the forward saved when `restore`). */
+/* Image n: x into slot 0, the four convs' outputs into slots 1..4 (computed, or restored with the
+   attention map after them from what the forward saved, when `restore`). */
 static void convs(const Batch *b, float *slots, int n, int restore) {
   const Geometry g = b->g;
-  for (int p = 0; p < SLOTS * C; p++) zero_border(slots + p * g.plane, g);
+  for (int p = 0; p < (restore ? SLOTS + 1 : SLOTS) * C; p++) zero_border(slots + p * g.plane, g);
   for (int i = 0; i < g.h; i++) {
     const float *src = b->x + pixel(g, n, i, 0);
     for (int c = 0; c < C; c++) {
@@ -302,7 +311,6 @@ static void convs(const Batch *b, float *slots, int n, int restore) {
     const float *w = b->params + l * CONV_PARAMS;
     conv3x3(slots + l * C * g.plane, slots + (l + 1) * C * g.plane, w, w + CONV_WEIGHTS, DILATION[l], RELU, NULL, g);
   }
-  if (b->saved) pack(slots + C * g.plane, saved_image(b, n), g, 0);
 }
 
 /* The attention map of map co at pixels (i, j0 .. j0+VW-1): sigmoid of the 1x1 conv of slot 4. */
@@ -315,23 +323,29 @@ static inline __attribute__((always_inline)) vec attention(const Batch *b, const
 
 static void forward_images(Batch *b, int thread, int begin, int end) {
   const Geometry g = b->g;
-  float *slots = b->scratch + (size_t)thread * SLOTS * C * g.plane;
+  float *slots = b->scratch + (size_t)thread * (SLOTS + 1) * C * g.plane, *att = slots + SLOTS * C * g.plane;
   for (int n = begin; n < end; n++) {
     convs(b, slots, n, 0);
     for (int i = 0; i < g.h; i++)
       for (int j0 = 0; j0 < g.w; j0 += VW) {
         float y[C][VW];  /* interleaved into channels-last from memory: lane extracts are slower */
-        for (int c = 0; c < C; c++) store(y[c], load(const_at(slots + c * g.plane, g, i, j0)) * attention(b, slots, c, i, j0));
+        for (int c = 0; c < C; c++) {
+          const vec a = attention(b, slots, c, i, j0);
+          if (b->saved) store(at(att + c * g.plane, g, i, j0), a);  /* past the image: the row's spare floats */
+          store(y[c], load(const_at(slots + c * g.plane, g, i, j0)) * a);
+        }
         float *dst = b->y + pixel(g, n, i, j0);
         for (int t = 0; t < VW && j0 + t < g.w; t++)
           for (int c = 0; c < C; c++) dst[t * C + c] = y[c][t];
       }
+    if (b->saved) pack(slots + C * g.plane, saved_image(b, n), g, 0);
   }
 }
 
 /* Through the product and the sigmoid, image n: gz = dL/dy * x * a * (1 - a); dL/dx starts as
    dL/dy * a. `gy` receives dL/dy as planes (zero outside the image). */
 static void backward_pointwise(const Batch *b, const float *slots, float *gy, float *gz, int n) {
+  const float *att = b->saved ? slots + SLOTS * C * b->g.plane : NULL;  /* as the forward saved it */
   const Geometry g = b->g;
   const long *s = b->gy_stride;
   for (int c = 0; c < C; c++)
@@ -346,7 +360,8 @@ static void backward_pointwise(const Batch *b, const float *slots, float *gy, fl
       const int m = g.w - j0 < VW ? g.w - j0 : VW;
       vec ga[C];
       for (int c = 0; c < C; c++) {
-        const vec a = attention(b, slots, c, i, j0), x = load(const_at(slots + c * g.plane, g, i, j0));
+        const vec a = att ? load(const_at(att + c * g.plane, g, i, j0)) : attention(b, slots, c, i, j0);
+        const vec x = load(const_at(slots + c * g.plane, g, i, j0));
         const vec grad_y = load(const_at(gy + c * g.plane, g, i, j0));
         const vec v = grad_y * x * a * (1.0f - a);
         float *dst = at(gz + c * g.plane, g, i, j0);
@@ -369,8 +384,8 @@ static void backward_images(Batch *b, int thread, int begin, int end) {
   const float *out_w = b->params + LAYERS * CONV_PARAMS;
   float flipped[LAYERS][CONV_WEIGHTS];
   for (int l = 0; l < LAYERS; l++) flip(b->params + l * CONV_PARAMS, flipped[l]);
-  float *slots = b->scratch + (size_t)thread * (SLOTS + 3) * C * g.plane;
-  float *gz = slots + SLOTS * C * g.plane, *grad = gz + C * g.plane, *other = grad + C * g.plane, *gy = other;
+  float *slots = b->scratch + (size_t)thread * (SLOTS + 4) * C * g.plane;  /* slots, attention, gz, grad, other */
+  float *gz = slots + (SLOTS + 1) * C * g.plane, *grad = gz + C * g.plane, *other = grad + C * g.plane, *gy = other;
   memset(gz, 0, sizeof(float) * 3 * C * g.plane);  /* only interiors are written below */
   for (int n = begin; n < end; n++) {
     convs(b, slots, n, b->saved != NULL);
@@ -429,11 +444,11 @@ static void parallel(void (*run)(Batch *, int, int, int), Batch *batch, int n, i
 
 /* Floats per image that a forward saves for the backward; 0 where recomputing them is faster (with
    AVX-512, measured: 22.8 against 27.6 ms per update; with AVX2 saving is faster). */
-long ohpl_filter_saved(int h, int w) { return VW == 16 ? 0 : (long)LAYERS * C * h * w; }
+long ohpl_filter_saved(int h, int w) { return VW == 16 ? 0 : (long)SAVED * h * w; }
 
 /* Floats of scratch per thread that forward and backward need. */
 long ohpl_filter_scratch(int h, int w, int backward) {
-  return (long)(backward ? SLOTS + 3 : SLOTS) * C * geometry(h, w).plane;
+  return (long)(backward ? SLOTS + 4 : SLOTS + 1) * C * geometry(h, w).plane;
 }
 
 /* y = x * attention(x); x, y: (n, h, w, 3) contiguous (threads: at most min(n, MAX_THREADS) are used).
