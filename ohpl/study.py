@@ -227,8 +227,10 @@ def train_agents(run_dir, captures: dict, archs, seeds, episodes: int, margin: i
                              "eval_trials": eval_trials, "eval_seed": eval_seed, "progress": progress and workers == 1,
                              "device": device, "object": cap.get("object"),
                              "log_dir": str(Path(run_dir) / "train" / "tensorboard" / out.stem) if tensorboard else None})
+    from ohpl.estimate import announce
     from ohpl.jobs import run_jobs
 
+    announce("OHPL agents", "train", jobs, _to_train, workers)
     rows = run_jobs(_proxy_job, _longest_first(jobs), workers, "OHPL agents", "agent", progress, defer=_to_train,
                     status=_training_status)
     files = [p for job in jobs for p in (job["out"], history_csv_path(job["out"]))]
@@ -302,8 +304,10 @@ def train_scratch_agents(jobs: list[dict], workers: int = 1, scratch_impl=SCRATC
     """Run the Scratch trainer once per job (its keyword arguments), ``workers`` agents at a time;
     each agent resumes from its last checkpoint on the next run. Finished agents first, then the
     base agents, shorter to train than full ones (a run that is stopped has finished more agents)."""
+    from ohpl.estimate import announce
     from ohpl.jobs import run_jobs
 
+    announce("scratch agents", "scratch", jobs, _to_train, workers)
     ordered = sorted(jobs, key=lambda job: (_to_train(job), job.get("arch") == "full"))
     run_jobs(partial(_scratch_job, scratch_impl), ordered, workers, "scratch agents", "agent", progress,
              defer=_to_train, status=_training_status)
