@@ -271,7 +271,8 @@ typedef struct {
   const float *params, *x, *grad_y;  /* x, y, grad_x: (n, h, w, 3), channels last; grad_y: any strides */
   float *y, *grad_x, *grad_params, *scratch, *saved;  /* grad_x, saved may be NULL */
   Geometry g;
-  long gy_stride[4];  /* grad_y's strides (n, c, h, w), in floats */
+  long gy_stride[4];  /* grad_y's strides, in floats: (n, c, h, w), or (n, c', bh, bw) of its f x f blocks */
+  int f, bh, bw;      /* grad_y(n, c, i, j) = block (n, (c * f + i % f) * f + j % f, i / f, j / f), 0 past f * (bh, bw) */
 } Batch;
 
 /* Pixel (i, j) of image n in a channels-last tensor. */
@@ -348,12 +349,19 @@ static void backward_pointwise(const Batch *b, const float *slots, float *gy, fl
   const float *att = b->saved ? slots + SLOTS * C * b->g.plane : NULL;  /* as the forward saved it */
   const Geometry g = b->g;
   const long *s = b->gy_stride;
+  const int f = b->f;
+  const int covered_w = b->bw * f < g.w ? b->bw * f : g.w;
   for (int c = 0; c < C; c++)
     for (int i = 0; i < g.h; i++) {
-      const float *src = b->grad_y + n * s[0] + c * s[1] + i * s[2];
+      const float *src = b->grad_y + n * s[0] + ((c * f + i % f) * f) * s[1] + i / f * s[2];
       float *dst = at(gy + c * g.plane, g, i, 0);
-      if (s[3] == 1) memcpy(dst, src, sizeof(float) * g.w);
-      else for (int j = 0; j < g.w; j++) dst[j] = src[j * s[3]];
+      if (i >= b->bh * f) memset(dst, 0, sizeof(float) * g.w);  /* past the blocks: 0 */
+      else if (f == 1 && s[3] == 1) memcpy(dst, src, sizeof(float) * g.w);
+      else {
+        for (int sx = 0; sx < f; sx++)
+          for (int bx = 0, j = sx; j < covered_w; bx++, j += f) dst[j] = src[sx * s[1] + bx * s[3]];
+        memset(dst + covered_w, 0, sizeof(float) * (g.w - covered_w));
+      }
     }
   for (int i = 0; i < g.h; i++)
     for (int j0 = 0; j0 < g.w; j0 += VW) {
@@ -454,33 +462,19 @@ long ohpl_filter_scratch(int h, int w, int backward) {
 /* y = x * attention(x); x, y: (n, h, w, 3) contiguous (threads: at most min(n, MAX_THREADS) are used).
    saved: NULL, or n * ohpl_filter_saved(h, w) floats that receive each image's activations for the backward. */
 void ohpl_filter_forward(const float *params, const float *x, float *y, float *scratch, float *saved, int n, int h, int w, int threads) {
-  Batch b = {params, x, NULL, y, NULL, NULL, scratch, saved, geometry(h, w), {0}};
+  Batch b = {params, x, NULL, y, NULL, NULL, scratch, saved, geometry(h, w), {0}, 1, h, w};
   parallel(forward_images, &b, n, threads);
 }
 
-/* grad_params: (n, N_PARAMS), one row per image; grad_x may be NULL; grad_y_strides: 4 longs;
-   saved: what the forward saved, or NULL to recompute it. */
+/* grad_params: (n, N_PARAMS), one row per image; grad_x may be NULL; saved: what the forward saved,
+   or NULL to recompute it. grad_y: (n, 3, h, w) with strides grad_y_strides (4 longs), f = 1; or
+   f > 1: the (n, 3 f f, bh, bw) blocks whose pixel_shuffle by f, zero-padded to (h, w), it is (the
+   input gradient of a conv of stride f, as a transposed conv gives it: no copy). */
 void ohpl_filter_backward(const float *params, const float *x, const float *grad_y, const long *grad_y_strides,
-                          float *grad_x, float *grad_params, float *scratch, float *saved, int n, int h, int w, int threads) {
+                          int f, int bh, int bw, float *grad_x, float *grad_params, float *scratch, float *saved,
+                          int n, int h, int w, int threads) {
   Batch b = {params, x, grad_y, NULL, grad_x, grad_params, scratch, saved, geometry(h, w),
-             {grad_y_strides[0], grad_y_strides[1], grad_y_strides[2], grad_y_strides[3]}};
+             {grad_y_strides[0], grad_y_strides[1], grad_y_strides[2], grad_y_strides[3]}, f, bh, bw};
   parallel(backward_images, &b, n, threads);
 }
 
-/* dst (n, c, h, w), contiguous: pixel_shuffle(src, f) zero-padded to (h, w); src (n, c * f * f, bh,
-   bw) with strides `st` (the input gradient of a conv of stride f, cut into f x f blocks). */
-void ohpl_unshuffle(const float *src, const long *st, int n, int c, int f, int bh, int bw, float *dst, int h, int w) {
-  for (int m = 0; m < n; m++)
-    for (int ch = 0; ch < c; ch++)
-      for (int i = 0; i < h; i++) {
-        float *row = dst + (((size_t)m * c + ch) * h + i) * w;
-        if (i >= bh * f) {
-          memset(row, 0, sizeof(float) * w);
-          continue;
-        }
-        const float *block_row = src + m * st[0] + (ch * f * f + i % f * f) * st[1] + i / f * st[2];
-        for (int sx = 0; sx < f; sx++)
-          for (int bx = 0, j = sx; bx < bw; bx++, j += f) row[j] = block_row[sx * st[1] + bx * st[3]];
-        for (int j = bw * f; j < w; j++) row[j] = 0.0f;
-      }
-}

@@ -33,6 +33,7 @@ import threading
 from pathlib import Path
 
 import torch
+from torch.nn import functional as F
 
 SOURCE = Path(__file__).with_name("filter_kernel.c")
 LEGACY_SOURCE = Path(__file__).with_name("filter_kernel_legacy.c")
@@ -144,8 +145,7 @@ def load(path: Path) -> ctypes.CDLL | str:
     else:
         lib.ohpl_filter_saved.argtypes, lib.ohpl_filter_saved.restype = [i32, i32], ctypes.c_long
         lib.ohpl_filter_forward.argtypes = [ptr] * 5 + [i32] * 4
-        lib.ohpl_filter_backward.argtypes = [ptr] * 8 + [i32] * 4
-        lib.ohpl_unshuffle.argtypes = [ptr, ptr, i32, i32, i32, i32, i32, ptr, i32, i32]
+        lib.ohpl_filter_backward.argtypes = [ptr] * 4 + [i32] * 3 + [ptr] * 4 + [i32] * 4
     return lib
 
 
@@ -257,55 +257,95 @@ def _forward(x: torch.Tensor, params: torch.Tensor, saved: _Saved | None = None)
     return y
 
 
+def _save_planes(x: torch.Tensor) -> _Saved | None:
+    """Where a forward that needs its backward saves its planes (None: the backward recomputes them)."""
+    n, _, h, w = x.shape
+    size = 0 if _lib().ohpl_legacy else n * _lib().ohpl_filter_saved(h, w)
+    return _Saved(size) if size else None
+
+
+def _backward(ctx, x: torch.Tensor, params: torch.Tensor, grad_y: torch.Tensor, f: int = 1):
+    """(dL/dx or None, dL/dparams) from dL/dy, or (f > 1) from the f x f blocks of dL/dy."""
+    n, c, h, w = x.shape
+    threads = _threads(n)
+    grad_x = torch.empty(n, c, h, w, memory_format=torch.channels_last) if ctx.needs_input_grad[0] else None
+    grad_params = torch.empty(n, params.numel())
+    lib, scratch = _lib(), _ptr(_scratch(threads, h, w, True))
+    if lib.ohpl_legacy:
+        lib.ohpl_filter_backward(_ptr(params), _ptr(x), _ptr(_channels_last(grad_y)), _ptr(grad_x),
+                                 _ptr(grad_params), scratch, n, h, w, threads)
+    else:  # grad_y in any layout: conv1's input gradient comes as NCHW or as blocks
+        strides = (ctypes.c_long * 4)(*grad_y.stride())
+        bh, bw = (h, w) if f == 1 else grad_y.shape[2:]
+        lib.ohpl_filter_backward(_ptr(params), _ptr(x), _ptr(grad_y), strides, f, bh, bw, _ptr(grad_x),
+                                 _ptr(grad_params), scratch, ctx.planes and _ptr(ctx.planes.buffer), n, h, w, threads)
+    return grad_x, grad_params.sum(0)
+
+
 class _Filter(torch.autograd.Function):
     @staticmethod
     def forward(ctx, x, params):
         ctx.save_for_backward(x, params)
-        n, _, h, w = x.shape
-        size = 0 if _lib().ohpl_legacy else n * _lib().ohpl_filter_saved(h, w)
-        ctx.planes = _Saved(size) if size else None  # None: the backward recomputes them
+        ctx.planes = _save_planes(x)
         return _forward(x, params, ctx.planes)
 
     @staticmethod
     def backward(ctx, grad_y):
         x, params = ctx.saved_tensors
-        n, c, h, w = x.shape
-        threads = _threads(n)
-        grad_x = torch.empty(n, c, h, w, memory_format=torch.channels_last) if ctx.needs_input_grad[0] else None
-        grad_params = torch.empty(n, params.numel())
-        lib, scratch = _lib(), _ptr(_scratch(threads, h, w, True))
-        if lib.ohpl_legacy:
-            lib.ohpl_filter_backward(_ptr(params), _ptr(x), _ptr(_channels_last(grad_y)), _ptr(grad_x),
-                                     _ptr(grad_params), scratch, n, h, w, threads)
-        else:  # grad_y in any layout: conv1's input gradient comes as NCHW
-            strides = (ctypes.c_long * 4)(*grad_y.stride())
-            lib.ohpl_filter_backward(_ptr(params), _ptr(x), _ptr(grad_y), strides, _ptr(grad_x), _ptr(grad_params),
-                                     scratch, ctx.planes and _ptr(ctx.planes.buffer), n, h, w, threads)
-        return grad_x, grad_params.sum(0)
+        return _backward(ctx, x, params, grad_y)
 
 
-def unshuffle(blocks: torch.Tensor, channels: int, f: int, size) -> torch.Tensor | None:
-    """``pixel_shuffle(blocks, f)`` zero-padded to ``size`` (h, w), contiguous, in one pass over
-    ``blocks`` in its own layout (PyTorch's strided copy of a channels-last ``blocks`` is several
-    times slower); None where the kernel cannot (legacy build, not float32 on the CPU)."""
-    lib = _library()
-    if isinstance(lib, str) or lib.ohpl_legacy or blocks.dtype != torch.float32 or blocks.device.type != "cpu":
-        return None
-    n, _, bh, bw = blocks.shape
-    out = torch.empty(n, channels, *size)
-    strides = (ctypes.c_long * 4)(*blocks.stride())
-    lib.ohpl_unshuffle(_ptr(blocks), strides, n, channels, f, bh, bw, _ptr(out), *size)
-    return out
+class _FilterConv(torch.autograd.Function):
+    """The filter, then a conv of kernel r * s and stride s with bias (conv1): its gradients as
+    ``ohpl.network.StridedConv2d`` computes them, its input gradient handed to the filter's
+    backward as the transposed conv's s x s blocks, never shuffled into an image."""
+
+    @staticmethod
+    def forward(ctx, x, params, weight, bias, stride):
+        ctx.planes = _save_planes(x)
+        y = _forward(x, params, ctx.planes)
+        ctx.save_for_backward(x, params, y, weight)
+        ctx.stride = stride
+        return F.conv2d(y, weight, bias, stride=stride)
+
+    @staticmethod
+    def backward(ctx, grad_z):
+        x, params, y, weight = ctx.saved_tensors
+        s = ctx.stride
+        _, grad_w, grad_b = torch.ops.aten.convolution_backward(
+            grad_z, y, weight, [weight.shape[0]], [s, s], [0, 0], [1, 1], False, [0, 0], 1,
+            [False, ctx.needs_input_grad[2], ctx.needs_input_grad[3]])
+        grad_x = grad_params = None
+        if ctx.needs_input_grad[0] or ctx.needs_input_grad[1]:
+            c_out, c_in, k, _ = weight.shape
+            r = k // s
+            blocks = weight.reshape(c_out, c_in, r, s, r, s).permute(0, 1, 3, 5, 2, 4).reshape(c_out, c_in * s * s, r, r)
+            grad_x, grad_params = _backward(ctx, x, params, F.conv_transpose2d(grad_z, blocks), s)
+        return grad_x, grad_params, grad_w, grad_b, None
+
+
+def filter_then_conv(x: torch.Tensor, params: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor,
+                     stride: int) -> torch.Tensor:
+    """``conv2d(dynamic_filter(x, params), weight, bias, stride)`` for a kernel that is a multiple
+    of ``stride`` and no padding; the same numbers as the two in turn, with a faster backward."""
+    x, params = _check(x, params)
+    if _lib().ohpl_legacy or not torch.is_grad_enabled():
+        return F.conv2d(dynamic_filter(x, params), weight, bias, stride=stride)
+    return _FilterConv.apply(x, params, weight, bias, stride)
+
+
+def _check(x: torch.Tensor, params: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    if x.dtype != torch.float32 or params.dtype != torch.float32 or x.device.type != "cpu" or x.ndim != 4 or x.shape[1] != 3:
+        raise ValueError(f"the fused filter takes float32 (N, 3, H, W) CPU tensors, got {x.dtype} {tuple(x.shape)} on {x.device}")
+    if params.numel() != _lib().ohpl_filter_n_params():
+        raise ValueError(f"the fused filter takes {_lib().ohpl_filter_n_params()} parameters, got {params.numel()}")
+    return _channels_last(x), params.contiguous()
 
 
 def dynamic_filter(x: torch.Tensor, params: torch.Tensor) -> torch.Tensor:
     """x * attention(x): x (N, 3, H, W) float32 on the CPU (channels-last memory is fastest);
     params: the filter's 348 parameters flattened in module order. Returns channels-last memory."""
-    if x.dtype != torch.float32 or params.dtype != torch.float32 or x.device.type != "cpu" or x.ndim != 4 or x.shape[1] != 3:
-        raise ValueError(f"the fused filter takes float32 (N, 3, H, W) CPU tensors, got {x.dtype} {tuple(x.shape)} on {x.device}")
-    if params.numel() != _lib().ohpl_filter_n_params():
-        raise ValueError(f"the fused filter takes {_lib().ohpl_filter_n_params()} parameters, got {params.numel()}")
-    x, params = _channels_last(x), params.contiguous()
+    x, params = _check(x, params)
     if torch.is_grad_enabled() and (x.requires_grad or params.requires_grad):
         return _Filter.apply(x, params)
     return _forward(x.detach(), params.detach())

@@ -109,10 +109,7 @@ class _StridedConv(torch.autograd.Function):
 
 
 def _unshuffle(blocks: torch.Tensor, channels: int, s: int, size) -> torch.Tensor:
-    """pixel_shuffle(blocks, s) zero-padded to ``size``, in one copy (the C kernel's where it runs)."""
-    fast = fused_filter.unshuffle(blocks, channels, s, size)
-    if fast is not None:
-        return fast
+    """pixel_shuffle(blocks, s) zero-padded to ``size``, in one copy."""
     n, _, bh, bw = blocks.shape
     h, w = size
     shuffled = blocks.reshape(n, channels, s, s, bh, bw).permute(0, 1, 4, 2, 5, 3).reshape(n, channels, bh * s, bw * s)
@@ -125,12 +122,15 @@ class StridedConv2d(nn.Conv2d):
     """nn.Conv2d(c_in, c_out, k, stride=s) with a faster input gradient (see _StridedConv); other
     settings (padding, dilation, groups, no bias, k not a multiple of s) take nn.Conv2d's path."""
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
+    def plain(self) -> bool:
+        """No padding, dilation or groups, a bias, and a square kernel that is a multiple of the stride."""
         (k, k2), (s, s2) = self.kernel_size, self.stride
-        plain = (self.padding == (0, 0) and self.dilation == (1, 1) and self.groups == 1 and self.bias is not None
-                 and k == k2 and s == s2 and k % s == 0)
-        if plain and x.requires_grad and torch.is_grad_enabled():
-            return _StridedConv.apply(x, self.weight, self.bias, s)
+        return (self.padding == (0, 0) and self.dilation == (1, 1) and self.groups == 1 and self.bias is not None
+                and k == k2 and s == s2 and k % s == 0)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if self.plain() and x.requires_grad and torch.is_grad_enabled():
+            return _StridedConv.apply(x, self.weight, self.bias, self.stride[0])
         return super().forward(x)
 
 
@@ -165,6 +165,11 @@ class QNetwork(nn.Module):
 
     def forward(self, states: torch.Tensor) -> torch.Tensor:
         x = self.prepare(states)
+        conv1 = self.features[0]
+        if self.filter is not None and self.filter._fused(x) and conv1.plain():  # the two as one: faster backward
+            params = torch.cat([p.reshape(-1) for p in self.filter.parameters()])
+            return self.head(self.features[1:](fused_filter.filter_then_conv(x, params, conv1.weight, conv1.bias,
+                                                                           conv1.stride[0])))
         if self.filter is not None:
             x = self.filter(x)
         return self.head(self.features(x))

@@ -211,3 +211,22 @@ def test_openmp_is_the_runtime_bundled_with_torch():
 def test_provenance_records_the_kernel_variant_and_cpu():
     kernel = filter_provenance()["kernel"]
     assert kernel["cpu"] and "vectors of" in kernel["target"] and "tiles of" in kernel["target"]
+
+
+def test_filter_and_conv1_as_one_give_the_bits_of_the_two_in_turn():
+    """QNetwork runs the fused filter and conv1 as one function (conv1's input gradient reaches
+    the filter as blocks): every gradient equals that of the filter, then StridedConv2d."""
+    torch.manual_seed(6)
+    net = QNetwork("full", filter_impl="fused")
+    states = torch.randint(0, 256, (5, 84, 84, 3), dtype=torch.uint8)
+
+    def grads(forward):
+        net.zero_grad(set_to_none=True)
+        (forward() * torch.linspace(-1, 1, 7)).sum().backward()
+        return [p.grad.clone() for p in net.parameters()]
+
+    together = grads(lambda: net(states))
+    in_turn = grads(lambda: net.head(net.features(net.filter(net.prepare(states)))))
+    assert all(torch.equal(a, b) for a, b in zip(together, in_turn))
+    with torch.no_grad():
+        assert torch.equal(net(states), net.head(net.features(net.filter(net.prepare(states)))))
