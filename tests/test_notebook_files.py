@@ -118,3 +118,53 @@ def test_the_hook_leaves_other_notebooks_alone(tmp_path):
     model = {"type": "notebook", "content": {"cells": [], "metadata": {"widgets": {}}}}
     notebooks.pre_save_hook(model, "elsewhere.ipynb", type("CM", (), {"root_dir": str(tmp_path)})())
     assert model["content"]["metadata"] == {"widgets": {}}
+
+
+LAB = """
+import pathlib, sys
+import ohpl.notebooks
+ohpl.notebooks.FOLDER = pathlib.Path(sys.argv[1]).resolve()  # the copy's notebooks, as the study's
+from jupyterlab.labapp import main
+sys.argv = ["jupyter-lab", "--no-browser", "--allow-root", "--ServerApp.ip=127.0.0.1", f"--ServerApp.port={sys.argv[2]}",
+            "--ServerApp.token=ohpl-test", f"--ServerApp.root_dir={sys.argv[3]}"]
+main()
+"""
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not shutil.which("chromium"), reason="needs Debian's chromium (apt-get install chromium)")
+def test_jupyterlab_in_headless_chromium_opens_and_autosaves_a_notebook_without_changing_it(checkout, tmp_path):
+    """The real thing: JupyterLab opens a notebook in headless Chromium, starts its kernel and
+    autosaves (virtual time); a copy outside ``notebooks/`` shows what it would have written."""
+    import os
+    import socket
+    import sys
+    import time
+    import urllib.request
+
+    shutil.copytree(checkout / "notebooks", checkout / "elsewhere")
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    env = {**os.environ, "JUPYTER_RUNTIME_DIR": str(tmp_path / "runtime"), "JUPYTER_DATA_DIR": str(tmp_path / "jd")}
+    server = subprocess.Popen([sys.executable, "-c", LAB, str(checkout / "notebooks"), str(port), str(checkout)],
+                              env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        for _ in range(120):
+            try:
+                urllib.request.urlopen(f"http://127.0.0.1:{port}/api/status?token=ohpl-test", timeout=1)
+                break
+            except OSError:
+                time.sleep(0.5)
+        for folder in ("notebooks", "elsewhere"):
+            subprocess.run(["chromium", "--headless=new", "--no-sandbox", "--disable-gpu",
+                            f"--user-data-dir={tmp_path / ('chromium-' + folder)}", "--virtual-time-budget=200000",
+                            "--dump-dom", f"http://127.0.0.1:{port}/lab/tree/{folder}/01_capture.ipynb?token=ohpl-test"],
+                           capture_output=True, timeout=240)
+    finally:
+        server.terminate()
+        server.wait(30)
+    saved = (checkout / "elsewhere" / "01_capture.ipynb").read_text()
+    assert json.loads(saved)["metadata"]["language_info"].get("version"), "JupyterLab saved nothing: no test"
+    assert git(checkout, "status", "--porcelain", "--", "notebooks") == ""
+    assert (checkout / "notebooks" / "01_capture.ipynb").read_text() == (runner.NOTEBOOKS / "01_capture.ipynb").read_text()
