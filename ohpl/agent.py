@@ -59,8 +59,8 @@ class DQNConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"{name} must be a positive integer, got {value!r}")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
-            raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or not 0 <= self.seed < 2**32:
+            raise ValueError(f"seed must be an integer from 0 to {2**32 - 1}, got {self.seed!r}")
         if not 0 < self.gamma < 1 or not 0 < self.eps_anneal <= 1:
             raise ValueError("gamma must be in (0, 1) and eps_anneal in (0, 1]")
         if not 0 < self.rms_alpha < 1 or not self.rms_eps > 0:
@@ -109,12 +109,38 @@ class Replay:
         idx = torch.from_numpy(rng.integers(0, len(self), batch))
         return self.obs[idx], self.actions[idx], self.rewards[idx], self.next_obs[idx], self.terminated[idx]
 
+    KEYS = ("obs", "next_obs", "actions", "rewards", "terminated", "pos", "full")
+
     def state_dict(self):
-        return {k: getattr(self, k) for k in ("obs", "next_obs", "actions", "rewards", "terminated", "pos", "full")}
+        """The filled part only (a checkpoint early in training is small), copied out of the buffers."""
+        n = len(self)
+        filled = {k: getattr(self, k) if self.full else getattr(self, k)[:n].clone() for k in self.KEYS[:5]}
+        return {**filled, "pos": self.pos, "full": self.full}
 
     def load_state_dict(self, state):
-        for k, v in state.items():
-            setattr(self, k, v)
+        """Load a ``state_dict`` (filled part or whole buffer) into this buffer's size, each field
+        checked (ValueError naming the first that does not fit)."""
+        if not isinstance(state, dict) or set(state) != set(self.KEYS):
+            raise ValueError(f"the replay memory must hold {', '.join(self.KEYS)}")
+        pos, full = state["pos"], state["full"]
+        if type(full) is not bool or type(pos) is not int or not 0 <= pos < self.size:
+            raise ValueError(f"the replay position {pos!r} is not within 0..{self.size - 1}")
+        n = self.size if full else pos
+        shapes = {"obs": (STATE_SIZE, STATE_SIZE, 3), "next_obs": (STATE_SIZE, STATE_SIZE, 3), "actions": (),
+                  "rewards": (), "terminated": ()}
+        for k, shape in shapes.items():
+            v, buffer = state[k], getattr(self, k)
+            if not isinstance(v, torch.Tensor) or v.dtype != buffer.dtype or tuple(v.shape[1:]) != shape \
+                    or v.shape[0] not in (n, self.size):
+                what = tuple(v.shape) if isinstance(v, torch.Tensor) else type(v).__name__
+                raise ValueError(f"the replay memory's {k} is {what}, not {n} x {shape} of {buffer.dtype}")
+            if k == "actions" and n and not bool(((v[:n] >= 0) & (v[:n] < N_ACTIONS)).all()):
+                raise ValueError("the replay memory holds actions outside 0..6")
+            if k in ("rewards", "terminated") and not bool(torch.isfinite(v[:n]).all()):
+                raise ValueError(f"the replay memory's {k} are not all finite")
+        for k in shapes:
+            getattr(self, k)[:n] = state[k][:n]
+        self.pos, self.full = pos, full
 
 
 def resolve_device(device="cpu") -> torch.device:
@@ -178,12 +204,43 @@ class OutdatedCheckpoint(ValueError):
 _CHECKPOINT_KEYS = {"config": dict, "state_dict": dict, "metadata": dict, "task": dict, "progress": dict}
 
 
+MAX_CHECKPOINT_BYTES = 320 << 20  # unpacked: a partial checkpoint with a full replay memory is 217 MB
+
+
+def _check_size(path: Path) -> None:
+    """Refuse, before loading, a checkpoint that is not a regular file or whose members unpack to
+    over ``MAX_CHECKPOINT_BYTES`` (a compressed padding tensor would be inflated in memory)."""
+    import zipfile
+
+    from ohpl.bounded import check_file
+
+    if not path.exists():
+        raise ValueError(f"agent checkpoint not found: {path}")
+    check_file(path, "agent checkpoint", MAX_CHECKPOINT_BYTES)
+    try:
+        with zipfile.ZipFile(path) as archive:
+            unpacked = sum(info.file_size for info in archive.infolist())
+    except (zipfile.BadZipFile, OSError, ValueError):
+        return  # not a zip: torch.load says what it is
+    if unpacked > MAX_CHECKPOINT_BYTES:
+        raise ValueError(f"agent checkpoint {path} unpacks to {unpacked} bytes, over the {MAX_CHECKPOINT_BYTES} "
+                         f"byte limit: refused, nothing in it was loaded")
+
+
+def check_finite(state_dict: dict, path) -> None:
+    """ValueError unless every floating tensor of ``state_dict`` is finite (no NaN or inf weights)."""
+    bad = [k for k, v in state_dict.items()
+           if isinstance(v, torch.Tensor) and v.is_floating_point() and not bool(torch.isfinite(v).all())]
+    if bad:
+        raise ValueError(f"{path} holds non-finite weights (NaN or inf) in {bad[0]}: refused")
+
+
 def read_checkpoint(path) -> dict:
     """A checkpoint's contents, loaded with ``weights_only=True`` and checked for OHPL's keys;
-    ValueError for anything else (never a suggestion to load it unsafely)."""
+    ValueError for anything else (never a suggestion to load it unsafely). Its size is checked
+    before loading (``_check_size``)."""
     path = Path(path)
-    if not path.is_file():
-        raise ValueError(f"agent checkpoint not found: {path}")
+    _check_size(path)
     try:
         ckpt = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as err:  # torch raises many types for a bad file
@@ -216,6 +273,7 @@ def load_agent(path, device="cpu") -> Agent:
     except (RuntimeError, TypeError, KeyError) as err:
         first = (str(err).strip().splitlines() or [""])[0]
         raise ValueError(f"{path}: its weights do not fit the {config.arch} network ({first})") from None
+    check_finite(ckpt["state_dict"], path)
     return Agent(net, config, {**ckpt["metadata"], "task": ckpt["task"], "progress": ckpt["progress"]}, device)
 
 
@@ -343,18 +401,15 @@ def run_dqn(env, task: dict, config: DQNConfig, out, *, resume: bool = False, pr
         ckpt = read_checkpoint(source)
         if ckpt["task"] != task or ckpt["config"] != asdict(config):
             raise ValueError(f"cannot resume {source}: it was trained on another task or config")
-        if ckpt["progress"]["complete"]:
+        if ckpt["progress"].get("complete") is True:
             _remove_partial(partial)
             return load_agent(source, dev)
-        r = ckpt["resume"]
-        q.load_state_dict(ckpt["state_dict"])
-        q_target.load_state_dict(r["target"])
-        optimiser.load_state_dict(r["optimiser"])
-        replay.load_state_dict(r["replay"])
-        rng.bit_generator.state = r["rng"]
-        env.np_random.bit_generator.state = r["env_rng"]
-        torch.set_rng_state(r["torch_rng"])
-        history, episode, step = list(ckpt["history"]), ckpt["progress"]["episode"], ckpt["progress"]["step"]
+        try:
+            history, episode, step = _resume(ckpt, config, q, q_target, optimiser, replay, rng, env)
+        except (ValueError, TypeError, KeyError, RuntimeError, IndexError) as err:
+            first = (str(err).strip().splitlines() or [type(err).__name__])[0][:200]
+            raise ValueError(f"cannot resume {source}: a damaged checkpoint ({first}); delete it to train "
+                             f"afresh") from None
     elif source.exists() and not resume:
         raise ValueError(f"{source} exists: pass resume=True (--resume) to go on, or choose another path")
 
@@ -422,6 +477,32 @@ def run_dqn(env, task: dict, config: DQNConfig, out, *, resume: bool = False, pr
         board.close()
     save(complete=True)
     return Agent(q, config, {**metadata, "task": task}, dev)
+
+
+def _resume(ckpt: dict, config: DQNConfig, q, q_target, optimiser, replay: Replay, rng, env):
+    """Load a partial checkpoint's resume state, field by field (each load raises on a field that
+    does not fit); returns its history, episode and step."""
+    r, progress, history = ckpt.get("resume"), ckpt["progress"], ckpt.get("history")
+    if not isinstance(r, dict) or set(r) != {"target", "optimiser", "replay", "rng", "env_rng", "torch_rng"}:
+        raise ValueError("its resume state lacks fields")
+    episode, step = progress.get("episode"), progress.get("step")
+    if type(episode) is not int or not 0 <= episode <= config.episodes or type(step) is not int or step < 0:
+        raise ValueError(f"episode {episode!r} and step {step!r} must be counts, the episode at most {config.episodes}")
+    if not isinstance(history, list) or len(history) != episode or not all(isinstance(h, dict) for h in history):
+        raise ValueError(f"its history does not hold one row for each of its {episode} episodes")
+    for net, state in ((q, ckpt["state_dict"]), (q_target, r["target"])):
+        net.load_state_dict(state)
+        check_finite(state, "the checkpoint")
+    optimiser.load_state_dict(r["optimiser"])
+    replay.load_state_dict(r["replay"])
+    for generator, state in ((rng, r["rng"]), (env.np_random, r["env_rng"])):
+        if not isinstance(state, dict) or state.get("bit_generator") != type(generator.bit_generator).__name__:
+            raise ValueError("a random generator's state is not a PCG64 state")
+        generator.bit_generator.state = state
+    if not isinstance(r["torch_rng"], torch.Tensor) or r["torch_rng"].shape != torch.get_rng_state().shape:
+        raise ValueError("PyTorch's random state has the wrong size")
+    torch.set_rng_state(r["torch_rng"])
+    return list(history), episode, step
 
 
 def _update(q, q_target, optimiser, batch, config: DQNConfig) -> float:

@@ -38,7 +38,16 @@ def write_record(out) -> dict:
 
 def read_record(out) -> dict | None:
     path = record_path(out)
-    return json.loads(path.read_text()) if path.is_file() else None
+    if not path.is_file():
+        return None
+    from ohpl.bounded import read_json
+
+    record = read_json(path, "agent record")
+    if not isinstance(record, dict) or not isinstance(record.get("sha256"), str) or len(record["sha256"]) != 64 \
+            or not isinstance(record.get("config"), dict) or not isinstance(record.get("task"), dict):
+        raise ValueError(f"agent record {path} is damaged (it needs the agent's sha256, config and task): "
+                         f"delete it to train the agent again")
+    return record
 
 
 def recorded_only(out, config, task: dict) -> bool:

@@ -165,6 +165,7 @@ def run_train(args) -> int:
     from ohpl.images import check_box, load_image, parse_box
     from ohpl.manifest import check_writable_dir
     from ohpl.network import parameter_counts
+    from ohpl.runlock import agent_lock_path, file_lock
 
     image = load_image(args.image)
     box = check_box(parse_box(args.box), image.shape)
@@ -181,9 +182,10 @@ def run_train(args) -> int:
     DQNConfig(**vars(config))  # re-validate after replace
     margin = TRAIN_MARGIN if args.margin is None else args.margin
     metadata = {"image": str(args.image), **box_object(args.box)}
-    train(image, box, config, args.out, resume=args.resume, extra_metadata=metadata, margin=margin,
-          device=args.device, augment=augment or None, log_dir=args.log_dir)
-    agent = load_agent(args.out)
+    with file_lock(agent_lock_path(out), f"--out {out}", "another ohpl train"):  # one writer per agent file
+        train(image, box, config, args.out, resume=args.resume, extra_metadata=metadata, margin=margin,
+              device=args.device, augment=augment or None, log_dir=args.log_dir)
+        agent = load_agent(args.out)
     done, share = agent.metadata["progress"], parameter_counts(agent.net)
     print(f"wrote {args.out}: {config.arch}, {done['episode']} episodes, {done['step']} steps; "
           f"{share['total']:,} parameters, dynamic filter {share['filter']} ({100 * share['filter_share']:.3f} %)")
@@ -276,6 +278,8 @@ def add_study_command(sub) -> None:
     st.add_argument("--address", default=None, help="join the Ray cluster at HOST:PORT (default: the params' "
                                                      "ray.address, else Ray starts here with `workers` slots)")
     st.add_argument("--force", action="store_true", help="run the stages even when their outputs are complete")
+    st.add_argument("--allow-code", action="store_true",
+                    help="run the code that parameters such as scratch_impl name (refused without it)")
     st.set_defaults(func=run_study_command)
 
 
@@ -283,7 +287,8 @@ def run_study_command(args) -> int:
     from ohpl.runner import StageFailed, run_study
 
     try:
-        report = run_study(args.params, args.stages, args.out, force=args.force, address=args.address)
+        report = run_study(args.params, args.stages, args.out, force=args.force, address=args.address,
+                           allow_code=args.allow_code)
     except StageFailed as err:
         print(f"ohpl: error: {err}", file=sys.stderr)
         return 1
@@ -307,6 +312,8 @@ def main(argv=None) -> int:
         return args.func(args)
     except ValueError as err:
         return _fail(str(err))
+    except OSError as err:  # a full disk, a folder gone: one line, no traceback
+        return _fail(f"{err.filename + ': ' if err.filename else ''}{err.strerror or err}")
     except KeyboardInterrupt:
         print("ohpl: interrupted (training resumes from its last checkpoint with --resume)", file=sys.stderr)
         return 130

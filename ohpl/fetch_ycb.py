@@ -27,6 +27,7 @@ DEFAULT_BASE_URL = "https://ycb-benchmarks.s3.amazonaws.com/data/google/"
 ARCHIVE_SHA256: dict[str, str] = {}
 MAX_DOWNLOAD_BYTES = 1 << 30  # the 16k archives are tens of MB
 MAX_UNPACKED_BYTES = 2 << 30
+MAX_MEMBERS = 1000  # an object's archive holds about ten files
 TIMEOUT_S = 60.0  # a read that waits longer is a stalled download
 
 
@@ -145,14 +146,16 @@ def _download(url: str, dest: Path, progress: bool) -> Path:
 def _extract(archive: Path, dest: Path, ycb_id: str) -> None:
     """Unpack ``archive`` into ``dest/<ycb_id>`` after checking every member; on a bad member,
     unpack nothing. Only regular files and folders under ``<ycb_id>/`` are written, at most
-    ``MAX_UNPACKED_BYTES`` in all, by this code (no tarfile extraction: no link is ever made)."""
+    ``MAX_MEMBERS`` of them and ``MAX_UNPACKED_BYTES`` in all, by this code (no tarfile extraction: no link is ever made)."""
     # Unpack beside dest, then move in by renames, so no half object is ever "present".
     with tempfile.TemporaryDirectory(dir=dest, prefix=".extract-") as tmp:
         root = Path(tmp).resolve()
         try:
             with tarfile.open(archive) as tar:
                 total = 0
-                for member in tar:  # headers one by one: a bomb is refused before it is inflated
+                for count, member in enumerate(tar, 1):  # headers one by one: a bomb is refused before it is inflated
+                    if count > MAX_MEMBERS:
+                        raise ValueError(f"{archive.name} holds over {MAX_MEMBERS} members; refused, nothing extracted")
                     _check_member(member, archive, ycb_id)
                     total += member.size
                     if total > MAX_UNPACKED_BYTES:

@@ -32,11 +32,18 @@ def check_image(image) -> np.ndarray:
 
 
 def load_image(path: str | os.PathLike) -> np.ndarray:
-    """Read an RGB image file; grayscale, RGBA and unreadable files are refused."""
+    """Read an RGB image file (PNG, JPEG or BMP); grayscale, RGBA and unreadable files are refused,
+    and so, from the header before any decoding, is an image larger than ``IMAGE_SIZE`` a side (a
+    decompression bomb costs no memory). The file is read once, bounded (``ohpl.bounded``)."""
+    from ohpl.bounded import MAX_IMAGE_BYTES, image_size, read_bytes
+
     path = Path(path)
-    if not path.is_file():
-        raise ValueError(f"image file not found: {path}")
-    raw = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    data = read_bytes(path, "image file", MAX_IMAGE_BYTES)
+    width, height = image_size(data, path)
+    if max(width, height) > IMAGE_SIZE:
+        raise ValueError(f"image must be at most {IMAGE_SIZE}x{IMAGE_SIZE} pixels (the RoI's largest side), "
+                         f"{path} is {width}x{height}: resize it first")
+    raw = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
     if raw is None:
         raise ValueError(f"cannot read image file: {path}")
     if raw.ndim == 2 or raw.shape[2] == 1:
@@ -92,14 +99,11 @@ def check_box(box, image_shape=(IMAGE_SIZE, IMAGE_SIZE), margin: int = 0) -> tup
 
 def parse_box(text: str) -> tuple[int, int, int]:
     """Parse ``"x,y,w"`` (integers) or a path to a JSON file ``{"x": .., "y": .., "w": ..}`` of
-    JSON integers."""
-    import json
+    JSON integers, read bounded (``ohpl.bounded``: a regular file, its size and nesting)."""
+    from ohpl.bounded import read_json
 
     if Path(text).suffix == ".json":
-        try:
-            data = json.loads(Path(text).read_text())
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
-            raise ValueError(f"cannot read box from {text}: {err}") from None
+        data = read_json(text, "box file", 64 << 10)  # a regular file of at most 64 kB
         if not isinstance(data, dict) or any(k not in data for k in "xyw"):
             raise ValueError(f"{text} must hold one JSON object with integer keys x, y and w")
         try:

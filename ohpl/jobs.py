@@ -34,20 +34,41 @@ from ohpl import progress as study_progress
 
 ADDRESS_ENV = "OHPL_RAY_ADDRESS"
 RETRIES = 3
-CONNECT_TIMEOUT_S = 20
+CONNECT_TIMEOUT_S = 15
 POLL_S = 1.0  # how often waiting jobs are looked at again
 GRACE_S = 3 * POLL_S  # how long a free slot stays free before a deferred job takes it
 _LOCAL = None  # (the `ray start` process, its temp folder) of a cluster started here
 
 
+# HTTP/2's client preface and an empty SETTINGS frame: a Ray cluster's GCS (a gRPC server) answers
+# with a SETTINGS frame of its own; an HTTP/1 server, or anything else, does not
+_H2_PREFACE = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n" + bytes([0, 0, 0, 4, 0, 0, 0, 0, 0])
+PROBE_TIMEOUT_S = 5
+
+
 def _check_reachable(address: str) -> None:
-    host, sep, port = address.rpartition(":")
-    if not sep or not port.isdigit():
-        raise ValueError(f"Ray address must be HOST:PORT, got {address!r}")
+    """A ValueError of one line, within ``CONNECT_TIMEOUT_S + PROBE_TIMEOUT_S``, unless a gRPC
+    server (as a Ray cluster's GCS is) answers at ``address``: Ray itself would retry for minutes."""
+    host, sep, port = str(address).rpartition(":")
+    host = host.strip("[]")
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise ValueError(f"Ray address must be HOST:PORT, got {str(address)[:80]!r}")
     try:
-        socket.create_connection((host, int(port)), timeout=CONNECT_TIMEOUT_S).close()
-    except OSError as err:
-        raise ValueError(f"cannot reach a Ray cluster at {address}: {err.strerror or err}") from None
+        with socket.create_connection((host, int(port)), timeout=CONNECT_TIMEOUT_S) as sock:
+            sock.settimeout(PROBE_TIMEOUT_S)
+            sock.sendall(_H2_PREFACE)
+            head = b""
+            while len(head) < 9:
+                chunk = sock.recv(9 - len(head))
+                if not chunk:
+                    break
+                head += chunk
+    except socket.timeout:
+        raise ValueError(f"cannot reach a Ray cluster at {address}: no answer") from None
+    except (OSError, UnicodeError) as err:
+        raise ValueError(f"cannot reach a Ray cluster at {address}: {getattr(err, 'strerror', None) or err}") from None
+    if len(head) < 9 or head[3] != 4:  # frame type 4: SETTINGS
+        raise ValueError(f"{address} is not a Ray cluster: the server there does not answer as Ray's GCS does")
 
 
 def _free_ports(n: int) -> list[int]:
@@ -220,9 +241,32 @@ def connect(address: str | None = None, workers: int = 1) -> str:
         os.environ.setdefault("RAY_AUTH_MODE", "token")  # a cluster's token is at hand: present it
     _reload_ray_config()
     local = {"_node_ip_address": "127.0.0.1"} if address.rpartition(":")[0] in ("127.0.0.1", "localhost") else {}
-    ray.init(address=address, log_to_driver=False, configure_logging=False, **local)
+    from ohpl.manifest import neutral_dir
+
+    cwd = os.getcwd()
+    os.chdir(neutral_dir())  # Ray puts its driver's working directory on its workers' sys.path
+    try:
+        _init(ray, address, local)
+    finally:
+        os.chdir(cwd)
     os.environ[ADDRESS_ENV] = address
     return address
+
+
+def _init(ray, address: str, local: dict, register_s: float = 60) -> None:
+    """``ray.init``, again while the cluster's GCS answers but its node is still registering (a
+    cluster just started on a busy machine); any other failure is one ValueError line."""
+    end = time.monotonic() + register_s
+    while True:
+        try:
+            ray.init(address=address, log_to_driver=False, configure_logging=False, **local)
+            return
+        except (ConnectionError, TimeoutError, RuntimeError) as err:
+            if "No node info found" in str(err.__cause__) and time.monotonic() < end:
+                time.sleep(1)
+                continue
+            first = (str(err).strip().splitlines() or [type(err).__name__])[0]
+            raise ValueError(f"cannot join the Ray cluster at {address}: {first[:200]}") from None
 
 
 def shutdown() -> None:

@@ -174,6 +174,13 @@ def user_cache(name: str) -> Path:
         return _process_temp(name)
 
 
+def neutral_dir() -> Path:
+    """An empty private folder of this process (removed at exit): the working directory of the
+    code the study starts (notebook kernels, Ray drivers), so that nothing imports from a run folder
+    or from the directory the user is in."""
+    return _process_temp("cwd")
+
+
 _process_temps: dict[str, Path] = {}
 
 

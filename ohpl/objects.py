@@ -13,15 +13,18 @@ which are used as they are.
 from __future__ import annotations
 
 import hashlib
+import html
 import os
 import re
 from dataclasses import dataclass
 from pathlib import Path
+from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
 from ohpl.bullet import BulletClient, p, pybullet_data, quiet
 
+from ohpl.bounded import check_file
 from ohpl.manifest import user_cache, write_text
 
 ENV_VAR = "OHPL_YCB_DIR"
@@ -52,6 +55,7 @@ FALLBACK_OBJECTS = {
 }
 
 _MASS = 0.2  # kg, for generated URDFs and bare OBJ files
+MAX_MESH_BYTES = 512 << 20  # an object's URDF or mesh file
 SETS = ("ycb:", "pybullet_data:")  # a name's set, given explicitly
 
 
@@ -95,9 +99,12 @@ def resolve_object(name_or_path: str) -> ObjectSpec:
     """A known object name (or YCB id), or a path to a .urdf or .obj file."""
     path = Path(name_or_path).expanduser()
     if path.suffix.lower() in (".urdf", ".obj"):
-        if not path.is_file():
+        if not path.exists():
             raise ValueError(f"object file {name_or_path} does not exist")
+        check_file(path, "object file", MAX_MESH_BYTES)
         is_urdf = path.suffix.lower() == ".urdf"
+        if is_urdf:
+            check_meshes(path)
         return ObjectSpec(path.stem, path if is_urdf else None, None if is_urdf else path, "path")
 
     wanted, _, name = name_or_path.rpartition(":") if name_or_path.startswith(SETS) else ("", "", name_or_path)
@@ -134,6 +141,21 @@ def resolve_object(name_or_path: str) -> ObjectSpec:
         )
     urdf = root / f"{re.sub(r'^[0-9]+[-_]', '', ycb_id)}.urdf"  # 065-h_cups -> h_cups.urdf
     return ObjectSpec(names[ycb_id], urdf if urdf.is_file() else _generated_urdf(ycb_id, obj), obj, "ycb")
+
+
+def check_meshes(urdf: Path, what: str = "object") -> None:
+    """Every local file a URDF names (its meshes) a regular file of bounded size: PyBullet would
+    block on a FIFO and read a device without end."""
+    from ohpl.bounded import read_text
+
+    text = read_text(urdf, f"{what} URDF", MAX_MESH_BYTES)
+    for name in re.findall(r"""filename\s*=\s*["']([^"']+)["']""", text):
+        name = html.unescape(name)
+        if "://" in name:
+            continue
+        mesh = Path(name) if os.path.isabs(name) else urdf.parent / name
+        if mesh.exists():  # a missing mesh is PyBullet's error, with its name
+            check_file(mesh, f"mesh of {urdf}", MAX_MESH_BYTES)
 
 
 def load_object(bullet: BulletClient, spec: ObjectSpec, position, orientation=(0, 0, 0, 1), fixed=True, scale=1.0) -> int:
@@ -192,16 +214,16 @@ def _generated_urdf(ycb_id: str, obj: Path) -> Path:
     vhacd = obj.with_name("textured_vhacd.stl")
     collision = vhacd if vhacd.is_file() else obj
     xyz = " ".join(f"{v:.6f}" for v in origin)
-    text = f"""<robot name="{ycb_id}">
+    text = f"""<robot name={quoteattr(ycb_id)}>
   <link name="base_link">
     <visual>
       <origin xyz="{xyz}" rpy="0 0 0"/>
-      <geometry><mesh filename="{obj.resolve()}" scale="1 1 1"/></geometry>
+      <geometry><mesh filename={quoteattr(str(obj.resolve()))} scale="1 1 1"/></geometry>
       <material name="texture"><color rgba="1 1 1 1"/></material>
     </visual>
     <collision>
       <origin xyz="{xyz}" rpy="0 0 0"/>
-      <geometry><mesh filename="{collision.resolve()}" scale="1 1 1"/></geometry>
+      <geometry><mesh filename={quoteattr(str(collision.resolve()))} scale="1 1 1"/></geometry>
     </collision>
     <inertial>
       <mass value="{_MASS}"/>

@@ -8,17 +8,19 @@ from __future__ import annotations
 from pathlib import Path
 
 
+MAX_EXTENDS = 16  # params files in one extends: chain
+MAX_SEED = 2**32 - 1  # what every random generator of the study takes
+
+
 def load_params(path, _extended_by=()) -> dict:
-    """The parameters of a params file, with ``extends:`` resolved (see the module's docstring)."""
-    import yaml
+    """The parameters of a params file, with ``extends:`` resolved (see the module's docstring).
+    Each file is read bounded (``ohpl.bounded``: a regular file, its size, nesting and aliases)."""
+    from ohpl.bounded import load_yaml, read_text
 
     path = Path(path)
-    if not path.is_file():
-        raise ValueError(f"params file not found: {path}")
-    try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as err:
-        raise ValueError(f"cannot parse {path}: {err}".replace("\n", " ")) from None
+    if len(_extended_by) >= MAX_EXTENDS:
+        raise ValueError(f"{_extended_by[0]}: its extends: chain is over {MAX_EXTENDS} files long")
+    data = load_yaml(read_text(path, "params file"), str(path))
     if data is None:
         data = {}
     if not isinstance(data, dict):
@@ -58,10 +60,11 @@ def check_seeds(value, name: str = "seeds", where: str = "params") -> list[int]:
     """A non-empty list of distinct non-negative integers (a single integer is a list of one)."""
     seeds = [value] if isinstance(value, int) and not isinstance(value, bool) else value
     if (not isinstance(seeds, list) or not seeds
-            or any(isinstance(s, bool) or not isinstance(s, int) or s < 0 for s in seeds)):
-        raise ValueError(f"{name} in {where} must be a non-empty list of non-negative integers, got {value!r}")
+            or any(isinstance(s, bool) or not isinstance(s, int) or not 0 <= s <= MAX_SEED for s in seeds)):
+        raise ValueError(f"{name} in {where} must be a non-empty list of non-negative integers (at most "
+                         f"{MAX_SEED}), got {_short(value)}")
     if len(set(seeds)) != len(seeds):
-        raise ValueError(f"{name} in {where} repeats a seed: {value!r}")
+        raise ValueError(f"{name} in {where} repeats a seed: {_short(value)}")
     return list(seeds)
 
 
@@ -76,3 +79,9 @@ def seeds_of(section: dict, where: str) -> dict:
         if section.get(name) is not None or (name == "seeds" and name in section):
             section[name] = check_seeds(section[name], name, where)
     return section
+
+
+def _short(value, limit: int = 80) -> str:
+    """``repr(value)``, cut to ``limit`` characters (a message stays one readable line)."""
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."

@@ -31,7 +31,7 @@ import time
 from functools import partial
 from pathlib import Path
 
-from ohpl.params import load_params, seeds_of
+from ohpl.params import MAX_SEED, _short, load_params, seeds_of
 
 REPO = Path(__file__).resolve().parent.parent
 NOTEBOOKS = REPO / "notebooks"
@@ -116,24 +116,94 @@ def stage_parameters(params: dict, notebooks_dir=NOTEBOOKS, where: str = "params
         if "preset" in names:
             values["preset"] = params.get("preset", "custom")
         out[stage] = values
-    _check_values(out, where)
+    _check_values(out, where, declared)
     return out
 
 
-def _check_values(per_stage: dict, where: str) -> None:
-    """Refuse a reach stage's bad ``lights``, and the sweeps' bad ``offsets`` or ``speeds``, before
-    any stage runs (notebook 07 checks them again, with its defaults)."""
+LIMITS = {  # integer parameters: (lowest, highest)
+    "episodes": (1, 10**7), "t_max": (1, 10_000), "trials": (1, 100_000), "eval_trials": (1, 10**6),
+    "workers": (1, 4096), "random_steps": (0, 10**8), "fig7_objects": (1, 1000), "window": (1, 10**6),
+    "margin": (0, 360), "eval_seed": (0, MAX_SEED),
+}
+CHOICES = {"archs": ("base", "full", "aug"), "methods": ("ohpl", "scratch"), "renderer": ("auto", "egl", "tiny")}
+MAX_ITEMS = 10_000  # items of a list parameter
+MAX_CHARS = 4096  # characters of a string parameter
+CODE_PARAMETERS = {"scratch_impl": "ohpl.scratch:train_scratch"}  # parameters that name code to run: default
+
+
+def _check_values(per_stage: dict, where: str, declared: dict | None = None) -> None:
+    """Every parameter of every stage checked before any stage runs: its type (that of the notebook's
+    default), range (``LIMITS``), length and choices, the DQN configs, a reach stage's ``lights``
+    and the sweeps' ``offsets`` and ``speeds`` (notebook 07 checks them again, with its defaults)."""
     from ohpl.reach import check_lights
     from ohpl.sweeps import check_values
 
-    for stage in ("static_reach", "moving_reach", "sweeps"):
-        values = per_stage.get(stage, {})
+    for stage, values in per_stage.items():
+        for key, value in values.items():
+            if key in INJECTED:
+                continue
+            why = _bad_value(key, value, _literal((declared or {}).get(stage, {}).get(key)))
+            if why:
+                raise ValueError(f"{key} of stage {stage} in {where} {why}, got {_short(value)}")
         try:
-            check_lights(values.get("lights"))
+            if stage in ("corruption", "static_reach", "moving_reach", "sweeps"):
+                check_lights(values.get("lights"))
             if stage == "sweeps" and (values.get("offsets") or values.get("speeds")):
                 check_values(values.get("offsets"), values.get("speeds"))
+            for name in ("train_config", "scratch_config"):
+                if values.get(name):
+                    _check_dqn_config(values[name])
         except (TypeError, ValueError) as err:
             raise ValueError(f"{stage} in {where}: {err}") from None
+
+
+def _literal(source):
+    """A notebook default as papermill gives it (its source text) evaluated; None if not a literal."""
+    import ast
+
+    try:
+        return ast.literal_eval(source) if isinstance(source, str) else None
+    except (ValueError, SyntaxError, MemoryError, RecursionError):
+        return None
+
+
+def _bad_value(key: str, value, default) -> str | None:
+    """Why ``value`` cannot be parameter ``key`` (whose notebook default is ``default``), or None."""
+    import math
+
+    def integer(v):
+        return isinstance(v, int) and not isinstance(v, bool)
+
+    if isinstance(value, str) and len(value) > MAX_CHARS or isinstance(value, (list, dict)) and len(value) > MAX_ITEMS:
+        return f"is over the {MAX_CHARS} characters or {MAX_ITEMS} items a parameter may hold"
+    if isinstance(default, bool) and not isinstance(value, bool):
+        return "must be true or false"
+    if integer(default) and not integer(value):
+        return "must be an integer"
+    if isinstance(default, float) and not (integer(value) or isinstance(value, float) and math.isfinite(value)):
+        return "must be a finite number"
+    if isinstance(default, (str, list, dict)) and default is not None and not isinstance(value, type(default)):
+        return f"must be a {dict(str='string', list='list', dict='mapping')[type(default).__name__]}"
+    if key in LIMITS and integer(value) and not LIMITS[key][0] <= value <= LIMITS[key][1]:
+        return f"must be from {LIMITS[key][0]} to {LIMITS[key][1]}"
+    if key in CHOICES:
+        items = value if isinstance(value, list) else [value]
+        if not items or any(v not in CHOICES[key] for v in items) or len(set(items)) != len(items):
+            return f"must name distinct values of {', '.join(CHOICES[key])}"
+    if key in ("blur_kernels", "noise_variances"):
+        odd = key == "blur_kernels"
+        if any(not (integer(v) and 1 <= v <= 99 and v % 2 == 1) if odd else
+               not (isinstance(v, (int, float)) and not isinstance(v, bool) and 0 <= v <= 10_000) for v in value):
+            return "must list odd integers from 1 to 99" if odd else "must list numbers from 0 to 10000"
+    return None
+
+
+def _check_dqn_config(config) -> None:
+    from ohpl.agent import DQNConfig
+
+    if not isinstance(config, dict):
+        raise ValueError(f"a DQN config must be a mapping, got {_short(config)}")
+    DQNConfig.from_dict({"arch": "base", **{k: v for k, v in config.items() if k != "arch"}})
 
 
 def stage_hashes(stage_params: dict[str, dict], notebooks_dir=NOTEBOOKS) -> dict[str, str]:
@@ -180,19 +250,27 @@ def marker_path(run_dir, stage) -> Path:
 def stage_complete(run_dir, stage, digest) -> bool:
     """True when ``stage`` finished for parameters of key ``digest`` and all its outputs exist, agent
     files aside: those whose SHA-256 the stage recorded may be absent (not every one is in git)."""
+    from ohpl.bounded import read_json
+
     path = marker_path(run_dir, stage)
     if not path.is_file():
         return False
     try:
-        mark = json.loads(path.read_text())
-    except json.JSONDecodeError:
+        mark = read_json(path, "stage marker")
+    except ValueError:
         return False
-    weights = mark.get("weights_sha256", {})  # agent files kept out of git may be absent
-    return mark.get("hash") == digest and all((Path(run_dir) / o).exists() or o in weights
-                                              for o in mark.get("outputs", []))
+    if not isinstance(mark, dict) or mark.get("hash") != digest:
+        return False  # a damaged marker: the stage runs again
+    outputs, weights = mark.get("outputs", []), mark.get("weights_sha256", {})  # kept out of git: may be absent
+    if not isinstance(outputs, list) or not isinstance(weights, dict) or not all(isinstance(o, str) for o in outputs):
+        return False
+    return all((Path(run_dir) / o).exists() or o in weights for o in outputs)
 
 
 def _failure(err, stage: str, executed: Path) -> StageFailed:
+    if isinstance(err, OSError):  # the study's own writes (the executed notebook), not a cell's code
+        return StageFailed(f"stage {stage} ({STAGES[stage]}) stopped: cannot write {err.filename or executed}: "
+                           f"{err.strerror or err}")
     cell = getattr(err, "cell_index", None)
     count = getattr(err, "exec_count", None)
     source = (getattr(err, "source", "") or "").strip().splitlines()
@@ -214,29 +292,146 @@ def _selected(stages) -> list[str]:
 def _ray_address(params: dict, address: str | None) -> str | None:
     section = params.get("ray") or {}
     if not isinstance(section, dict) or set(section) - {"address"}:
-        raise ValueError(f"'ray' in the params must be a mapping with one key, address, got {section!r}")
+        raise ValueError(f"'ray' in the params must be a mapping with one key, address, got {_short(section)}")
+    if not isinstance(section.get("address", ""), (str, type(None))):
+        raise ValueError(f"ray.address in the params must be a string HOST:PORT, got {_short(section['address'])}")
     return address or section.get("address")
 
 
+def check_reserved(params: dict, where: str) -> None:
+    """The reserved keys' types: ``publish`` a real boolean (the string "false" is not false), the
+    others strings (``ray`` is ``_ray_address``'s)."""
+    if not isinstance(params.get("publish", False), bool):
+        raise ValueError(f"publish in {where} must be true or false, got {_short(params['publish'])}")
+    for key in ("preset", "publish_dir", "run_dir", "description"):
+        value = params.get(key)
+        if value is not None and (not isinstance(value, str) or not value or len(value) > MAX_CHARS):
+            raise ValueError(f"{key} in {where} must be a non-empty string, got {_short(value)}")
+
+
+def check_code(per_stage: dict, where: str, allow_code: bool, log=print) -> None:
+    """Parameters that name code to run (``CODE_PARAMETERS``), from this file or one it extends,
+    are refused unless ``allow_code``; when allowed, each is printed."""
+    for stage, values in per_stage.items():
+        for key, default in CODE_PARAMETERS.items():
+            if key in values and values[key] != default:
+                if not allow_code:
+                    raise ValueError(f"{key} of stage {stage} in {where} (or a file it extends) names code to run, "
+                                     f"{_short(values[key])}: pass --allow-code to run it")
+                log(f"{stage}: runs the code that {key} names: {values[key]} (--allow-code)")
+
+
+PATH_PARAMETERS = ("objects", "robot_urdf", "image", "box")
+
+
+def absolute_paths(per_stage: dict, cwd=None) -> dict:
+    """``per_stage`` with each relative file path among ``PATH_PARAMETERS`` (an object's .urdf or
+    .obj, a robot URDF, an image, a target.json) made absolute against ``cwd`` (the working directory
+    of the command), so that the notebooks, which start elsewhere, read the files the user named."""
+    cwd = Path(cwd or Path.cwd())
+
+    def absolute(value):
+        if isinstance(value, list):
+            return [absolute(v) for v in value]
+        if not isinstance(value, str) or "," in value and not value.endswith(".json"):
+            return value  # a name, or a box as "x,y,w"
+        path = Path(value).expanduser()
+        looks_like_file = path.suffix.lower() in (".urdf", ".obj", ".json", ".png", ".jpg", ".jpeg", ".bmp")
+        return str(cwd / path) if looks_like_file and not path.is_absolute() else value
+
+    return {stage: {k: absolute(v) if k in PATH_PARAMETERS else v for k, v in values.items()}
+            for stage, values in per_stage.items()}
+
+
+RUN_ENTRIES = (*STAGES, "notebooks", "figures", "tables", MARKERS, "timings.json")  # what a study writes
+
+
+def check_run_dir(run_dir: Path, notebooks_dir=NOTEBOOKS) -> None:
+    """Before any work: refuse a run folder that is, or holds, the repository (or its tracked files
+    other than a committed run's), or where a stage would write over a file no stage made: an
+    executed notebook's place taken by another notebook, or, in a folder no study ran in, a figure or
+    table that no stage manifest lists."""
+    run_dir = Path(run_dir)
+    if run_dir == REPO or run_dir in REPO.parents:
+        raise ValueError(f"run folder {run_dir} holds the repository {REPO}: its files would be written over; "
+                         f"pick another --out (e.g. runs/NAME)")
+    foreign = [f for f in _tracked(run_dir) if f.split("/")[0] not in RUN_ENTRIES]
+    if foreign:
+        raise ValueError(f"run folder {run_dir} holds files tracked by git that no study writes ({foreign[0]}, "
+                         f"{len(foreign)} in all): pick another --out")
+    for nb in STAGES.values():
+        executed = run_dir / "notebooks" / f"{nb}.ipynb"
+        if executed.exists() and (executed.resolve() == (Path(notebooks_dir) / f"{nb}.ipynb").resolve()
+                                  or not _executed_notebook(executed)):
+            raise ValueError(f"{executed} is not a notebook a study executed: a stage would write over it; "
+                             f"pick another --out")
+    if (run_dir / MARKERS).is_dir():  # a study's run folder: what a stage stopped midway wrote is its own
+        return
+    made = {o for stage in STAGES for o in _manifest_outputs(run_dir / stage / "manifest.json")}
+    for sub in ("figures", "tables"):
+        for f in sorted((run_dir / sub).glob("*")) if (run_dir / sub).is_dir() else []:
+            if f"{sub}/{f.name}" not in made:
+                raise ValueError(f"{f} was made by no stage of this run folder (no stage manifest lists it): a stage "
+                                 f"would write over it; pick another --out")
+
+
+def _tracked(folder: Path) -> list[str]:
+    """The files of the repository's git index under ``folder``, relative to it ([] outside it)."""
+    import subprocess
+
+    if REPO not in folder.parents or not (REPO / ".git").exists():
+        return []
+    try:
+        out = subprocess.run(["git", "-C", str(REPO), "ls-files", "-z", "--", str(folder)], capture_output=True,
+                             timeout=60, check=True).stdout
+    except (OSError, subprocess.SubprocessError):
+        return []
+    rel = folder.relative_to(REPO).as_posix() + "/"
+    return [f[len(rel):] for f in out.decode(errors="replace").split("\0") if f.startswith(rel)]
+
+
+def _executed_notebook(path: Path) -> bool:
+    from ohpl.bounded import read_json
+
+    try:
+        return isinstance(meta := read_json(path, "notebook", 64 << 20).get("metadata"), dict) and "papermill" in meta
+    except (ValueError, AttributeError):
+        return False
+
+
+def _manifest_outputs(path: Path) -> list[str]:
+    from ohpl.bounded import read_json
+
+    try:
+        outputs = read_json(path, "stage manifest").get("outputs", []) if path.is_file() else []
+    except (ValueError, AttributeError):
+        return []
+    return [o for o in outputs if isinstance(o, str)] if isinstance(outputs, list) else []
+
+
 def run_study(params_file, stages=None, out=None, notebooks_dir=NOTEBOOKS, force=False, address=None,
-              progress=True, log=print) -> dict:
+              progress=True, log=print, allow_code=False) -> dict:
     """Run the selected stages (all by default) of the study described by ``params_file``; the
     jobs run on the Ray cluster at ``address`` (or the params' ``ray.address``), else on a Ray
     started here when a stage asks for more than one worker.
 
     Returns ``{stage: {"status": "ran"|"skipped", "wall_s", "notebook"}}``; raises ValueError for bad
-    parameters and StageFailed when a notebook fails."""
+    parameters and StageFailed when a notebook fails. ``allow_code``: run the code that parameters
+    such as ``scratch_impl`` name (``check_code``)."""
     from ohpl import jobs
     from ohpl.manifest import check_writable_dir
     from ohpl.runlock import run_lock
 
     params = load_params(params_file)
-    per_stage = stage_parameters(params, notebooks_dir, where=str(params_file))
+    check_reserved(params, str(params_file))
+    per_stage = absolute_paths(stage_parameters(params, notebooks_dir, where=str(params_file)))
+    check_code(per_stage, str(params_file), allow_code, log)
     hashes = stage_hashes(per_stage, notebooks_dir)
     selected = _selected(stages)
     address = _ray_address(params, address)
     workers = stage_workers(per_stage, selected)
-    run_dir = Path(out or params.get("run_dir") or f"runs/{params.get('preset', 'custom')}").resolve()
+    run_dir = Path(out or params.get("run_dir") or f"runs/{params.get('preset', 'custom')}").expanduser().resolve()
+    check_run_dir(run_dir, notebooks_dir)
     for s in selected:
         for dep in stage_depends(s, per_stage[s]):
             if dep not in selected and not stage_complete(run_dir, dep, hashes[dep]):
@@ -254,7 +449,7 @@ def run_study(params_file, stages=None, out=None, notebooks_dir=NOTEBOOKS, force
                                  overlap=bool(address or workers > 1))
         finally:
             jobs.shutdown()
-        if params.get("publish"):
+        if params.get("publish") is True:
             dest = Path(params.get("publish_dir") or REPO / "figures")
             missing = [stage for stage in STAGES if not stage_complete(run_dir, stage, hashes[stage])]
             if missing:  # a part of a run would mix its figures with those of the run published before
@@ -316,11 +511,11 @@ def _run_stage(run_dir, per_stage, hashes, notebooks_dir, force, log, stage, ove
     declared = notebook_parameters(notebook)
     parameters = {k: v for k, v in {**per_stage[stage], "run_dir": str(run_dir), "progress": False}.items()
                   if k in declared}
-    kernel = {"kernel_manager_class": stage_overlap.tracked_kernel()} if overlap else {"cwd": str(run_dir)}
+    kernel = stage_overlap.tracked_kernel() if overlap else stage_overlap.sandboxed_kernel()
     t0 = time.perf_counter()
     try:
         papermill.execute_notebook(str(notebook), str(executed), parameters=parameters, kernel_name=KERNEL,
-                                   progress_bar=False, **kernel)
+                                   progress_bar=False, kernel_manager_class=kernel)
     except Exception as err:  # papermill raises PapermillExecutionError, or kernel errors
         raise _failure(err, stage, executed) from None
     finally:
@@ -338,22 +533,33 @@ def _run_stage(run_dir, per_stage, hashes, notebooks_dir, force, log, stage, ove
 
 
 def _stage_manifest(run_dir: Path, stage: str) -> dict:
+    from ohpl.bounded import read_json
+
     path = Path(run_dir) / stage / "manifest.json"
     if not path.is_file():
         raise StageFailed(f"stage {stage} finished without writing {path} (its notebook must call "
                           f"ohpl.study.finish_stage)")
-    return json.loads(path.read_text())
+    manifest = read_json(path, "stage manifest", 64 << 20)
+    if not isinstance(manifest, dict) or not isinstance(manifest.get("outputs", []), list):
+        raise StageFailed(f"stage {stage} wrote a damaged {path} (no list of outputs)")
+    return manifest
 
 
 def _write_timings(run_dir: Path):
+    from ohpl.bounded import read_json
     from ohpl.manifest import write_json
 
     rows = {}
     for stage in STAGES:
         p = marker_path(run_dir, stage)
-        if p.is_file():
-            rows[stage] = json.loads(p.read_text()).get("wall_s")
+        try:
+            mark = read_json(p, "stage marker") if p.is_file() else None
+        except ValueError:
+            mark = None
+        if isinstance(mark, dict):
+            rows[stage] = mark.get("wall_s")
     write_json(run_dir / "timings.json", rows)
+
 
 
 def publish(run_dir, dest) -> int:

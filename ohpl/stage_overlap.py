@@ -50,12 +50,38 @@ def wait_until_done(run_dir, stage, poll_s: float = 1.0) -> None:
 
 
 @lru_cache(maxsize=None)
-def tracked_kernel():
-    """A kernel manager class that registers each instance, so that the runner can stop a stage's
-    kernel from another thread when a stage fails or the study is interrupted."""
+def sandboxed_kernel():
+    """A kernel manager class whose kernels import only the installed package and its
+    dependencies: each starts in a fresh empty folder of this process, with ``PYTHONSAFEPATH=1``
+    (neither its working directory nor the run folder is put on ``sys.path``) and without relative
+    ``PYTHONPATH`` entries, so that a ``pandas.py`` left in a run folder is never imported."""
     from jupyter_client.manager import AsyncKernelManager
 
-    class TrackedKernel(AsyncKernelManager):
+    from ohpl.manifest import neutral_dir
+
+    class SandboxedKernel(AsyncKernelManager):
+        async def _async_pre_start_kernel(self, **kw):
+            kw["cwd"] = str(neutral_dir())
+            kw["env"] = kernel_env(kw.get("env") or os.environ)
+            return await super()._async_pre_start_kernel(**kw)
+
+    return SandboxedKernel
+
+
+def kernel_env(env) -> dict:
+    """``env`` with ``PYTHONSAFEPATH=1`` and only the absolute entries of ``PYTHONPATH``."""
+    env = {**env, "PYTHONSAFEPATH": "1"}
+    kept = [p for p in env.pop("PYTHONPATH", "").split(os.pathsep) if os.path.isabs(p)]
+    return {**env, "PYTHONPATH": os.pathsep.join(kept)} if kept else env
+
+
+@lru_cache(maxsize=None)
+def tracked_kernel():
+    """A sandboxed kernel manager class (``sandboxed_kernel``) that registers each instance, so that
+    the runner can stop a stage's kernel from another thread when a stage fails or the study is
+    interrupted."""
+
+    class TrackedKernel(sandboxed_kernel()):
         def __init__(self, **kwargs):
             super().__init__(**kwargs)
             KERNELS[threading.get_ident()] = self
@@ -76,8 +102,6 @@ def run_overlapped(run, selected, needs: dict, beside: dict, run_dir, bar) -> di
     ``beside[stage]`` have started; returns their reports. The first failure (or an interrupt)
     stops the running stages' kernels and is raised once their threads have ended."""
     report, running, todo, first_error = {}, {}, list(selected), None
-    cwd = os.getcwd()
-    os.chdir(run_dir)  # every notebook runs in the run folder: set once, not per thread (chdir is per process)
     pool = cf.ThreadPoolExecutor(max_workers=len(selected), thread_name_prefix="stage")
     try:
         while todo or running:
@@ -105,7 +129,6 @@ def run_overlapped(run, selected, needs: dict, beside: dict, run_dir, bar) -> di
         raise
     finally:
         pool.shutdown(wait=True)
-        os.chdir(cwd)
 
 
 def forget_kernel() -> None:

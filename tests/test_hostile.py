@@ -520,3 +520,512 @@ def test_train_checks_its_out_before_the_first_episode(small_task, monkeypatch, 
     monkeypatch.setattr(ohpl.agent, "train", lambda *a, **k: pytest.fail("training started"))
     assert main(["train", "--image", str(image), "--box", str(target), "--out", "/proc/ohpl-none/agent.pt"]) == 2
     assert "cannot write into /proc/ohpl-none" in one_error_line(capsys)
+
+
+# == round three: no code the user did not ask for, no tracked file overwritten, values checked first ==
+
+def _study_notebooks(d: Path, cell: str = "") -> Path:
+    """Stand-in notebooks for every stage: a parameters cell, ``cell``, then the stage's manifest."""
+    import nbformat
+
+    from ohpl import runner
+
+    d.mkdir()
+    for stage, name in runner.STAGES.items():
+        nb = nbformat.v4.new_notebook()
+        nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
+        params = nbformat.v4.new_code_cell('run_dir = "."\npreset = "dev"\nobjects = None\nscratch_impl = "x"')
+        params.metadata["tags"] = ["parameters"]
+        body = (f"{cell}\nfrom ohpl import study\nout = study.stage_dir(run_dir, {stage!r}) / 'out.txt'\n"
+                f"out.write_text('ok')\nstudy.finish_stage(run_dir, {stage!r}, {{}}, [out])")
+        nb.cells = [params, nbformat.v4.new_code_cell(body)]
+        nbformat.write(nb, d / f"{name}.ipynb")
+    return d
+
+
+def _params(path: Path, **params) -> Path:
+    import yaml
+
+    path.write_text(yaml.safe_dump(params))
+    return path
+
+
+def _no_stage_runs(monkeypatch):
+    from ohpl import runner
+
+    monkeypatch.setattr(runner, "_run_stages", lambda *a, **k: pytest.fail("a stage ran"))
+
+
+# -- class 1: a Python file in the run folder or the working directory never runs in a notebook --------
+
+def test_kernels_import_nothing_from_the_run_folder_or_the_working_directory(tmp_path, monkeypatch):
+    from ohpl import runner
+
+    run, cwd = tmp_path / "run", tmp_path / "cwd"
+    for folder in (run, cwd):
+        folder.mkdir()
+        for name in ("pandas", "planted_only_here"):  # one shadows an installed module, one is new
+            (folder / f"{name}.py").write_text(f"open({str(folder / 'ran')!r}, 'a').write({name!r})\n")
+    cell = ("import importlib.util, os, sys\nimport pandas\n"
+            "assert importlib.util.find_spec('planted_only_here') is None, sys.path\n"
+            "assert '' not in sys.path and os.getcwd() not in sys.path, sys.path")
+    monkeypatch.chdir(cwd)
+    nbs = _study_notebooks(tmp_path / "nbs", cell)
+    report = runner.run_study(_params(tmp_path / "p.yaml", preset="t"), stages=["capture"], notebooks_dir=nbs,
+                              out=run, progress=False)
+    assert report["capture"]["status"] == "ran"
+    assert not (run / "ran").exists() and not (cwd / "ran").exists()
+
+
+# -- class 2: an output folder that is, or holds, the repository's files is refused before any work ---
+
+def _git_status() -> str:
+    return subprocess.run(["git", "-C", str(REPO), "status", "--porcelain", "--untracked-files=all"],
+                          capture_output=True, text=True).stdout
+
+
+def test_a_study_out_of_the_repository_root_or_its_folders_is_refused(tmp_path, monkeypatch, capsys):
+    if not (REPO / ".git").exists():
+        pytest.skip("not a git checkout")
+    _no_stage_runs(monkeypatch)
+    monkeypatch.chdir(REPO)
+    before = _git_status()
+    for out, why in ((".", "holds the repository"), ("notebooks", "tracked by git that no study writes"),
+                     ("figures", "tracked by git that no study writes")):
+        assert main(["study", "--params", "params/quick.yaml", "--stages", "capture", "--out", out]) == 2, out
+        assert why in one_error_line(capsys), out
+    assert _git_status() == before
+    mine = tmp_path / "mine"  # a folder of the user's: a stage would write over files it did not make
+    (mine / "figures").mkdir(parents=True)
+    (mine / "figures" / "fig6_objects.png").write_text("the user's own figure")
+    (mine / "notebooks").mkdir()
+    (mine / "notebooks" / "01_capture.ipynb").write_text("{}")
+    assert main(["study", "--params", "params/quick.yaml", "--stages", "capture", "--out", str(mine)]) == 2
+    assert "is not a notebook a study executed" in one_error_line(capsys)
+    (mine / "notebooks" / "01_capture.ipynb").unlink()
+    assert main(["study", "--params", "params/quick.yaml", "--stages", "capture", "--out", str(mine)]) == 2
+    assert "made by no stage" in one_error_line(capsys)
+    assert (mine / "figures" / "fig6_objects.png").read_text() == "the user's own figure"
+
+
+# -- class 3: only a real boolean publishes --------------------------------------------------------------
+
+@pytest.mark.parametrize("value", ["false", "true", 1, "no"])
+def test_publish_must_be_a_real_boolean(tmp_path, monkeypatch, capsys, value):
+    from ohpl import runner
+
+    published = []
+    monkeypatch.setattr(runner, "_run_stages", lambda *a, **k: {})
+    monkeypatch.setattr(runner, "stage_complete", lambda *a: True)
+    monkeypatch.setattr(runner, "publish", lambda run_dir, dest: published.append(dest) or 42)
+    p = _params(tmp_path / "p.yaml", preset="t", publish=value, publish_dir=str(tmp_path / "pub"))
+    assert main(["study", "--params", str(p), "--out", str(tmp_path / "run")]) == 2
+    err = one_error_line(capsys)
+    assert "publish in" in err and "must be true or false" in err
+    assert published == [] and not (tmp_path / "run").exists()
+
+
+# -- class 4: a cached result that does not match its digest is computed again, with a warning ---------
+
+def test_edited_or_garbage_cached_runs_are_computed_again(tmp_path, capsys):
+    import pandas as pd
+
+    from ohpl.run_cache import cached_frame
+
+    calls = []
+    compute = lambda: calls.append(1) or pd.DataFrame({"method": ["ohpl", "ohpl"], "success": [0.0, 1.0]})
+    path = tmp_path / "static_reach" / "runs" / "ohpl_full_mug_s0.csv"
+    key = {"agent": "abc", "trials": 1}
+    cached_frame(path, key, compute)
+    path.write_text("method,success\nohpl,1.0\nohpl,1.0\n")  # the success values edited to 100 %
+    assert list(cached_frame(path, key, compute)["success"]) == [0.0, 1.0]
+    path.write_bytes(os.urandom(300))  # garbage
+    assert list(cached_frame(path, key, compute)["success"]) == [0.0, 1.0]
+    warned = capsys.readouterr().err.strip().splitlines()
+    assert len(calls) == 3 and len(warned) == 2, warned  # one line each
+    assert all(str(path) in w and "computed again" in w for w in warned) and "SHA-256" in warned[0]
+    assert list(cached_frame(path, key, compute)["success"]) == [0.0, 1.0] and len(calls) == 3
+
+
+# -- class 5: a decompression bomb is refused from its header ------------------------------------------
+
+def _png_bomb(path: Path, side: int = 30000) -> Path:
+    import struct
+    import zlib
+
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
+
+    row, repeat = 1 + 3 * side, 1000  # every row a filter byte and zeros
+    raw = zlib.compressobj(9, zlib.DEFLATED, -15)
+    piece = raw.compress(bytes(row * repeat)) + raw.flush(zlib.Z_FULL_FLUSH)  # stands alone: repeatable
+    size = row * side
+    rows = b"\x78\xda" + piece * (side // repeat) + raw.flush() + struct.pack(">I", ((size % 65521) << 16) | 1)
+    path.write_bytes(b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", side, side, 8, 2, 0, 0, 0))
+                     + chunk(b"IDAT", rows) + chunk(b"IEND", b""))
+    return path
+
+
+def test_a_decompression_bomb_png_is_refused_fast_and_small(tmp_path):
+    bomb = _png_bomb(tmp_path / "bomb.png")
+    assert bomb.stat().st_size < 3 << 20  # 2.7 GB of pixels in 2.6 MB
+    script = ("import sys, time\nfrom ohpl.images import load_image\nstart = time.monotonic()\ntry:\n"
+              "    load_image(sys.argv[1])\nexcept ValueError as err:\n    print(err)\n"
+              "print(time.monotonic() - start)\n"
+              "print([l.split()[1] for l in open('/proc/self/status') if l.startswith('VmHWM')][0])\n")
+    res = subprocess.run([sys.executable, "-c", script, str(bomb)], capture_output=True, text=True, timeout=120,
+                         env={**os.environ, "PYTHONPATH": str(REPO)})
+    message, wall, peak_kb = res.stdout.strip().splitlines()
+    assert int(peak_kb) < 500 * 1024, f"peak {int(peak_kb) / 1024:.0f} MB"  # the process's whole peak
+    assert float(wall) < 5, wall
+    assert "at most 360x360" in message and "30000x30000" in message, res.stdout + res.stderr
+
+
+# -- class 6: YAML aliases are bounded before they are expanded -------------------------------------------
+
+def test_a_yaml_alias_bomb_is_refused_before_expansion(tmp_path, capsys):
+    from ohpl.params import load_params
+
+    lines = ['a0: &a0 ["lol", "lol", "lol", "lol", "lol", "lol", "lol", "lol", "lol"]']
+    lines += [f"a{i}: &a{i} [" + ", ".join([f"*a{i - 1}"] * 9) + "]" for i in range(1, 9)]
+    bomb = tmp_path / "bomb.yaml"
+    bomb.write_text("preset: t\ndescription: x\nstages:\n  train:\n    train_config:\n      " + "\n      ".join(lines) + "\n")
+    assert len(bomb.read_bytes()) < 700
+    with pytest.raises(ValueError, match="expands to over 100000 values"):
+        load_params(bomb)
+    assert main(["study", "--params", str(bomb), "--out", str(tmp_path / "run")]) == 2
+    assert "YAML aliases" in one_error_line(capsys)
+
+
+# -- class 7: bounded reads of the files the user names ----------------------------------------------------
+
+def test_box_files_that_are_fifos_or_devices_are_refused(tmp_path, small_task):
+    image, _ = small_task
+    fifo = tmp_path / "box.json"
+    os.mkfifo(fifo)
+    zero = tmp_path / "zero.json"
+    zero.symlink_to("/dev/zero")
+    for box in (fifo, zero):
+        res = subprocess.run([sys.executable, "-m", "ohpl", "localise", "--policy", "random", "--image", str(image),
+                              "--box", str(box), "--trials", "1"], capture_output=True, text=True, timeout=60,
+                             env={**os.environ, "PYTHONPATH": str(REPO)})
+        assert res.returncode == 2 and "not a regular file" in res.stderr and res.stderr.count("\n") == 1, res.stderr
+
+
+def test_an_object_whose_mesh_is_a_fifo_is_refused(tmp_path):
+    from ohpl.objects import resolve_object
+
+    os.mkfifo(tmp_path / "mesh.obj")
+    urdf = tmp_path / "thing.urdf"
+    urdf.write_text("<robot name='t'><link name='b'><visual><geometry><mesh filename='mesh.obj'/></geometry>"
+                    "</visual></link></robot>")
+    with pytest.raises(ValueError, match="mesh of .*thing.urdf .*mesh.obj is not a regular file"):
+        resolve_object(str(urdf))
+    with pytest.raises(ValueError, match="not a regular file"):
+        resolve_object(str(tmp_path / "mesh.obj"))
+
+
+# -- class 8: --address to anything but a Ray cluster: one line within 30 s ------------------------------
+
+def test_an_address_that_is_not_a_ray_cluster_gives_one_line_fast(tmp_path, site):
+    import time
+
+    _, url = site  # an HTTP server on 127.0.0.1
+    port = url.split(":")[2].split("/")[0]
+    closed = manifest_free_port()
+    p = _params(tmp_path / "p.yaml", preset="t", objects=["mug"])
+    for address, why in ((f"127.0.0.1:{port}", "is not a Ray cluster"), (f"127.0.0.1:{closed}", "cannot reach"),
+                         ("nowhere", "HOST:PORT")):
+        start = time.monotonic()
+        res = subprocess.run([sys.executable, "-m", "ohpl", "study", "--params", str(p), "--stages", "capture",
+                              "--out", str(tmp_path / "run"), "--address", address], capture_output=True, text=True,
+                             timeout=120, env={**os.environ, "PYTHONPATH": str(REPO)})
+        lines = res.stderr.strip().splitlines()
+        assert res.returncode == 2 and len(lines) == 1 and why in lines[0], res.stderr
+        assert time.monotonic() - start < 30
+
+
+def manifest_free_port() -> int:
+    import socket
+
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+# -- class 9: every stage's values checked before the first stage runs --------------------------------------
+
+@pytest.mark.parametrize("stages, match", [
+    ({"static_reach": {"t_max": -1}}, "t_max of stage static_reach in .*p.yaml must be from 1"),
+    ({"train": {"episodes": -5}}, "episodes of stage train in .*p.yaml must be from 1"),
+    ({"train": {"seeds": [2**64]}}, "seeds in stages.train of .*p.yaml must be .*at most 4294967295"),
+    ({"train": {"episodes": "ten"}}, "episodes of stage train .* must be an integer"),
+    ({"corruption": {"blur_kernels": [4]}}, "blur_kernels .* odd integers"),
+    ({"train": {"train_config": {"batch_size": 0}}}, "batch_size must be a positive integer"),
+    ({"static_reach": {"methods": ["ohpl", "magic"]}}, "methods .* must name distinct values"),
+])
+def test_bad_stage_values_are_refused_before_any_stage(tmp_path, monkeypatch, capsys, stages, match):
+    from ohpl import runner
+
+    p = _params(tmp_path / "p.yaml", preset="t", stages=stages)
+    with pytest.raises(ValueError, match=match):
+        runner.stage_parameters(runner.load_params(p), where=str(p))
+    _no_stage_runs(monkeypatch)
+    assert main(["study", "--params", str(p), "--out", str(tmp_path / "run")]) == 2
+    one_error_line(capsys)
+    assert not (tmp_path / "run").exists()
+
+
+# -- class 10: robot URDFs whose joints are not a tree -----------------------------------------------------
+
+def _robot(path: Path, joints: str) -> Path:
+    links = "".join(f"<link name='{n}'/>" for n in ("base", "a", "gripper_base_link_inertia", "b", "c"))
+    path.write_text(f"<robot name='r'>{links}{joints}</robot>")
+    return path
+
+
+def test_robot_urdfs_with_a_joint_cycle_or_no_parent_give_one_line(tmp_path):
+    cycle = _robot(tmp_path / "cycle.urdf", "<joint name='j1' type='revolute'><parent link='gripper_base_link_inertia'/>"
+                   "<child link='b'/></joint><joint name='j2' type='revolute'><parent link='b'/><child link='c'/></joint>"
+                   "<joint name='j3' type='revolute'><parent link='c'/><child link='b'/></joint>")
+    orphan = _robot(tmp_path / "orphan.urdf", "<joint name='j1' type='revolute'><child link='a'/></joint>")
+    for urdf, why in ((cycle, "link 'b' is the child of two joints"), (orphan, "joint 'j1' needs a <parent")):
+        res = subprocess.run([sys.executable, "-c", "import sys; from ohpl.cli import main; sys.exit(main(sys.argv[1:]))",
+                              "capture", "--object", "mug", "--robot-urdf", str(urdf), "--out", str(tmp_path / "c"),
+                              "--renderer", "tiny"], capture_output=True, text=True, timeout=120,
+                             env={**os.environ, "PYTHONPATH": str(REPO)})
+        lines = res.stderr.strip().splitlines()
+        assert res.returncode == 2 and len(lines) == 1 and why in lines[0], res.stderr
+    from ohpl.robot.arm import ET, check_joints
+
+    ring = ET.fromstring("<robot><link name='a'/><link name='b'/><joint name='x'><parent link='a'/><child link='b'/>"
+                         "</joint><joint name='y'><parent link='b'/><child link='a'/></joint></robot>")
+    with pytest.raises(ValueError, match="form a cycle"):
+        check_joints(ring, "ring.urdf")
+
+
+# -- class 11: fetch-ycb caps the member count ---------------------------------------------------------------
+
+def test_an_archive_of_many_empty_files_is_refused(tmp_path, site):
+    routes, url = site
+    many = [(f"025_mug/google_16k/e{i}", b"", {}) for i in range(20_000)]
+    routes["/g/025_mug_google_16k.tgz"] = (mug_tgz(tmp_path / "many.tgz", *many).read_bytes(), "ok")
+    with pytest.raises(ValueError, match="holds over 1000 members"):
+        fy.fetch_ycb(tmp_path / "ycb", ["mug"], base_url=url, progress=False)
+    assert list((tmp_path / "ycb").iterdir()) == []
+
+
+# -- class 12: checkpoints checked for size and values, resume state field by field -----------------------
+
+def test_a_checkpoint_bomb_and_nan_weights_are_refused(tmp_path, small_task, capsys, monkeypatch):
+    import zipfile
+
+    import ohpl.agent
+    from ohpl.network import QNetwork
+
+    image, target = small_task
+    monkeypatch.setattr(ohpl.agent, "MAX_CHECKPOINT_BYTES", 64 << 20, raising=False)
+    padded = _checkpoint(tmp_path, padding=torch.zeros(100 << 20, dtype=torch.uint8))  # 100 MB of zeros
+    squeezed = tmp_path / "squeezed.pt"
+    with zipfile.ZipFile(padded) as src, zipfile.ZipFile(squeezed, "w", zipfile.ZIP_DEFLATED) as dst:
+        for info in src.infolist():
+            dst.writestr(info.filename, src.read(info))
+    padded.unlink()
+    assert squeezed.stat().st_size < 4 << 20  # 100 MB in a few MB
+    state = QNetwork("base").state_dict()
+    state[next(iter(state))][0] = float("nan")
+    for path, why in ((squeezed, "unpacks to"), (_checkpoint(tmp_path, state_dict=state), "non-finite weights")):
+        assert main(["localise", "--agent", str(path), "--image", str(image), "--box", str(target), "--trials", "1"]) == 2
+        assert why in one_error_line(capsys)
+
+
+@pytest.fixture
+def partial_agent(tmp_path, small_task, monkeypatch):
+    """A partial checkpoint of two-episode training (every episode checkpointed), the agent file gone."""
+    import ohpl.agent
+
+    image, target = small_task
+    out = tmp_path / "agent.pt"
+    with monkeypatch.context() as m:
+        m.setattr(ohpl.agent, "_remove_partial", lambda partial: None)
+        assert main(["train", "--image", str(image), "--box", str(target), "--out", str(out), "--episodes", "2",
+                     "--checkpoint-every", "1"]) == 0
+    out.unlink()
+    return out, ohpl.agent.partial_path(out)
+
+
+def _tamper(path: Path, change) -> None:
+    ckpt = torch.load(path, weights_only=True)
+    change(ckpt)
+    torch.save(ckpt, path)
+
+
+@pytest.mark.parametrize("case", ["replay position", "observation shape", "missing key", "rng size", "negative episode"])
+def test_a_damaged_partial_checkpoint_gives_one_line_on_resume(partial_agent, small_task, capsys, case):
+    out, partial = partial_agent
+    image, target = small_task
+    changes = {
+        "replay position": lambda c: c["resume"]["replay"].update(pos=10**6),
+        "observation shape": lambda c: c["resume"]["replay"].update(obs=torch.zeros(3, 42, 42, 3, dtype=torch.uint8)),
+        "missing key": lambda c: c["resume"].pop("optimiser"),
+        "rng size": lambda c: c["resume"].update(torch_rng=torch.zeros(7, dtype=torch.uint8)),
+        "negative episode": lambda c: c["progress"].update(episode=-5),
+    }
+    _tamper(partial, changes[case])
+    capsys.readouterr()
+    assert main(["train", "--image", str(image), "--box", str(target), "--out", str(out), "--episodes", "2",
+                 "--checkpoint-every", "1", "--resume"]) == 2
+    assert f"cannot resume {partial}: a damaged checkpoint" in one_error_line(capsys)
+    assert not out.exists()
+
+
+# -- class 13: recursion bounded ------------------------------------------------------------------------------
+
+def test_long_extends_chains_and_deep_nesting_give_one_line(tmp_path, small_task, capsys):
+    from ohpl.params import load_params
+
+    for i in range(1200):
+        (tmp_path / f"p{i}.yaml").write_text(f"extends: p{i + 1}.yaml\n" if i < 1199 else "preset: t\n")
+    with pytest.raises(ValueError, match="extends: chain is over 16 files long"):
+        load_params(tmp_path / "p0.yaml")
+    deep = tmp_path / "deep.yaml"
+    deep.write_text("preset: " + "[" * 50_000 + "]" * 50_000 + "\n")
+    with pytest.raises(ValueError, match="nested over 64 levels"):
+        load_params(deep)
+    image, _ = small_task
+    box = tmp_path / "deep.json"
+    box.write_text("[" * 30_000 + "]" * 30_000)  # within the box file's 64 kB
+    assert main(["localise", "--policy", "random", "--image", str(image), "--box", str(box), "--trials", "1"]) == 2
+    assert "nested over 64 levels" in one_error_line(capsys)
+    from ohpl import bounded, runner
+
+    marker = runner.marker_path(tmp_path / "run", "capture")
+    marker.parent.mkdir(parents=True)
+    marker.write_text("[" * 100_000 + "]" * 100_000)
+    with pytest.raises(ValueError, match="nested over 64 levels"):
+        bounded.read_json(marker, "stage marker")
+    assert runner.stage_complete(tmp_path / "run", "capture", "h") is False
+
+
+# -- class 14: code named by a params file (or one it extends) runs only with --allow-code ------------------
+
+def test_scratch_impl_from_an_extended_file_needs_allow_code(tmp_path, monkeypatch, capsys):
+    from ohpl import runner
+
+    (tmp_path / "base.yaml").write_text("preset: t\nstages:\n  scratch:\n    scratch_impl: planted:train\n")
+    p = tmp_path / "study.yaml"
+    p.write_text("extends: base.yaml\nobjects: [mug]\n")
+    _no_stage_runs(monkeypatch)
+    assert main(["study", "--params", str(p), "--stages", "scratch", "--out", str(tmp_path / "run")]) == 2
+    err = one_error_line(capsys)
+    assert "scratch_impl of stage scratch" in err and "'planted:train'" in err and "--allow-code" in err
+    ran, logged = [], []
+    monkeypatch.setattr(runner, "_run_stages", lambda run_dir, selected, per_stage, *a, **k: ran.append(per_stage) or {})
+    runner.run_study(p, stages=["scratch"], out=tmp_path / "run", progress=False, allow_code=True, log=logged.append)
+    assert ran and any("planted:train" in line and "--allow-code" in line for line in logged)
+
+
+# -- class 15: one line, never a traceback --------------------------------------------------------------------
+
+@pytest.mark.parametrize("params, why", [({"run_dir": 5}, "run_dir in"), ({"ray": {"address": 123}}, "ray.address"),
+                                         ({"preset": ["a"]}, "preset in")])
+def test_bad_reserved_values_give_one_line(tmp_path, monkeypatch, capsys, params, why):
+    _no_stage_runs(monkeypatch)
+    p = _params(tmp_path / "p.yaml", **params)
+    assert main(["study", "--params", str(p), "--stages", "capture"]) == 2
+    assert why in one_error_line(capsys)
+
+
+def test_damaged_markers_records_and_a_full_disk_give_no_traceback(tmp_path, monkeypatch):
+    import errno
+
+    import papermill
+
+    from ohpl import agent_files, runner
+
+    for mark in ([], {"hash": "h", "outputs": 5}, {"hash": "h", "outputs": [1]}, "[[["):
+        path = runner.marker_path(tmp_path, "capture")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(mark if isinstance(mark, str) else json.dumps(mark))
+        assert runner.stage_complete(tmp_path, "capture", "h") is False
+    agent_files.record_path(tmp_path / "a.pt").write_text("{}")
+    with pytest.raises(ValueError, match=r"agent record .*a\.record\.json is damaged"):
+        agent_files.agent_sha256(tmp_path / "a.pt")
+
+    def full(*args, **kwargs):
+        raise OSError(errno.ENOSPC, "No space left on device", str(tmp_path / "run" / "notebooks" / "01_capture.ipynb"))
+
+    monkeypatch.setattr(papermill, "execute_notebook", full)
+    with pytest.raises(runner.StageFailed) as err:
+        runner.run_study(_params(tmp_path / "p.yaml", preset="t"), stages=["capture"], out=tmp_path / "run",
+                         notebooks_dir=_study_notebooks(tmp_path / "nbs"), progress=False)
+    assert "No space left on device" in str(err.value) and "before any cell ran" not in str(err.value)
+    assert "\n" not in str(err.value)
+
+
+# -- class 16: one ohpl train per --out ------------------------------------------------------------------------
+
+def test_two_trains_on_one_out_cannot_both_write(tmp_path, small_task):
+    image, target = small_task
+    out = tmp_path / "agent.pt"
+    argv = [sys.executable, "-m", "ohpl", "train", "--image", str(image), "--box", str(target), "--out", str(out),
+            "--episodes", "8", "--arch", "base"]
+    env = {**os.environ, "PYTHONPATH": str(REPO), "OHPL_THREADS": "1"}
+    procs = [subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env) for _ in range(2)]
+    results = [(p.wait(600), *p.communicate()) for p in procs]
+    assert sorted(rc for rc, _, _ in results) == [0, 2], results
+    assert sum("wrote" in stdout for _, stdout, _ in results) == 1
+    refused = next(stderr for rc, _, stderr in results if rc == 2)
+    assert "in use by another ohpl train" in refused or "exists: pass resume" in refused, refused
+    assert "in use by another ohpl train" in refused  # both started together: the lock, not the finished file
+
+
+# -- class 17: the smaller ones -----------------------------------------------------------------------------------
+
+def test_run_dir_with_a_tilde_and_relative_object_paths(tmp_path, monkeypatch):
+    from ohpl import runner
+
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "thing.urdf").write_text("<robot name='t'><link name='b'/></robot>")
+    seen = []
+    monkeypatch.setattr(runner, "_run_stages", lambda run_dir, selected, per_stage, *a, **k: seen.append(
+        (run_dir, per_stage)) or {})
+    runner.run_study(_params(tmp_path / "p.yaml", preset="t", run_dir="~/x", objects=["thing.urdf", "mug"]),
+                     stages=["capture"], progress=False)
+    run_dir, per_stage = seen[0]
+    assert run_dir == tmp_path / "home" / "x" and not (tmp_path / "~").exists()
+    assert per_stage["capture"]["objects"] == [str(tmp_path / "thing.urdf"), "mug"]
+
+
+def test_a_ycb_folder_with_a_quote_in_its_path_gives_a_valid_urdf(tmp_path, monkeypatch):
+    import xml.etree.ElementTree as ET
+
+    from ohpl.objects import resolve_object
+
+    root = tmp_path / 'my "ycb" & <objects>'
+    obj = root / "025_mug" / "google_16k" / "textured.obj"
+    obj.parent.mkdir(parents=True)
+    obj.write_text("v 0 0 0\nv 0.1 0.1 0.1\nv 0 0.1 0\nf 1 2 3\n")
+    monkeypatch.setenv("OHPL_YCB_DIR", str(root))
+    monkeypatch.setenv("OHPL_CACHE_DIR", str(tmp_path / "cache"))
+    urdf = resolve_object("mug").urdf
+    mesh = ET.parse(urdf).getroot().find("link/visual/geometry/mesh")
+    assert mesh.get("filename") == str(obj.resolve())
+
+
+def test_a_parse_error_in_an_extended_file_shows_none_of_its_contents(tmp_path):
+    from ohpl.params import load_params
+
+    (tmp_path / "secret.yaml").write_text('name: study\ntoken: "s3cr3t-value\n')  # an unclosed quote
+    (tmp_path / "p.yaml").write_text("extends: secret.yaml\n")
+    with pytest.raises(ValueError) as err:
+        load_params(tmp_path / "p.yaml")
+    assert "secret.yaml" in str(err.value) and "s3cr3t" not in str(err.value) and "line" in str(err.value)
+
+
+def test_a_partial_checkpoint_holds_only_the_filled_replay_memory(partial_agent):
+    _, partial = partial_agent
+    assert partial.stat().st_size < 20 << 20  # 100 transitions of 84x84x3, not the 5000 of a full memory
+    replay = torch.load(partial, weights_only=True)["resume"]["replay"]
+    assert replay["obs"].shape[0] == replay["pos"] > 0 and not replay["full"]

@@ -104,7 +104,7 @@ def test_a_missing_scratch_trainer_fails_clearly(tiny_run, tmp_path):
     params.write_text(yaml.safe_dump(p))
     with pytest.raises(runner.StageFailed, match=r"(?s)stage scratch .* cell \d+ .*no_such_module.*"
                                                  r"executed notebook: .*04_scratch\.ipynb"):
-        runner.run_study(params, stages=["scratch"], progress=False)
+        runner.run_study(params, stages=["scratch"], progress=False, allow_code=True)
     assert not runner.marker_path(run_dir, "scratch").exists()  # a failed stage is never marked done
 
 

@@ -309,6 +309,7 @@ def test_skip_rerun_on_change_and_failure_report(notebooks, tmp_path):
 
 def test_publish_copies_figures_and_tables_only_when_asked_and_the_run_is_complete(notebooks, tmp_path):
     run = tmp_path / "run"
+    (run / runner.MARKERS).mkdir(parents=True)  # a study's run folder: the stages' figures and tables are its own
     for sub, name in (("figures", "fig.png"), ("tables", "t.md")):
         (run / sub).mkdir(parents=True)
         (run / sub / name).write_text("x")
@@ -430,7 +431,8 @@ def test_a_cached_frame_is_reused_for_its_key_and_computed_afresh_for_another(tm
     path = tmp_path / "runs" / "model.csv"
     first = cached_frame(path, {"agent": "abc", "trials": 2}, compute)
     pd.testing.assert_frame_equal(cached_frame(path, {"agent": "abc", "trials": 2}, compute), first)
-    assert len(calls) == 1 and json.loads(path.with_suffix(".key.json").read_text()) == {"agent": "abc", "trials": 2}
+    stored = json.loads(path.with_suffix(".key.json").read_text())
+    assert len(calls) == 1 and stored == {"agent": "abc", "trials": 2, "csv_sha256": stored["csv_sha256"]}
     cached_frame(path, {"agent": "abc", "trials": 3}, compute)
     assert len(calls) == 2
 
@@ -462,7 +464,8 @@ def test_the_committed_reach_runs_keep_their_cache_keys(monkeypatch):
     reach._reach_model(run_dir, "static_reach", False, 1, 0, "auto", None, 50, "cpu", None, model)
     sweeps._sweep_job(run_dir, 1, 0, "auto", None, 50, "cpu", None, ("offset", 0.04, model))
     for path, key in keys:
-        assert key == json.loads(path.with_suffix(".key.json").read_text()), path
+        stored = json.loads(path.with_suffix(".key.json").read_text())
+        assert stored.pop("csv_sha256") == hashlib.sha256(path.read_bytes()).hexdigest() and key == stored, path
     reach._reach_model(run_dir, "static_reach", False, 1, 0, "auto", None, 50, "cpu", ["left"], model)
     assert keys[-1][1] == {**keys[0][1], "lights": ["left"]}
 
@@ -708,7 +711,8 @@ def test_independent_stages_run_side_by_side_and_a_stage_waits_for_what_it_reads
 
     assert not stage_overlap.KERNELS  # every stage's kernel manager forgotten when its stage ended
     assert all(runner.marker_path(run, s).is_file() for s in runner.STAGES)
-    assert {span[s][2] for s in runner.STAGES} == {str(run)}  # every kernel runs in the run folder
+    cwds = {span[s][2] for s in runner.STAGES}  # every kernel runs in one empty folder, never the run folder
+    assert len(cwds) == 1 and cwds != {str(run)} and not any(Path(cwds.pop()).iterdir())
 
 
 def test_a_failing_stage_stops_the_stages_beside_it(tmp_path):

@@ -57,8 +57,33 @@ def _absolute_meshes(root: ET.Element, base: Path) -> None:
             tag.set("filename", str((base / name).resolve()))
 
 
+def check_joints(root: ET.Element, source: str) -> None:
+    """Each joint names a parent and a child link, and the joints form a tree (no link is the
+    child of two joints, no cycle): else ValueError naming the joint."""
+    links = {el.get("name") for el in root.findall("link")}
+    parent_of = {}
+    for joint in root.findall("joint"):
+        name = joint.get("name", "?")
+        ends = [joint.find(tag) for tag in ("parent", "child")]
+        if any(el is None or el.get("link") not in links for el in ends):
+            raise ValueError(f"robot URDF {source}: joint {name!r} needs a <parent link=...> and a <child link=...> "
+                             f"naming links of the file")
+        parent, child = (el.get("link") for el in ends)
+        if child in parent_of:
+            raise ValueError(f"robot URDF {source}: link {child!r} is the child of two joints")
+        parent_of[child] = parent
+    for link in parent_of:  # walk up from each link: a tree reaches its root within len(links) steps
+        seen = set()
+        while link in parent_of:
+            if link in seen:
+                raise ValueError(f"robot URDF {source}: its joints form a cycle through link {link!r}")
+            seen.add(link)
+            link = parent_of[link]
+
+
 def _fix_below(root: ET.Element, link: str) -> None:
-    """Make every joint in the subtree under ``link`` fixed (a rigid gripper)."""
+    """Make every joint in the subtree under ``link`` fixed (a rigid gripper); the joints form a
+    tree (``check_joints``)."""
     children = {}
     for joint in root.findall("joint"):
         children.setdefault(joint.find("parent").get("link"), []).append(joint)
@@ -96,7 +121,9 @@ def _camera_link(root: ET.Element, parent: str) -> None:
 def _read(path: Path) -> ET.Element:
     """Parse a URDF, dropping Drake's extensions (their prefix is used undeclared) and making
     mesh paths absolute."""
-    text = re.sub(r"<robot\b", '<robot xmlns:drake="drake"', path.read_text(), count=1)
+    from ohpl.bounded import read_text
+
+    text = re.sub(r"<robot\b", '<robot xmlns:drake="drake"', read_text(path, "robot URDF", 64 << 20), count=1)
     root = ET.fromstring(text)
     for parent in root.iter():
         for el in [c for c in parent if str(c.tag).startswith("{")]:
@@ -139,14 +166,18 @@ def build_urdf(robot_urdf: str | os.PathLike | None = None, gripper_link: str | 
         root = _ur5e_robotiq()
         source = "airo-models:ur5e+robotiq_2f_85"
     else:
+        from ohpl.objects import check_meshes
+
         path = Path(robot_urdf)
-        if not path.is_file():
+        if not path.exists():
             raise ValueError(f"robot URDF not found: {path}")
         try:
             root = _read(path)
         except ET.ParseError as err:
             raise ValueError(f"cannot parse robot URDF {path}: {err}") from None
+        check_meshes(path, "robot")
         source = str(path.resolve())
+        check_joints(root, source)
     links = {el.get("name") for el in root.findall("link")}
     if gripper_link is None:
         gripper_link = next((name for name in DEFAULT_GRIPPER_LINKS if name in links), None)
