@@ -424,14 +424,14 @@ def run_study(params_file, stages=None, out=None, notebooks_dir=NOTEBOOKS, force
 
     params = load_params(params_file)
     check_reserved(params, str(params_file))
+    run_dir = Path(out or params.get("run_dir") or f"runs/{params.get('preset', 'custom')}").expanduser().resolve()
+    check_run_dir(run_dir, notebooks_dir)
     per_stage = absolute_paths(stage_parameters(params, notebooks_dir, where=str(params_file)))
     check_code(per_stage, str(params_file), allow_code, log)
     hashes = stage_hashes(per_stage, notebooks_dir)
     selected = _selected(stages)
     address = _ray_address(params, address)
     workers = stage_workers(per_stage, selected)
-    run_dir = Path(out or params.get("run_dir") or f"runs/{params.get('preset', 'custom')}").expanduser().resolve()
-    check_run_dir(run_dir, notebooks_dir)
     for s in selected:
         for dep in stage_depends(s, per_stage[s]):
             if dep not in selected and not stage_complete(run_dir, dep, hashes[dep]):

@@ -732,7 +732,7 @@ def test_an_address_that_is_not_a_ray_cluster_gives_one_line_fast(tmp_path, site
 
     _, url = site  # an HTTP server on 127.0.0.1
     port = url.split(":")[2].split("/")[0]
-    closed = manifest_free_port()
+    closed = _closed_port()
     p = _params(tmp_path / "p.yaml", preset="t", objects=["mug"])
     for address, why in ((f"127.0.0.1:{port}", "is not a Ray cluster"), (f"127.0.0.1:{closed}", "cannot reach"),
                          ("nowhere", "HOST:PORT")):
@@ -745,7 +745,7 @@ def test_an_address_that_is_not_a_ray_cluster_gives_one_line_fast(tmp_path, site
         assert time.monotonic() - start < 30
 
 
-def manifest_free_port() -> int:
+def _closed_port() -> int:
     import socket
 
     with socket.socket() as sock:
