@@ -453,7 +453,9 @@ def test_reach_lights_and_sweep_values_are_checked_and_every_light_keeps_the_def
 
 
 def test_the_committed_reach_runs_keep_their_cache_keys(monkeypatch):
-    """The paper run's cached static and sweep runs are found under the keys the code builds now."""
+    """The paper run's cached static and sweep runs are filed under the keys the code builds now,
+    their CSVs' digests included, but for the code digest: that is the digest of the code that
+    made them (a change to the code they ran makes them stale, and a study recomputes them)."""
     from ohpl import sweeps
 
     run_dir, keys = runner.REPO / "results" / "paper", []
@@ -465,7 +467,8 @@ def test_the_committed_reach_runs_keep_their_cache_keys(monkeypatch):
     sweeps._sweep_job(run_dir, 1, 0, "auto", None, 50, "cpu", None, ("offset", 0.04, model))
     for path, key in keys:
         stored = json.loads(path.with_suffix(".key.json").read_text())
-        assert stored.pop("csv_sha256") == hashlib.sha256(path.read_bytes()).hexdigest() and key == stored, path
+        assert stored.pop("csv_sha256") == hashlib.sha256(path.read_bytes()).hexdigest(), path
+        assert len(stored.pop("code")) == 16 and {k: v for k, v in key.items() if k != "code"} == stored, path
     reach._reach_model(run_dir, "static_reach", False, 1, 0, "auto", None, 50, "cpu", ["left"], model)
     assert keys[-1][1] == {**keys[0][1], "lights": ["left"]}
 
