@@ -35,6 +35,8 @@ from pathlib import Path
 import torch
 from torch.nn import functional as F
 
+from ohpl.strided_grad import strided_conv_backward
+
 SOURCE = Path(__file__).with_name("filter_kernel.c")
 LEGACY_SOURCE = Path(__file__).with_name("filter_kernel_legacy.c")
 FLAGS = ("-O3", "-fPIC", "-ffp-contract=off")
@@ -296,9 +298,9 @@ class _Filter(torch.autograd.Function):
 
 
 class _FilterConv(torch.autograd.Function):
-    """The filter, then a conv of kernel r * s and stride s with bias (conv1): its gradients as
-    ``ohpl.network.StridedConv2d`` computes them, its input gradient handed to the filter's
-    backward as the transposed conv's s x s blocks, never shuffled into an image."""
+    """The filter, then a conv of kernel r * s and stride s with bias (conv1): its gradients from
+    ``ohpl.strided_grad``, the input gradient's s x s blocks handed to the filter's backward as
+    they are, never shuffled into an image."""
 
     @staticmethod
     def forward(ctx, x, params, weight, bias, stride):
@@ -311,16 +313,9 @@ class _FilterConv(torch.autograd.Function):
     @staticmethod
     def backward(ctx, grad_z):
         x, params, y, weight = ctx.saved_tensors
-        s = ctx.stride
-        _, grad_w, grad_b = torch.ops.aten.convolution_backward(
-            grad_z, y, weight, [weight.shape[0]], [s, s], [0, 0], [1, 1], False, [0, 0], 1,
-            [False, ctx.needs_input_grad[2], ctx.needs_input_grad[3]])
-        grad_x = grad_params = None
-        if ctx.needs_input_grad[0] or ctx.needs_input_grad[1]:
-            c_out, c_in, k, _ = weight.shape
-            r = k // s
-            blocks = weight.reshape(c_out, c_in, r, s, r, s).permute(0, 1, 3, 5, 2, 4).reshape(c_out, c_in * s * s, r, r)
-            grad_x, grad_params = _backward(ctx, x, params, F.conv_transpose2d(grad_z, blocks), s)
+        needs = ctx.needs_input_grad
+        blocks, grad_w, grad_b = strided_conv_backward(grad_z, y, weight, ctx.stride, (needs[0] or needs[1], *needs[2:4]))
+        grad_x, grad_params = (None, None) if blocks is None else _backward(ctx, x, params, blocks, ctx.stride)
         return grad_x, grad_params, grad_w, grad_b, None
 
 

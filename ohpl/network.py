@@ -9,6 +9,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from ohpl import N_ACTIONS, STATE_SIZE, fused_filter
+from ohpl.strided_grad import strided_conv_backward
 
 ARCHS = ("base", "full")
 FILTER_DILATIONS = (1, 2, 4, 1)  # also compiled into the fused kernel (fused_filter.build_flags)
@@ -69,9 +70,13 @@ class DynamicFilter(nn.Module):
                 h = F.relu(conv(h))
         return torch.sigmoid(self.out(h))
 
+    def flat_parameters(self) -> torch.Tensor:
+        """The 348 parameters in module order, as the fused kernel takes them."""
+        return torch.cat([p.reshape(-1) for p in self.parameters()])
+
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if self._fused(x):
-            return fused_filter.dynamic_filter(x, torch.cat([p.reshape(-1) for p in self.parameters()]))
+            return fused_filter.dynamic_filter(x, self.flat_parameters())
         return x * self.attention(x)
 
     def _fused(self, x: torch.Tensor) -> bool:
@@ -79,12 +84,8 @@ class DynamicFilter(nn.Module):
 
 
 class _StridedConv(torch.autograd.Function):
-    """conv2d (no padding, kernel k = r * stride s) with a faster input gradient.
-
-    The input gradient, cut into s x s blocks, is a stride-1 transposed conv with an r x r kernel
-    and c_in * s * s output maps, unshuffled (pixel_shuffle). oneDNN's backward-data for 3 input
-    channels takes about 3x longer. Used for conv1 behind the dynamic filter.
-    """
+    """conv2d (no padding, kernel k = r * stride s) with a faster input gradient
+    (``ohpl.strided_grad``). Used for conv1 behind the dynamic filter."""
 
     @staticmethod
     def forward(ctx, x, weight, bias, stride):
@@ -95,27 +96,13 @@ class _StridedConv(torch.autograd.Function):
     @staticmethod
     def backward(ctx, grad_y):
         x, weight = ctx.saved_tensors
-        s = ctx.stride
-        _, grad_w, grad_b = torch.ops.aten.convolution_backward(
-            grad_y, x, weight, [weight.shape[0]], [s, s], [0, 0], [1, 1], False, [0, 0], 1,
-            [False, ctx.needs_input_grad[1], ctx.needs_input_grad[2]])
+        blocks, grad_w, grad_b = strided_conv_backward(grad_y, x, weight, ctx.stride, ctx.needs_input_grad[:3])
         grad_x = None
-        if ctx.needs_input_grad[0]:
-            c_out, c_in, k, _ = weight.shape
-            r = k // s
-            blocks = weight.reshape(c_out, c_in, r, s, r, s).permute(0, 1, 3, 5, 2, 4).reshape(c_out, c_in * s * s, r, r)
-            grad_x = _unshuffle(F.conv_transpose2d(grad_y, blocks), c_in, s, x.shape[2:])
+        if blocks is not None:
+            covered = F.pixel_shuffle(blocks, ctx.stride)  # rows and columns the kernel reached
+            h, w = x.shape[2:]
+            grad_x = covered if covered.shape[2:] == (h, w) else F.pad(covered, (0, w - covered.shape[3], 0, h - covered.shape[2]))
         return grad_x, grad_w, grad_b, None
-
-
-def _unshuffle(blocks: torch.Tensor, channels: int, s: int, size) -> torch.Tensor:
-    """pixel_shuffle(blocks, s) zero-padded to ``size``, in one copy."""
-    n, _, bh, bw = blocks.shape
-    h, w = size
-    shuffled = blocks.reshape(n, channels, s, s, bh, bw).permute(0, 1, 4, 2, 5, 3).reshape(n, channels, bh * s, bw * s)
-    if (bh * s, bw * s) != (h, w):  # rows and columns the kernel never reached
-        shuffled = F.pad(shuffled, (0, w - bw * s, 0, h - bh * s))
-    return shuffled
 
 
 class StridedConv2d(nn.Conv2d):
@@ -167,9 +154,8 @@ class QNetwork(nn.Module):
         x = self.prepare(states)
         conv1 = self.features[0]
         if self.filter is not None and self.filter._fused(x) and conv1.plain():  # the two as one: faster backward
-            params = torch.cat([p.reshape(-1) for p in self.filter.parameters()])
-            return self.head(self.features[1:](fused_filter.filter_then_conv(x, params, conv1.weight, conv1.bias,
-                                                                           conv1.stride[0])))
+            h = fused_filter.filter_then_conv(x, self.filter.flat_parameters(), conv1.weight, conv1.bias, conv1.stride[0])
+            return self.head(self.features[1:](h))
         if self.filter is not None:
             x = self.filter(x)
         return self.head(self.features(x))
