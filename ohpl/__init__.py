@@ -28,7 +28,7 @@ def _register_envs() -> None:
     wrapper caps a longer one."""
     import gymnasium
 
-    for env_id, entry_point in (("ohpl/Localisation-v0", "ohpl.env:LocalisationEnv"),
+    for env_id, entry_point in (("ohpl/Localisation-v0", "ohpl.proxy.env:LocalisationEnv"),
                                 ("ohpl/Reach-v0", "ohpl.robot.env:ReachEnv")):
         if env_id not in gymnasium.registry:
             gymnasium.register(env_id, entry_point=entry_point)

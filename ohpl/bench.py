@@ -11,9 +11,9 @@ from contextlib import contextmanager, nullcontext
 import numpy as np
 import torch
 
-from ohpl import fused_filter
-from ohpl.agent import DQNConfig, _update
-from ohpl.network import FILTER_IMPLS, QNetwork, default_filter_impl
+from ohpl.proxy import fused_filter
+from ohpl.proxy.agent import DQNConfig, _update
+from ohpl.proxy.network import FILTER_IMPLS, QNetwork, default_filter_impl
 
 
 def _per_call_s(fn, seconds: float = 1.0, min_calls: int = 5) -> float:
@@ -29,7 +29,7 @@ def env_steps_per_s(seconds: float = 2.0) -> float:
     """Localisation env steps per second on one core, random actions, resets included."""
     import cv2
 
-    from ohpl.env import LocalisationEnv
+    from ohpl.proxy.env import LocalisationEnv
 
     threads = cv2.getNumThreads()
     cv2.setNumThreads(1)
@@ -228,7 +228,7 @@ def bench(robot: bool = True, beside: bool = False, parts: bool = False, peer: s
     if parts and robot:
         out.update(scratch_parts())
     if peer is not None:
-        from ohpl.peer import compare
+        from ohpl.proxy.peer import compare
 
         out.update(compare(peer, episodes=peer_episodes))
     out["loadavg"] = os.getloadavg()[0]

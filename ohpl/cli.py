@@ -73,7 +73,7 @@ def _fail(message: str) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from ohpl.fetch_ycb import add_command as add_fetch_ycb
+    from ohpl.robot.fetch_ycb import add_command as add_fetch_ycb
     from ohpl.robot.cli import add_commands as add_robot_commands
 
     parser = _Parser(prog="ohpl", description="OHPL: One-shot Hand-eye Policy Learner: train a DQN to localise an "
@@ -100,7 +100,7 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--log-dir", default=None,
                     help="also write TensorBoard event files there (return, success, loss, epsilon, learning rate)")
     tr.add_argument("--augment", action="store_true",
-                    help="OHPL-aug: paint the surround of the box in I during training (ohpl.augment)")
+                    help="OHPL-aug: paint the surround of the box in I during training (ohpl.proxy.augment)")
     add_device_option(tr)
     tr.set_defaults(func=run_train)
 
@@ -160,12 +160,12 @@ def add_device_option(parser) -> None:
 def run_train(args) -> int:
     from dataclasses import replace
 
-    from ohpl.agent import DQNConfig, load_agent, train
-    from ohpl.env import TRAIN_MARGIN
-    from ohpl.images import check_box, load_image, parse_box
-    from ohpl.manifest import check_writable_dir
-    from ohpl.network import parameter_counts
-    from ohpl.runlock import agent_lock_path, file_lock
+    from ohpl.proxy.agent import DQNConfig, load_agent, train
+    from ohpl.proxy.env import TRAIN_MARGIN
+    from ohpl.proxy.images import check_box, load_image, parse_box
+    from ohpl.provenance.manifest import check_writable_dir
+    from ohpl.proxy.network import parameter_counts
+    from ohpl.provenance.runlock import agent_lock_path, file_lock
 
     image = load_image(args.image)
     box = check_box(parse_box(args.box), image.shape)
@@ -194,7 +194,7 @@ def run_train(args) -> int:
 
 def box_object(box: str) -> dict:
     """``{"object": record}`` when ``box`` is a capture's target.json (``ohpl capture``), which
-    names its object (``ohpl.objects.object_record``): the agent records what it was trained on."""
+    names its object (``ohpl.robot.objects.object_record``): the agent records what it was trained on."""
     if Path(box).suffix != ".json":
         return {}
     record = json.loads(Path(box).read_text()).get("object")
@@ -202,11 +202,11 @@ def box_object(box: str) -> dict:
 
 
 def run_localise(args) -> int:
-    from ohpl.agent import load_agent
-    from ohpl.env import LocalisationEnv
-    from ohpl.evaluate import localise, make_policy, start_boxes
-    from ohpl.images import check_box, load_image, parse_box
-    from ohpl.viz import check_gif_path
+    from ohpl.proxy.agent import load_agent
+    from ohpl.proxy.env import LocalisationEnv
+    from ohpl.proxy.evaluate import localise, make_policy, start_boxes
+    from ohpl.proxy.images import check_box, load_image, parse_box
+    from ohpl.proxy.viz import check_gif_path
 
     image = load_image(args.image)
     box = check_box(parse_box(args.box), image.shape)
@@ -218,7 +218,7 @@ def run_localise(args) -> int:
     result = localise(policy, image, box, trials=args.trials, seed=args.seed)
     result["policy"] = args.agent or args.policy
     if args.gif:
-        from ohpl.viz import localisation_gif_frames, save_gif
+        from ohpl.proxy.viz import localisation_gif_frames, save_gif
 
         env = LocalisationEnv(image, box, terminate_on_success=False)
         pol = policy if not isinstance(policy, str) else make_policy(policy, env, args.seed)
@@ -238,7 +238,7 @@ def run_localise(args) -> int:
 
 
 def run_export(args) -> int:
-    from ohpl.export import export_onnx, parity
+    from ohpl.proxy.export import export_onnx, parity
 
     if not Path(args.agent).is_file():
         raise ValueError(f"agent file not found: {args.agent}")
@@ -253,7 +253,7 @@ def run_bench(args) -> int:
     from ohpl.bench import bench
 
     if args.peer is not None:
-        from ohpl.peer import check_peer
+        from ohpl.proxy.peer import check_peer
 
         if args.peer_episodes < 1:
             raise ValueError(f"--peer-episodes must be a positive integer, got {args.peer_episodes}")
@@ -269,7 +269,7 @@ def run_bench(args) -> int:
 
 
 def add_study_command(sub) -> None:
-    from ohpl.runner import STAGES
+    from ohpl.study.runner import STAGES
 
     st = sub.add_parser("study", help="run the study's notebooks in order with papermill")
     st.add_argument("--params", required=True, help="YAML parameters (params/quick.yaml, params/paper.yaml)")
@@ -284,7 +284,7 @@ def add_study_command(sub) -> None:
 
 
 def run_study_command(args) -> int:
-    from ohpl.runner import StageFailed, run_study
+    from ohpl.study.runner import StageFailed, run_study
 
     try:
         report = run_study(args.params, args.stages, args.out, force=args.force, address=args.address,
@@ -306,7 +306,7 @@ def main(argv=None) -> int:
         else:
             threads.prepare_environment()
         if hasattr(args, "device"):
-            from ohpl.agent import resolve_device
+            from ohpl.proxy.agent import resolve_device
 
             resolve_device(args.device)  # refuse an absent GPU before any work
         return args.func(args)

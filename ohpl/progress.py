@@ -23,7 +23,7 @@ def report(desc: str, done: int, total: int, running: str = "") -> None:
     running ones are (``running``, shown in brackets; when a study runs)."""
     folder = os.environ.get(ENV)
     if folder:
-        from ohpl.manifest import write_json
+        from ohpl.provenance.manifest import write_json
 
         write_json(Path(folder) / f"{desc.replace(' ', '_').replace('/', '_')}.json",
                    {"desc": desc, "done": int(done), "total": int(total), **({"running": running} if running else {})})
@@ -43,7 +43,7 @@ def summary(folder) -> str:
     return ", ".join(parts)
 
 
-_SET_BAR = None  # the bar of the job set running in this process (``ohpl.jobs.run_jobs``), when shown
+_SET_BAR = None  # the bar of the job set running in this process (``ohpl.study.jobs.run_jobs``), when shown
 _RUNNING_EVERY_S = 0.5
 _running_shown = [0.0]
 

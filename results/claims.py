@@ -17,7 +17,8 @@ from pathlib import Path
 
 import pandas as pd
 
-from ohpl import claims, seed_figures, sweeps
+from ohpl.analysis import claims, seed_figures
+from ohpl.study import sweeps
 
 HERE = Path(__file__).resolve().parent
 DEFAULT_RUNS = [HERE / "paper", HERE / "paper_aug"]

@@ -19,9 +19,11 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ohpl import ACTIONS, claims, stats, study
-from ohpl.agent import load_agent
-from ohpl.images import to_state
+from ohpl import ACTIONS
+from ohpl.analysis import claims, stats
+from ohpl.provenance.layout import agent_path
+from ohpl.proxy.agent import load_agent
+from ohpl.proxy.images import to_state
 from ohpl.robot import scene as sc
 from ohpl.robot.env import ReachEnv
 
@@ -49,7 +51,7 @@ def moving_agents(run: Path) -> pd.DataFrame:
     runs = claims.load_reach_runs(run)
     scores = stats.agent_scores(runs[(runs["task"] == "moving") & (runs["method"] == "ohpl")])
     recorded = json.loads((run / "train" / "manifest.json").read_text())["weights_sha256"]
-    paths = [study.agent_path(run, "ohpl", o, a, s) for o, a, s in zip(scores["object"], scores["arch"], scores["seed"])]
+    paths = [agent_path(run, "ohpl", o, a, s) for o, a, s in zip(scores["object"], scores["arch"], scores["seed"])]
     for path in paths:
         if hashlib.sha256(path.read_bytes()).hexdigest() != recorded[f"train/{path.name}"]:
             raise SystemExit(f"{path} differs from the SHA-256 its manifest records")

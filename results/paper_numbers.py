@@ -18,9 +18,9 @@ from pathlib import Path
 
 import pandas as pd
 
-from ohpl.agent_files import SUFFIX as RECORD
-from ohpl.claims import BOTTOM, load_reach_runs
-from ohpl.report import TABLE2_OBJECTS as OBJECTS
+from ohpl.proxy.agent_files import SUFFIX as RECORD
+from ohpl.analysis.claims import BOTTOM, load_reach_runs
+from ohpl.analysis.report import TABLE2_OBJECTS as OBJECTS
 
 HERE = Path(__file__).resolve().parent
 MODELS = [("scratch", "base"), ("scratch", "full"), ("ohpl", "base"), ("ohpl", "full")]

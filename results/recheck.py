@@ -5,7 +5,7 @@
 
 The sample is fixed before anything is recomputed: one sweep job (27 runs) of every seed-0 agent
 whose file is present (the reference agents kept in git). Each job is the study's own
-(``ohpl.sweeps.sweep_runs``), run in a scratch run folder that sees the run's agents and none of
+(``ohpl.study.stages.sweeps.sweep_runs``), run in a scratch run folder that sees the run's agents and none of
 its cached runs; its runs file and cache key are then compared with the committed ones. Writes
 one row a job to ``--out`` (default ``results/recheck/<sweep>_<value>_<blas>.csv``) and exits 1 when
 any job differs. Run from the repository root.
@@ -30,9 +30,10 @@ import numpy as np
 import pandas as pd
 from tqdm import tqdm
 
-from ohpl import fused_filter, sweeps
-from ohpl.manifest import atomic_write
-from ohpl.objects import object_label
+from ohpl.proxy import fused_filter
+from ohpl.study import sweeps
+from ohpl.provenance.manifest import atomic_write
+from ohpl.provenance.layout import object_label
 
 HERE = Path(__file__).resolve().parent
 COLUMNS = ["success", "steps", "distance"]

@@ -27,7 +27,7 @@ def no_ray_cluster_outlives_its_test():
     """A test that ran jobs on Ray leaves no connection or cluster for the next one, whose
     ``workers=1`` jobs would otherwise run on it."""
     yield
-    from ohpl import jobs
+    from ohpl.study import jobs
 
     if jobs._LOCAL is not None or os.environ.get(jobs.ADDRESS_ENV):
         jobs.shutdown()

@@ -10,11 +10,11 @@ import pytest
 import torch
 from conftest import TARGET
 
-from ohpl.agent import DQNConfig, history_csv_path, load_agent, partial_path, read_checkpoint, run_dqn, train
-from ohpl.env import LocalisationEnv
-from ohpl.evaluate import localise
-from ohpl.task import standard_error
-from ohpl.images import save_image
+from ohpl.proxy.agent import DQNConfig, history_csv_path, load_agent, partial_path, read_checkpoint, run_dqn, train
+from ohpl.proxy.env import LocalisationEnv
+from ohpl.proxy.evaluate import localise
+from ohpl.proxy.task import standard_error
+from ohpl.proxy.images import save_image
 
 TINY = dict(episodes=4, learning_starts=32, checkpoint_every=2, t_max=20)
 
@@ -140,7 +140,7 @@ def test_config_rejects_unknown_keys():
 
 
 def test_devices_resolve_and_cuda_without_a_gpu_is_refused(monkeypatch):
-    from ohpl.agent import resolve_device
+    from ohpl.proxy.agent import resolve_device
 
     assert resolve_device("cpu") == torch.device("cpu")
     monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
@@ -165,9 +165,9 @@ def tensors(obj):
 
 
 def test_checkpoints_hold_cpu_tensors_and_load_on_any_device(scene, tmp_path, monkeypatch):
-    import ohpl.agent
+    import ohpl.proxy.agent
 
-    monkeypatch.setattr(ohpl.agent, "_remove_partial", lambda partial: None)  # keep the resume checkpoint
+    monkeypatch.setattr(ohpl.proxy.agent, "_remove_partial", lambda partial: None)  # keep the resume checkpoint
     out = tmp_path / "agent.pt"
     train(scene, TARGET, DQNConfig(arch="full", **TINY), out, progress=False, device="cpu")
     for path in (out, partial_path(out)):

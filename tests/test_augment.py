@@ -1,4 +1,4 @@
-"""OHPL-aug (``ohpl.augment``): what is painted, what is kept, its seeding, and that an augmented
+"""OHPL-aug (``ohpl.proxy.augment``): what is painted, what is kept, its seeding, and that an augmented
 agent's task differs from a plain one's."""
 
 import numpy as np
@@ -6,9 +6,9 @@ import pytest
 import torch
 from conftest import TARGET
 
-from ohpl import augment
-from ohpl.agent import DQNConfig, localisation_task, read_checkpoint, train
-from ohpl.env import LocalisationEnv
+from ohpl.proxy import augment
+from ohpl.proxy.agent import DQNConfig, localisation_task, read_checkpoint, train
+from ohpl.proxy.env import LocalisationEnv
 
 TINY = dict(episodes=4, learning_starts=32, checkpoint_every=2, t_max=20)
 STILL = {"contrast": 0.0, "brightness": 0.0, "channel_gain": 0.0}  # no photometric change
@@ -88,11 +88,13 @@ def test_an_augmented_agent_has_its_own_task_and_the_same_seed_gives_the_same_ag
 
 
 def test_the_study_maps_arch_aug_to_the_augmented_full_network(scene, tmp_path):
-    from ohpl import study
+    from ohpl.provenance.layout import agent_path
+    from ohpl.study.stages.train import Training, train_agents
 
     caps = {"disc": {"image": scene, "box": TARGET}}
-    table, files = study.train_agents(tmp_path, caps, ["aug"], [3], 3, 60, {"learning_starts": 32, "t_max": 10}, 2)
-    path = study.agent_path(tmp_path, "ohpl", "disc", "aug", 3)
+    training = Training(episodes=3, margin=60, config={"learning_starts": 32, "t_max": 10}, eval_trials=2)
+    table, files = train_agents(tmp_path, caps, ["aug"], [3], training)
+    path = agent_path(tmp_path, "ohpl", "disc", "aug", 3)
     ckpt = read_checkpoint(path)
     assert path in files and ckpt["config"]["arch"] == "full" and ckpt["task"]["augment"]["version"] == augment.VERSION
     assert list(table["arch"]) == ["aug"]
@@ -100,7 +102,7 @@ def test_the_study_maps_arch_aug_to_the_augmented_full_network(scene, tmp_path):
 
 def test_ohpl_train_augment_option(scene, tmp_path):
     from ohpl.cli import main
-    from ohpl.images import save_image
+    from ohpl.proxy.images import save_image
 
     save_image(tmp_path / "I.png", scene)
     out = tmp_path / "agent.pt"

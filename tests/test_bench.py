@@ -65,7 +65,7 @@ def test_small_render_difference_covers_every_start_and_light(ycb_dir):
 
 
 def test_peer_needs_its_library(monkeypatch):
-    from ohpl import peer
+    from ohpl.proxy import peer
 
     real_import = builtins.__import__
 
@@ -92,7 +92,7 @@ def test_peer_cli_guards():
 
 def test_peer_comparison_keys():
     pytest.importorskip("stable_baselines3")
-    from ohpl.peer import compare
+    from ohpl.proxy.peer import compare
 
     figures = compare("sb3", episodes=2, trials=2)
     assert figures["peer_steps"] >= 2

@@ -1,4 +1,4 @@
-"""ohpl.claims on synthetic runs whose verdicts are known, its loader, and ohpl.seed_figures."""
+"""ohpl.analysis.claims on synthetic runs whose verdicts are known, its loader, and ohpl.analysis.seed_figures."""
 
 import json
 
@@ -6,8 +6,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from ohpl import claims, seed_figures
-from ohpl.report import STARTS
+from ohpl.analysis import claims, seed_figures
+from ohpl.analysis.report import STARTS
 
 B = 2000
 BOTTOM = ("B", "BL", "BR")
@@ -103,7 +103,7 @@ def test_paper_numbers_from_the_tables():
 
 
 def test_filter_share_is_measured_from_the_network():
-    from ohpl.network import QNetwork, parameter_counts
+    from ohpl.proxy.network import QNetwork, parameter_counts
 
     t = claims.claims_table(synth(paper_like), resamples=B).set_index("claim")
     assert t.loc["f", "ours"] == pytest.approx(100 * parameter_counts(QNetwork("full"))["filter_share"])

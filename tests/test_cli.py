@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from conftest import TARGET
 
-from ohpl.images import save_image
+from ohpl.proxy.images import save_image
 
 
 def ohpl(*args, **kw):

@@ -46,7 +46,7 @@ def test_every_option_has_help_and_states_its_real_default():
 
 
 def test_the_documented_defaults_are_the_code_defaults():
-    from ohpl.agent import DQNConfig
+    from ohpl.proxy.agent import DQNConfig
 
     assert (cli.EPISODES, cli.CHECKPOINT_EVERY) == (DQNConfig().episodes, DQNConfig().checkpoint_every)
     _, subs = subcommands()

@@ -3,7 +3,7 @@ from pathlib import Path
 import pytest
 
 from ohpl import ACTIONS
-from ohpl.report import pooled
+from ohpl.analysis.report import pooled
 from ohpl.robot.deploy import reach_runs
 
 FORWARD = [robot for _, robot in ACTIONS].index("move_forward")
@@ -27,7 +27,7 @@ def test_the_deploy_loop_needs_only_observe_move_reached_and_replays_a_recorded_
     policy sees the same states and takes the same actions, with no simulator."""
     import numpy as np
 
-    from ohpl.agent import load_agent
+    from ohpl.proxy.agent import load_agent
     from ohpl.robot.deploy import PyBulletRobot, ReplayRobot, deploy
     from ohpl.robot.env import ReachEnv
 

@@ -2,8 +2,8 @@
 
 from dataclasses import replace
 
-from ohpl import estimate
-from ohpl.agent import DQNConfig
+from ohpl.study import estimate
+from ohpl.proxy.agent import DQNConfig
 
 
 def jobs(n, arch, episodes):

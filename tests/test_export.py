@@ -14,7 +14,7 @@ AGENTS = Path(__file__).resolve().parents[1] / "results" / "paper" / "train"
 
 
 def test_export_base_through_the_api(tmp_path):
-    from ohpl.export import export_onnx, parity
+    from ohpl.proxy.export import export_onnx, parity
 
     res = export_onnx(AGENTS / "mug_base_s0.pt", tmp_path / "base.onnx")
     assert res["arch"] == "base" and (tmp_path / "base.onnx").stat().st_size > 1_000_000

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from ohpl import fetch_ycb as fy
+from ohpl.robot import fetch_ycb as fy
 
 SHARED_YCB = Path(os.environ.get("OHPL_YCB_DIR") or Path(__file__).resolve().parents[2] / "shared" / "assets" / "ycb")
 needs_ycb = pytest.mark.skipif(not SHARED_YCB.is_dir(), reason=f"no YCB test data at {SHARED_YCB}")

@@ -5,9 +5,9 @@ from conftest import TARGET
 from PIL import Image
 from test_cli import ohpl
 
-from ohpl.images import save_image
-from ohpl.task import T_MAX
-from ohpl.viz import GIF_FRAMES, TARGET_COLOUR, save_gif
+from ohpl.proxy.images import save_image
+from ohpl.proxy.task import T_MAX
+from ohpl.proxy.viz import GIF_FRAMES, TARGET_COLOUR, save_gif
 
 BOX = ",".join(map(str, TARGET))
 

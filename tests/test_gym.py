@@ -9,9 +9,9 @@ from conftest import TARGET
 from gymnasium.utils.env_checker import check_env
 
 import ohpl  # noqa: F401  registers the ids
-from ohpl.env import TRAIN_MARGIN, LocalisationEnv
+from ohpl.proxy.env import TRAIN_MARGIN, LocalisationEnv
 from ohpl.robot.env import ReachEnv
-from ohpl.task import T_MAX, reward
+from ohpl.proxy.task import T_MAX, reward
 
 
 def test_importing_ohpl_registers_both_ids_without_torch_or_pybullet():

@@ -17,10 +17,11 @@ import numpy as np
 import pytest
 import torch
 
-from ohpl import fetch_ycb as fy
-from ohpl import fused_filter, manifest
+from ohpl.robot import fetch_ycb as fy
+from ohpl.provenance import manifest
+from ohpl.proxy import fused_filter
 from ohpl.cli import main
-from ohpl.images import check_box, check_image, save_image
+from ohpl.proxy.images import check_box, check_image, save_image
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -151,7 +152,7 @@ def test_planted_kernel_in_a_shared_cache_never_runs(tmp_path, kernel_cache):
     marker = tmp_path / "ran"
     _evil_library(fused_filter.library_path(kernels, fused_filter.marches()[0]), marker, with_symbols=True)
     with pytest.warns(UserWarning, match="writable by others.*falls back to PyTorch's convs"):
-        from ohpl.network import QNetwork
+        from ohpl.proxy.network import QNetwork
 
         assert QNetwork("full").filter.impl == "channels_last"
     assert not marker.exists()
@@ -263,7 +264,7 @@ def test_gzip_bomb_and_oversized_download_are_refused(tmp_path, site, monkeypatc
 
 def test_a_killed_write_leaves_a_temp_that_the_next_write_removes(tmp_path):
     target = tmp_path / "agent.partial.pt"
-    script = ("import os, signal; from ohpl.manifest import atomic_write\n"
+    script = ("import os, signal; from ohpl.provenance.manifest import atomic_write\n"
               f"def write(tmp):\n    open(tmp, 'wb').write(b'x' * 1000); os.kill(os.getpid(), signal.SIGKILL)\n"
               f"atomic_write({str(target)!r}, write)\n")
     subprocess.run([sys.executable, "-c", script], env={**os.environ, "PYTHONPATH": str(REPO)}, timeout=60)
@@ -289,7 +290,7 @@ def test_temp_files_are_ignored_by_git():
 # -- 6. which filter ran -----------------------------------------------------------------------------
 
 def test_checkpoints_and_provenance_record_the_filter(tmp_path, scene):
-    from ohpl.agent import DQNConfig, load_agent, train
+    from ohpl.proxy.agent import DQNConfig, load_agent, train
 
     config = DQNConfig(arch="full", episodes=1, t_max=3, learning_starts=2, batch_size=2)
     train(scene, (150, 130, 80), config, tmp_path / "a.pt", progress=False)
@@ -366,12 +367,12 @@ def test_an_archive_cannot_touch_another_objects_files(tmp_path, site):
 
 # -- 10. two studies on one run folder -------------------------------------------------------------
 
-_HOLD = ("import sys, time; from ohpl.runlock import run_lock\n"
+_HOLD = ("import sys, time; from ohpl.provenance.runlock import run_lock\n"
          "with run_lock(sys.argv[1]):\n    print('held', flush=True); time.sleep(30)\n")
 
 
 def test_a_second_study_on_a_run_folder_is_refused_with_the_pid(tmp_path):
-    from ohpl.runlock import run_lock
+    from ohpl.provenance.runlock import run_lock
 
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     for stop in (signal.SIGTERM, signal.SIGKILL):  # a clean exit and a crash both release the lock
@@ -401,8 +402,8 @@ def test_target_json_values_must_be_integers(small_task, capsys, value):
 @pytest.mark.parametrize("content", ["<robot name='x'><link", "<robot name='x'><link name='b'><visual><geometry>"
                                      "<mesh filename='missing.obj'/></geometry></visual></link></robot>"])
 def test_broken_object_urdfs_give_one_line(tmp_path, content):
-    from ohpl.bullet import BulletClient, p
-    from ohpl.objects import load_object, resolve_object
+    from ohpl.robot.bullet import BulletClient, p
+    from ohpl.robot.objects import load_object, resolve_object
 
     urdf = tmp_path / "thing.urdf"
     urdf.write_text(content)
@@ -450,8 +451,8 @@ def test_bad_outs_and_seeds_give_one_line(tmp_path, small_task, capsys):
 def _checkpoint(tmp_path, **changes) -> Path:
     from dataclasses import asdict
 
-    from ohpl.agent import FORMAT, DQNConfig
-    from ohpl.network import QNetwork
+    from ohpl.proxy.agent import FORMAT, DQNConfig
+    from ohpl.proxy.network import QNetwork
 
     ckpt = {"format": FORMAT, "config": asdict(DQNConfig(arch="base")), "state_dict": QNetwork("base").state_dict(),
             "metadata": {}, "task": {}, "history": [], "progress": {"episode": 1, "step": 1, "complete": True}}
@@ -471,7 +472,7 @@ class _Planted:
 
 
 def test_crafted_checkpoints_give_one_line_and_never_run(tmp_path, small_task, capsys, monkeypatch):
-    from ohpl.network import QNetwork
+    from ohpl.proxy.network import QNetwork
 
     monkeypatch.chdir(tmp_path)
     image, target = small_task
@@ -506,7 +507,7 @@ def test_strings_floats_and_bools_are_not_integers():
         with pytest.raises(ValueError, match="box"):
             check_box(box)
     assert check_box((np.int64(1), 2, 50)) == (1, 2, 50)
-    from ohpl.agent import DQNConfig
+    from ohpl.proxy.agent import DQNConfig
 
     for field, value in (("episodes", 2.5), ("episodes", True), ("checkpoint_every", "5"), ("seed", -1)):
         with pytest.raises(ValueError, match=field):
@@ -514,10 +515,10 @@ def test_strings_floats_and_bools_are_not_integers():
 
 
 def test_train_checks_its_out_before_the_first_episode(small_task, monkeypatch, capsys):
-    import ohpl.agent
+    import ohpl.proxy.agent
 
     image, target = small_task
-    monkeypatch.setattr(ohpl.agent, "train", lambda *a, **k: pytest.fail("training started"))
+    monkeypatch.setattr(ohpl.proxy.agent, "train", lambda *a, **k: pytest.fail("training started"))
     assert main(["train", "--image", str(image), "--box", str(target), "--out", "/proc/ohpl-none/agent.pt"]) == 2
     assert "cannot write into /proc/ohpl-none" in one_error_line(capsys)
 
@@ -528,7 +529,7 @@ def _study_notebooks(d: Path, cell: str = "") -> Path:
     """Stand-in notebooks for every stage: a parameters cell, ``cell``, then the stage's manifest."""
     import nbformat
 
-    from ohpl import runner
+    from ohpl.study import runner
 
     d.mkdir()
     for stage, name in runner.STAGES.items():
@@ -536,8 +537,9 @@ def _study_notebooks(d: Path, cell: str = "") -> Path:
         nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
         params = nbformat.v4.new_code_cell('run_dir = "."\npreset = "dev"\nobjects = None\nscratch_impl = "x"')
         params.metadata["tags"] = ["parameters"]
-        body = (f"{cell}\nfrom ohpl import study\nout = study.stage_dir(run_dir, {stage!r}) / 'out.txt'\n"
-                f"out.write_text('ok')\nstudy.finish_stage(run_dir, {stage!r}, {{}}, [out])")
+        body = (f"{cell}\nfrom ohpl.provenance.layout import stage_dir\nfrom ohpl.study.stage import finish_stage\n"
+                f"out = stage_dir(run_dir, {stage!r}) / 'out.txt'\nout.write_text('ok')\n"
+                f"finish_stage(run_dir, {stage!r}, {{}}, [out])")
         nb.cells = [params, nbformat.v4.new_code_cell(body)]
         nbformat.write(nb, d / f"{name}.ipynb")
     return d
@@ -551,7 +553,7 @@ def _params(path: Path, **params) -> Path:
 
 
 def _no_stage_runs(monkeypatch):
-    from ohpl import runner
+    from ohpl.study import runner
 
     monkeypatch.setattr(runner, "_run_stages", lambda *a, **k: pytest.fail("a stage ran"))
 
@@ -559,7 +561,7 @@ def _no_stage_runs(monkeypatch):
 # -- class 1: a Python file in the run folder or the working directory never runs in a notebook --------
 
 def test_kernels_import_nothing_from_the_run_folder_or_the_working_directory(tmp_path, monkeypatch):
-    from ohpl import runner
+    from ohpl.study import runner
 
     run, cwd = tmp_path / "run", tmp_path / "cwd"
     for folder in (run, cwd):
@@ -612,7 +614,7 @@ def test_a_study_out_of_the_repository_root_or_its_folders_is_refused(tmp_path, 
 
 @pytest.mark.parametrize("value", ["false", "true", 1, "no"])
 def test_publish_must_be_a_real_boolean(tmp_path, monkeypatch, capsys, value):
-    from ohpl import runner
+    from ohpl.study import runner
 
     published = []
     monkeypatch.setattr(runner, "_run_stages", lambda *a, **k: {})
@@ -630,7 +632,7 @@ def test_publish_must_be_a_real_boolean(tmp_path, monkeypatch, capsys, value):
 def test_edited_or_garbage_cached_runs_are_computed_again(tmp_path, capsys):
     import pandas as pd
 
-    from ohpl.run_cache import cached_frame
+    from ohpl.provenance.run_cache import cached_frame
 
     calls = []
     compute = lambda: calls.append(1) or pd.DataFrame({"method": ["ohpl", "ohpl"], "success": [0.0, 1.0]})
@@ -669,7 +671,7 @@ def _png_bomb(path: Path, side: int = 30000) -> Path:
 def test_a_decompression_bomb_png_is_refused_fast_and_small(tmp_path):
     bomb = _png_bomb(tmp_path / "bomb.png")
     assert bomb.stat().st_size < 3 << 20  # 2.7 GB of pixels in 2.6 MB
-    script = ("import sys, time\nfrom ohpl.images import load_image\nstart = time.monotonic()\ntry:\n"
+    script = ("import sys, time\nfrom ohpl.proxy.images import load_image\nstart = time.monotonic()\ntry:\n"
               "    load_image(sys.argv[1])\nexcept ValueError as err:\n    print(err)\n"
               "print(time.monotonic() - start)\n"
               "print([l.split()[1] for l in open('/proc/self/status') if l.startswith('VmHWM')][0])\n")
@@ -684,7 +686,7 @@ def test_a_decompression_bomb_png_is_refused_fast_and_small(tmp_path):
 # -- class 6: YAML aliases are bounded before they are expanded -------------------------------------------
 
 def test_a_yaml_alias_bomb_is_refused_before_expansion(tmp_path, capsys):
-    from ohpl.params import load_params
+    from ohpl.study.params import load_params
 
     lines = ['a0: &a0 ["lol", "lol", "lol", "lol", "lol", "lol", "lol", "lol", "lol"]']
     lines += [f"a{i}: &a{i} [" + ", ".join([f"*a{i - 1}"] * 9) + "]" for i in range(1, 9)]
@@ -713,7 +715,7 @@ def test_box_files_that_are_fifos_or_devices_are_refused(tmp_path, small_task):
 
 
 def test_an_object_whose_mesh_is_a_fifo_is_refused(tmp_path):
-    from ohpl.objects import resolve_object
+    from ohpl.robot.objects import resolve_object
 
     os.mkfifo(tmp_path / "mesh.obj")
     urdf = tmp_path / "thing.urdf"
@@ -765,7 +767,7 @@ def _closed_port() -> int:
     ({"static_reach": {"methods": ["ohpl", "magic"]}}, "methods .* must name distinct values"),
 ])
 def test_bad_stage_values_are_refused_before_any_stage(tmp_path, monkeypatch, capsys, stages, match):
-    from ohpl import runner
+    from ohpl.study import runner
 
     p = _params(tmp_path / "p.yaml", preset="t", stages=stages)
     with pytest.raises(ValueError, match=match):
@@ -820,11 +822,11 @@ def test_an_archive_of_many_empty_files_is_refused(tmp_path, site):
 def test_a_checkpoint_bomb_and_nan_weights_are_refused(tmp_path, small_task, capsys, monkeypatch):
     import zipfile
 
-    import ohpl.agent
-    from ohpl.network import QNetwork
+    import ohpl.proxy.agent
+    from ohpl.proxy.network import QNetwork
 
     image, target = small_task
-    monkeypatch.setattr(ohpl.agent, "MAX_CHECKPOINT_BYTES", 64 << 20, raising=False)
+    monkeypatch.setattr(ohpl.proxy.agent, "MAX_CHECKPOINT_BYTES", 64 << 20, raising=False)
     padded = _checkpoint(tmp_path, padding=torch.zeros(100 << 20, dtype=torch.uint8))  # 100 MB of zeros
     squeezed = tmp_path / "squeezed.pt"
     with zipfile.ZipFile(padded) as src, zipfile.ZipFile(squeezed, "w", zipfile.ZIP_DEFLATED) as dst:
@@ -842,16 +844,16 @@ def test_a_checkpoint_bomb_and_nan_weights_are_refused(tmp_path, small_task, cap
 @pytest.fixture
 def partial_agent(tmp_path, small_task, monkeypatch):
     """A partial checkpoint of two-episode training (every episode checkpointed), the agent file gone."""
-    import ohpl.agent
+    import ohpl.proxy.agent
 
     image, target = small_task
     out = tmp_path / "agent.pt"
     with monkeypatch.context() as m:
-        m.setattr(ohpl.agent, "_remove_partial", lambda partial: None)
+        m.setattr(ohpl.proxy.agent, "_remove_partial", lambda partial: None)
         assert main(["train", "--image", str(image), "--box", str(target), "--out", str(out), "--episodes", "2",
                      "--checkpoint-every", "1"]) == 0
     out.unlink()
-    return out, ohpl.agent.partial_path(out)
+    return out, ohpl.proxy.agent.partial_path(out)
 
 
 def _tamper(path: Path, change) -> None:
@@ -882,7 +884,7 @@ def test_a_damaged_partial_checkpoint_gives_one_line_on_resume(partial_agent, sm
 # -- class 13: recursion bounded ------------------------------------------------------------------------------
 
 def test_long_extends_chains_and_deep_nesting_give_one_line(tmp_path, small_task, capsys):
-    from ohpl.params import load_params
+    from ohpl.study.params import load_params
 
     for i in range(1200):
         (tmp_path / f"p{i}.yaml").write_text(f"extends: p{i + 1}.yaml\n" if i < 1199 else "preset: t\n")
@@ -897,7 +899,8 @@ def test_long_extends_chains_and_deep_nesting_give_one_line(tmp_path, small_task
     box.write_text("[" * 30_000 + "]" * 30_000)  # within the box file's 64 kB
     assert main(["localise", "--policy", "random", "--image", str(image), "--box", str(box), "--trials", "1"]) == 2
     assert "nested over 64 levels" in one_error_line(capsys)
-    from ohpl import bounded, runner
+    from ohpl.provenance import bounded
+    from ohpl.study import runner
 
     marker = runner.marker_path(tmp_path / "run", "capture")
     marker.parent.mkdir(parents=True)
@@ -910,7 +913,7 @@ def test_long_extends_chains_and_deep_nesting_give_one_line(tmp_path, small_task
 # -- class 14: code named by a params file (or one it extends) runs only with --allow-code ------------------
 
 def test_scratch_impl_from_an_extended_file_needs_allow_code(tmp_path, monkeypatch, capsys):
-    from ohpl import runner
+    from ohpl.study import runner
 
     (tmp_path / "base.yaml").write_text("preset: t\nstages:\n  scratch:\n    scratch_impl: planted:train\n")
     p = tmp_path / "study.yaml"
@@ -941,7 +944,8 @@ def test_damaged_markers_records_and_a_full_disk_give_no_traceback(tmp_path, mon
 
     import papermill
 
-    from ohpl import agent_files, runner
+    from ohpl.proxy import agent_files
+    from ohpl.study import runner
 
     for mark in ([], {"hash": "h", "outputs": 5}, {"hash": "h", "outputs": [1]}, "[[["):
         path = runner.marker_path(tmp_path, "capture")
@@ -983,7 +987,7 @@ def test_two_trains_on_one_out_cannot_both_write(tmp_path, small_task):
 # -- class 17: the smaller ones -----------------------------------------------------------------------------------
 
 def test_run_dir_with_a_tilde_and_relative_object_paths(tmp_path, monkeypatch):
-    from ohpl import runner
+    from ohpl.study import runner
 
     monkeypatch.setenv("HOME", str(tmp_path / "home"))
     monkeypatch.chdir(tmp_path)
@@ -1001,7 +1005,7 @@ def test_run_dir_with_a_tilde_and_relative_object_paths(tmp_path, monkeypatch):
 def test_a_ycb_folder_with_a_quote_in_its_path_gives_a_valid_urdf(tmp_path, monkeypatch):
     import xml.etree.ElementTree as ET
 
-    from ohpl.objects import resolve_object
+    from ohpl.robot.objects import resolve_object
 
     root = tmp_path / 'my "ycb" & <objects>'
     obj = root / "025_mug" / "google_16k" / "textured.obj"
@@ -1015,7 +1019,7 @@ def test_a_ycb_folder_with_a_quote_in_its_path_gives_a_valid_urdf(tmp_path, monk
 
 
 def test_a_parse_error_in_an_extended_file_shows_none_of_its_contents(tmp_path):
-    from ohpl.params import load_params
+    from ohpl.study.params import load_params
 
     (tmp_path / "secret.yaml").write_text('name: study\ntoken: "s3cr3t-value\n')  # an unclosed quote
     (tmp_path / "p.yaml").write_text("extends: secret.yaml\n")

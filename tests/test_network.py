@@ -4,8 +4,8 @@ import pytest
 import torch
 from torch.nn import functional as F
 
-from ohpl import fused_filter
-from ohpl.network import FILTER_IMPLS, QNetwork, StridedConv2d, filter_provenance, parameter_counts
+from ohpl.proxy import fused_filter
+from ohpl.proxy.network import FILTER_IMPLS, QNetwork, StridedConv2d, filter_provenance, parameter_counts
 
 
 def test_shapes_and_parameter_counts():
@@ -195,7 +195,7 @@ def test_the_legacy_build_compiles_its_own_source():
 
 
 def test_kernel_dilations_come_from_the_network():
-    from ohpl.network import FILTER_DILATIONS
+    from ohpl.proxy.network import FILTER_DILATIONS
 
     assert f"-DOHPL_DILATIONS={','.join(map(str, FILTER_DILATIONS))}" in fused_filter.build_flags("")
     assert "{1, 2, 4, 1}" not in fused_filter.SOURCE.read_text()

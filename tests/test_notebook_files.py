@@ -1,5 +1,5 @@
 """The committed notebooks as files: kept in normal form, and a save by JupyterLab changes no stage key
-and leaves git clean (``ohpl.notebooks``)."""
+and leaves git clean (``ohpl.study.notebooks``)."""
 
 import importlib
 import json
@@ -8,8 +8,8 @@ import subprocess
 
 import pytest
 
-from ohpl import notebooks, runner
-from ohpl.params import load_params
+from ohpl.study import notebooks, runner
+from ohpl.study.params import load_params
 
 LANGUAGE_INFO = {"codemirror_mode": {"name": "ipython", "version": 3}, "file_extension": ".py",
                  "mimetype": "text/x-python", "name": "python", "nbconvert_exporter": "python",
@@ -24,7 +24,7 @@ def test_committed_notebooks_are_in_normal_form():
     for stem in runner.STAGES.values():
         path = runner.NOTEBOOKS / f"{stem}.ipynb"
         text = path.read_text()
-        assert text == notebooks.normal_text(text), f"{path} has drifted: normalise it (ohpl.notebooks)"
+        assert text == notebooks.normal_text(text), f"{path} has drifted: normalise it (ohpl.study.notebooks)"
         assert all("id" in c for c in json.loads(text)["cells"]), f"{path}: a cell without an id"
 
 
@@ -111,7 +111,7 @@ def test_an_edited_parameter_changes_its_stages_keys_and_git_sees_it(checkout):
 
 
 def test_jupyter_server_enables_the_extension():
-    assert enabled_server_extensions() == ["ohpl.notebooks"]
+    assert enabled_server_extensions() == ["ohpl.study.notebooks"]
 
 
 def test_the_hook_leaves_other_notebooks_alone(tmp_path):
@@ -122,8 +122,8 @@ def test_the_hook_leaves_other_notebooks_alone(tmp_path):
 
 LAB = """
 import pathlib, sys
-import ohpl.notebooks
-ohpl.notebooks.FOLDER = pathlib.Path(sys.argv[1]).resolve()  # the copy's notebooks, as the study's
+import ohpl.study.notebooks
+ohpl.study.notebooks.FOLDER = pathlib.Path(sys.argv[1]).resolve()  # the copy's notebooks, as the study's
 from jupyterlab.labapp import main
 sys.argv = ["jupyter-lab", "--no-browser", "--allow-root", "--ServerApp.ip=127.0.0.1", f"--ServerApp.port={sys.argv[2]}",
             "--ServerApp.token=ohpl-test", f"--ServerApp.root_dir={sys.argv[3]}"]

@@ -9,7 +9,7 @@ import pandas as pd
 import pytest
 import yaml
 
-from ohpl import runner
+from ohpl.study import runner
 
 pytestmark = pytest.mark.slow
 
@@ -111,7 +111,7 @@ def test_a_missing_scratch_trainer_fails_clearly(tiny_run, tmp_path):
 def test_train_notebook_on_your_own_image(tmp_path, scene):
     import papermill
 
-    from ohpl.images import save_image
+    from ohpl.proxy.images import save_image
 
     save_image(tmp_path / "mine.png", scene)
     params = {"run_dir": str(tmp_path / "run"), "preset": "tiny", "image": str(tmp_path / "mine.png"),
@@ -135,7 +135,7 @@ def test_a_notebook_run_by_hand_shows_one_bar_updating_in_place_and_nothing_on_s
     from papermill.iorw import load_notebook_node
     from papermill.parameterize import parameterize_notebook
 
-    from ohpl.images import save_image
+    from ohpl.proxy.images import save_image
 
     save_image(tmp_path / "mine.png", scene)
     nb = parameterize_notebook(load_notebook_node(str(runner.NOTEBOOKS / "02_train.ipynb")), {

@@ -7,8 +7,8 @@ from pathlib import Path
 from conftest import TARGET, synthetic_scene
 from test_cli import assert_one_line_error, ohpl
 
-from ohpl.agent import DQNConfig, load_agent, train
-from ohpl.objects import describe, object_record, resolve_object
+from ohpl.proxy.agent import DQNConfig, load_agent, train
+from ohpl.robot.objects import describe, object_record, resolve_object
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -33,7 +33,7 @@ def test_reach_refuses_a_ycb_agent_on_the_fallback_mug_unless_told(tmp_path, ycb
 
 def test_an_agent_trained_on_a_capture_records_its_object(tmp_path):
     from ohpl.cli import box_object
-    from ohpl.images import save_image
+    from ohpl.proxy.images import save_image
 
     record = object_record(resolve_object("duck"))
     (tmp_path / "target.json").write_text(json.dumps({**dict(zip("xyw", TARGET)), "object": record}))

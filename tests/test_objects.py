@@ -7,9 +7,9 @@ import numpy as np
 import pybullet as p
 import pytest
 
-from ohpl import objects
-from ohpl.bullet import BulletClient
-from ohpl.objects import load_object, resolve_object
+from ohpl.robot import objects
+from ohpl.robot.bullet import BulletClient
+from ohpl.robot.objects import load_object, resolve_object
 
 # The test data: the shared assets beside the checkout, else $OHPL_YCB_DIR (same layout: URDFs at its root).
 SHARED_YCB = Path(__file__).resolve().parents[2] / "shared" / "assets" / "ycb"

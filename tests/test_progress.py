@@ -3,7 +3,8 @@
 import os
 import time
 
-from ohpl import jobs, progress, runner
+from ohpl import progress
+from ohpl.study import jobs, runner
 from test_study import write_notebooks, write_params
 
 
@@ -55,14 +56,15 @@ def test_running_jobs_say_how_far_they_are(tmp_path, monkeypatch):
 
 
 def test_a_training_job_reports_its_checkpointed_episodes(tmp_path):
-    from ohpl import study
-    from ohpl.agent import DQNConfig, history_csv_path, partial_path
+    from ohpl.provenance.layout import history_csv_path, partial_path
+    from ohpl.proxy.agent import DQNConfig
+    from ohpl.study.training import training_status
 
     job = {"out": tmp_path / "mug_full_s0.pt", "config": DQNConfig(episodes=1000)}
-    assert study._training_status(job) is None  # no checkpoint yet
+    assert training_status(job) is None  # no checkpoint yet
     history_csv_path(partial_path(job["out"])).write_text("episode,return\n" + "0,1.0\n" * 650)
-    assert study._training_status(job) == "650/1000 episodes"
-    assert study._training_status({"label": "a reach model"}) is None
+    assert training_status(job) == "650/1000 episodes"
+    assert training_status({"label": "a reach model"}) is None
 
 
 def test_without_a_study_nothing_is_written(tmp_path, monkeypatch):
@@ -75,11 +77,11 @@ def test_without_a_study_nothing_is_written(tmp_path, monkeypatch):
 def test_a_stage_kernel_reports_to_the_study(tmp_path):
     """The folder reaches the stages' kernels: a stand-in stage reports mid-run, and the study
     cleans it up after."""
-    cell = ('import os\nfrom pathlib import Path\nfrom ohpl import progress, study\n'
-            'progress.report("stand-in jobs", 1, 2)\n'
-            'out = study.stage_dir(run_dir, "capture") / "seen.txt"\n'
+    cell = ('import os\nfrom pathlib import Path\nfrom ohpl import progress\nfrom ohpl.provenance.layout import stage_dir\n'
+            'from ohpl.study.stage import finish_stage\nprogress.report("stand-in jobs", 1, 2)\n'
+            'out = stage_dir(run_dir, "capture") / "seen.txt"\n'
             'out.write_text(str(sorted(p.name for p in Path(os.environ[progress.ENV]).iterdir())))\n'
-            'study.finish_stage(run_dir, "capture", {}, [out])')
+            'finish_stage(run_dir, "capture", {}, [out])')
     nbs = write_notebooks(tmp_path / "nbs", 'run_dir = "."\npreset = "dev"', {"capture": cell})
     run = tmp_path / "run"
     runner.run_study(write_params(tmp_path / "p.yaml", preset="t"), stages=["capture"], notebooks_dir=nbs,

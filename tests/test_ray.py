@@ -16,7 +16,7 @@ import pandas as pd
 import pytest
 import yaml
 
-from ohpl import jobs, runner
+from ohpl.study import jobs, runner
 
 pytestmark = pytest.mark.slow
 

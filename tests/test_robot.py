@@ -9,12 +9,12 @@ import pybullet as p
 import pytest
 
 from ohpl import ACTIONS
-from ohpl.images import jaccard, to_state
-from ohpl.objects import object_record, resolve_object
+from ohpl.proxy.images import jaccard, to_state
+from ohpl.robot.objects import object_record, resolve_object
 from ohpl.robot import ReachEnv
 from ohpl.robot import scene as sc
 from ohpl.robot.arm import REST_POSE
-from ohpl.task import T_MAX
+from ohpl.proxy.task import T_MAX
 from ohpl.robot.capture import capture, mask_jaccard, object_mask, silhouette_depth, target_box
 from ohpl.robot.deploy import reach, success_stats
 
@@ -281,7 +281,7 @@ def test_capture_writes_I_box_tests_and_manifest(tmp_path):
     assert manifest["params"]["box_at_object_centre"] == [120, 120, 120]
     assert manifest["params"]["silhouette_depth"] == pytest.approx(res["silhouette_depth"])
     assert manifest["renderer"] in ("egl", "tiny") and manifest["params"]["object"] == OBJECT
-    from ohpl.images import load_image
+    from ohpl.proxy.images import load_image
 
     assert load_image(tmp_path / "image.png").shape == (360, 360, 3)
 
@@ -305,7 +305,7 @@ def test_cli_commands_refuse_bad_input(tmp_path):
 
 
 def test_bullet_client_binds_its_physics_client(env):
-    from ohpl.bullet import BulletClient
+    from ohpl.robot.bullet import BulletClient
 
     bullet = env.scene.bullet
     assert bullet.id == env.sim.client and bullet.GEOM_BOX == p.GEOM_BOX

@@ -1,4 +1,4 @@
-"""ohpl.stats against hand-computed cases."""
+"""ohpl.analysis.stats against hand-computed cases."""
 
 import math
 
@@ -6,7 +6,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from ohpl import stats
+from ohpl.analysis import stats
 
 B = 2000  # resamples: enough for the checks below, quick
 

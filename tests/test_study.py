@@ -21,12 +21,14 @@ import pytest
 import torch
 import yaml
 
-from ohpl import params as params_file
-from ohpl import agent_files, reach, report, runner, study
-from ohpl.agent import DQNConfig, history_csv_path, load_agent, partial_path
-from ohpl.manifest import write_json
-from ohpl.task import standard_error
-from ohpl.scratch import scratch_task
+from ohpl.study import params as params_file
+from ohpl.analysis import report
+from ohpl.proxy import agent_files
+from ohpl.study import reach, runner, work
+from ohpl.proxy.agent import DQNConfig, history_csv_path, load_agent, partial_path
+from ohpl.provenance.manifest import write_json
+from ohpl.proxy.task import standard_error
+from ohpl.robot.scratch import scratch_task
 
 
 # -- numbers -----------------------------------------------------------------------------------------
@@ -89,7 +91,7 @@ def test_paper_tables_are_transcribed_whole():
     assert all(len(v) == 8 for v in report.PAPER_TABLE2.values()) and len(report.PAPER_TABLE2) == 4
     assert report.PAPER_TABLE1[("OHPL", "full")]["BL"] == (54.2, 10.2)
     assert report.PAPER_TABLE2[("Scratch", "full")]["cracker"] == (98.8, 1.2)
-    from ohpl.objects import PAPER_OBJECTS
+    from ohpl.robot.objects import PAPER_OBJECTS
 
     assert set(report.TABLE2_OBJECTS) == set(PAPER_OBJECTS)
 
@@ -130,13 +132,13 @@ def test_a_figure_saved_twice_gives_the_same_bytes(tmp_path):
 
 OK_CELL = '''
 from pathlib import Path
-from ohpl import study
-out = study.stage_dir(run_dir, "{stage}") / "out.txt"
+from ohpl.study import work
+out = work.stage_dir(run_dir, "{stage}") / "out.txt"
 n = int(out.read_text()) + 1 if out.exists() else 1
 out.write_text(str(n))
 if fail:
     raise RuntimeError("boom in {stage}")
-study.finish_stage(run_dir, "{stage}", {{"value": value}}, [out])
+work.finish_stage(run_dir, "{stage}", {{"value": value}}, [out])
 '''
 
 
@@ -231,7 +233,7 @@ def test_git_keeps_the_paper_run_folder_but_not_unfinished_checkpoints():
     if not (runner.REPO / ".git").exists():
         pytest.skip("not a git checkout")
     run_dir = params_file.load_params(runner.REPO / "params" / "paper.yaml")["run_dir"]
-    agent, other_seed = (study.agent_path(run_dir, "scratch", "mug", "full", s) for s in (0, 3))
+    agent, other_seed = (work.agent_path(run_dir, "scratch", "mug", "full", s) for s in (0, 3))
     paths = [agent, history_csv_path(agent), history_csv_path(other_seed),
              partial_path(agent), history_csv_path(partial_path(agent)), other_seed, agent.with_suffix(".stale.pt")]
     check = subprocess.run(["git", "check-ignore", "--no-index", *map(str, paths)], cwd=runner.REPO,
@@ -247,30 +249,30 @@ def test_git_keeps_the_paper_run_folder_but_not_unfinished_checkpoints():
 
 def test_agent_weights_may_be_absent_when_their_sha256_is_recorded(tmp_path):
     run = tmp_path / "run"
-    agent, log = study.stage_dir(run, "train") / "mug_full_s1.pt", run / "train" / "mug_full_s1.history.csv"
+    agent, log = work.stage_dir(run, "train") / "mug_full_s1.pt", run / "train" / "mug_full_s1.history.csv"
     agent.write_bytes(b"weights")
     log.write_text("episode\n")
-    man = json.loads(study.finish_stage(run, "train", {}, [agent, log]).read_text())
+    man = json.loads(work.finish_stage(run, "train", {}, [agent, log]).read_text())
     assert man["weights_sha256"] == {"train/mug_full_s1.pt": hashlib.sha256(b"weights").hexdigest()}
     write_json(runner.marker_path(run, "train"), {"hash": "h", "outputs": man["outputs"],
                                                           "weights_sha256": man["weights_sha256"]})
     agent.unlink()
     assert runner.stage_complete(run, "train", "h")  # the weights are not in git, their digest is
     with pytest.raises(FileNotFoundError, match="kept out of git.*records its SHA-256.*again with --force"):
-        study.require(agent, "train")
+        work.require(agent, "train")
     log.unlink()
     assert not runner.stage_complete(run, "train", "h")  # any other output must be there
     log.write_text("episode\n")
     agent.write_bytes(b"weights")  # retrained bit for bit: nothing to say
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        study.finish_stage(run, "train", {}, [agent, log])
+        work.finish_stage(run, "train", {}, [agent, log])
     agent.write_bytes(b"other weights")
     with pytest.warns(UserWarning, match="1 agent file.*differ from those recorded.*train/mug_full_s1.pt"):
-        study.finish_stage(run, "train", {}, [agent, log])
+        work.finish_stage(run, "train", {}, [agent, log])
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        study.finish_stage(run, "train", {"episodes": 2}, [agent, log])  # other parameters: other agents
+        work.finish_stage(run, "train", {"episodes": 2}, [agent, log])  # other parameters: other agents
 
 
 def test_skip_rerun_on_change_and_failure_report(notebooks, tmp_path):
@@ -328,12 +330,12 @@ def test_publish_copies_figures_and_tables_only_when_asked_and_the_run_is_comple
 
 
 def test_objects_resolve_from_count_list_or_all(monkeypatch):
-    monkeypatch.setattr("ohpl.objects.default_objects", lambda: ["a", "b", "c"])
-    assert study.resolve_objects(None) == ["a", "b", "c"]
-    assert study.resolve_objects(2) == ["a", "b"]
-    assert study.resolve_objects(["mug"]) == ["mug"]
+    monkeypatch.setattr("ohpl.robot.objects.default_objects", lambda: ["a", "b", "c"])
+    assert work.resolve_objects(None) == ["a", "b", "c"]
+    assert work.resolve_objects(2) == ["a", "b"]
+    assert work.resolve_objects(["mug"]) == ["mug"]
     with pytest.raises(ValueError, match="first 4"):
-        study.resolve_objects(4)
+        work.resolve_objects(4)
 
 
 # -- resume ----------------------------------------------------------------------------------------------
@@ -346,7 +348,7 @@ def synthetic():
 
 
 def test_interrupted_training_resumes_from_its_checkpoint(tmp_path, monkeypatch):
-    import ohpl.agent as agent_mod
+    import ohpl.proxy.agent as agent_mod
 
     image, box = synthetic()
     config = DQNConfig(arch="base", episodes=4, checkpoint_every=2, learning_starts=32, t_max=10)
@@ -359,7 +361,7 @@ def test_interrupted_training_resumes_from_its_checkpoint(tmp_path, monkeypatch)
 
     monkeypatch.setattr(agent_mod, "_write_history", interrupt)
     with pytest.raises(KeyboardInterrupt):
-        study.train_agent(image, box, config, out, log=lambda *_: None)
+        work.train_agent(image, box, config, out, log=lambda *_: None)
     monkeypatch.setattr(agent_mod, "_write_history", real)
     assert not out.exists() and not load_agent(partial_path(out)).metadata["progress"]["complete"]
     assert not history_csv_path(out).exists()
@@ -371,7 +373,7 @@ def test_interrupted_training_resumes_from_its_checkpoint(tmp_path, monkeypatch)
     assert agent_files.set_aside_if_stale(other, replace(config, episodes=3), log=lambda m: None)
     assert partial_path(other.with_suffix(".stale.pt")).is_file() and not partial_path(other).exists()
     logs = []
-    study.train_agent(image, box, config, out, log=logs.append)
+    work.train_agent(image, box, config, out, log=logs.append)
     assert any("resuming at episode 2" in m for m in logs)
     hist = pd.read_csv(history_csv_path(out))
     assert len(hist) == 4 and hist["episode"].tolist() == [0, 1, 2, 3]
@@ -380,11 +382,11 @@ def test_interrupted_training_resumes_from_its_checkpoint(tmp_path, monkeypatch)
     assert not partial_path(out).exists() and not history_csv_path(partial_path(out)).exists()
     # a changed config never silently reuses the old agent: it is set aside and trained afresh
     logs = []
-    study.train_agent(image, box, replace(config, episodes=3), out, log=logs.append)
+    work.train_agent(image, box, replace(config, episodes=3), out, log=logs.append)
     assert any("stale" in m for m in logs) and out.with_suffix(".stale.pt").is_file()
     assert len(pd.read_csv(history_csv_path(out))) == 3
     logs = []  # and so does another margin (the task, not the config)
-    study.train_agent(image, box, replace(config, episodes=3), out, log=logs.append, margin=0)
+    work.train_agent(image, box, replace(config, episodes=3), out, log=logs.append, margin=0)
     assert any("stale" in m for m in logs) and load_agent(out).metadata["task"]["margin"] == 0
     # the first agent set aside is kept, not overwritten by the second
     assert load_agent(out.with_suffix(".stale.pt")).config.episodes == 4
@@ -395,36 +397,36 @@ def test_interrupted_training_resumes_from_its_checkpoint(tmp_path, monkeypatch)
     with pytest.raises(ValueError, match="older ohpl .*train it again"):
         load_agent(out)
     logs = []
-    study.train_agent(image, box, replace(config, episodes=3), out, log=logs.append, margin=0)
+    work.train_agent(image, box, replace(config, episodes=3), out, log=logs.append, margin=0)
     assert any("made by an older ohpl" in m for m in logs) and load_agent(out).metadata["progress"]["complete"]
 
 
 def test_a_trained_agents_proxy_row_is_cached_until_the_agent_or_its_evaluation_changes(tmp_path, monkeypatch):
-    import ohpl.evaluate
+    import ohpl.proxy.evaluate
 
     image, box = synthetic()
     caps = {"disc": {"image": image, "box": box}}
     args = (tmp_path, caps, ["base"], [0], 3, 60, {"learning_starts": 32, "t_max": 10})
-    first, _ = study.train_agents(*args, 4)
+    first, _ = work.train_agents(*args, 4)
     calls = []
-    real = ohpl.evaluate.localise
-    monkeypatch.setattr(ohpl.evaluate, "localise", lambda *a, **k: calls.append(k) or real(*a, **k))
-    again, _ = study.train_agents(*args, 4)
+    real = ohpl.proxy.evaluate.localise
+    monkeypatch.setattr(ohpl.proxy.evaluate, "localise", lambda *a, **k: calls.append(k) or real(*a, **k))
+    again, _ = work.train_agents(*args, 4)
     assert calls == []  # the same agent and evaluation: the cached row, no evaluation
     pd.testing.assert_frame_equal(again, first)
-    study.train_agents(*args, 5)  # other trials: evaluated afresh
+    work.train_agents(*args, 5)  # other trials: evaluated afresh
     assert [k["trials"] for k in calls] == [5]
-    agent = study.agent_path(tmp_path, "ohpl", "disc", "base", 0)
+    agent = work.agent_path(tmp_path, "ohpl", "disc", "base", 0)
     agent.unlink()  # its weights elsewhere, its record here: neither trained nor evaluated again
-    pd.testing.assert_frame_equal(study.train_agents(*args, 5)[0], again)
+    pd.testing.assert_frame_equal(work.train_agents(*args, 5)[0], again)
     assert [k["trials"] for k in calls] == [5] and not agent.exists()
     agent_files.record_path(agent).unlink()  # the agent retrained (another file): evaluated afresh
-    study.train_agents(*args, 5)
+    work.train_agents(*args, 5)
     assert [k["trials"] for k in calls] == [5, 5]
 
 
 def test_a_cached_frame_is_reused_for_its_key_and_computed_afresh_for_another(tmp_path):
-    from ohpl.run_cache import cached_frame
+    from ohpl.provenance.run_cache import cached_frame
 
     calls = []
     compute = lambda: calls.append(1) or pd.DataFrame({"success": [1.0, float("nan")]})
@@ -456,7 +458,7 @@ def test_the_committed_reach_runs_keep_their_cache_keys(monkeypatch):
     """The paper run's cached static and sweep runs are filed under the keys the code builds now,
     their CSVs' digests included, but for the code digest: that is the digest of the code that
     made them (a change to the code they ran makes them stale, and a study recomputes them)."""
-    from ohpl import sweeps
+    from ohpl.study import sweeps
 
     run_dir, keys = runner.REPO / "results" / "paper", []
     capture = lambda path, key, compute: keys.append((path, key)) or pd.DataFrame()
@@ -476,9 +478,9 @@ def test_the_committed_reach_runs_keep_their_cache_keys(monkeypatch):
 def test_scratch_agents_train_and_reach_in_worker_processes(tmp_path):
     config = DQNConfig(episodes=2, t_max=4, learning_starts=4, batch_size=4, checkpoint_every=1)
     jobs = [{"object": "mug", "arch": arch, "config": replace(config, arch=arch), "progress": False,
-             "out": study.agent_path(tmp_path, "scratch", "mug", arch, 0), "resume": True, "random_steps": 4}
+             "out": work.agent_path(tmp_path, "scratch", "mug", arch, 0), "resume": True, "random_steps": 4}
             for arch in ("base", "full")]
-    study.train_scratch_agents(jobs, workers=2)
+    work.train_scratch_agents(jobs, workers=2)
     for job in jobs:
         agent = load_agent(job["out"])
         assert agent.metadata["progress"]["complete"] and agent.config.arch == job["arch"]
@@ -502,26 +504,26 @@ def test_scratch_agents_train_and_reach_in_worker_processes(tmp_path):
     assert not out.exists() and out.with_suffix(".stale.pt").is_file()
     bad = [{**jobs[0], "object": "no_such_object", "out": tmp_path / "bad.pt"}]
     with pytest.raises(ValueError, match="no_such_object"):
-        study.train_scratch_agents(bad, workers=2)
+        work.train_scratch_agents(bad, workers=2)
     with pytest.raises(ValueError, match="workers must be at least 1"):
-        study.train_scratch_agents(jobs, workers=0)
+        work.train_scratch_agents(jobs, workers=0)
     # on another machine, from what git keeps (histories, records, cached runs) without the weights:
     # the agents are not trained again and their runs come from the cache
-    study.train_scratch_agents(jobs, workers=1)  # the agent set aside above, trained again
+    work.train_scratch_agents(jobs, workers=1)  # the agent set aside above, trained again
     before = grid("two", 1)
     histories = [history_csv_path(job["out"]).read_bytes() for job in jobs]
     digests = [hashlib.sha256(job["out"].read_bytes()).hexdigest() for job in jobs]
     assert [agent_files.read_record(job["out"])["sha256"] for job in jobs] == digests
     for job in jobs:
         job["out"].unlink()
-    study.train_scratch_agents(jobs, workers=1)
+    work.train_scratch_agents(jobs, workers=1)
     assert [history_csv_path(job["out"]).read_bytes() for job in jobs] == histories
     assert not any(job["out"].exists() for job in jobs)
     pd.testing.assert_frame_equal(grid("two", 1), before)
     (tmp_path / "two" / "runs" / "scratch_full_mug_s0.csv").unlink()  # an evaluation not cached needs the file
     with pytest.raises(FileNotFoundError, match=f"mug_full_s0.pt \\(SHA-256 {digests[1]}\\) is not on this machine"):
         grid("two", 1)
-    study.train_scratch_agents([{**jobs[1], "config": replace(jobs[1]["config"], episodes=3)}], workers=1)
+    work.train_scratch_agents([{**jobs[1], "config": replace(jobs[1]["config"], episodes=3)}], workers=1)
     assert load_agent(jobs[1]["out"]).config.episodes == 3  # recorded for other parameters: trained
 
 
@@ -532,7 +534,7 @@ def test_an_error_stops_the_other_scratch_worker_at_once(tmp_path):
     jobs = [{"role": role, "pid_file": pid_file} for role in ("sleep", "fail")]
     start = time.monotonic()
     with pytest.raises(ValueError, match="this trainer fails"):
-        study.train_scratch_agents(jobs, workers=2, scratch_impl="conftest:stand_in_trainer")
+        work.train_scratch_agents(jobs, workers=2, scratch_impl="conftest:stand_in_trainer")
     assert time.monotonic() - start < 60  # not the sleeper's 300 s
     pid = int(pid_file.read_text())
     assert _gone(pid, within_s=5), f"worker {pid} still runs"  # terminated, not left to finish
@@ -560,13 +562,13 @@ def test_ctrl_c_stops_the_study_its_kernel_and_scratch_workers(tmp_path):
     import time
 
     cell = (f"import os, sys\nsys.path.insert(0, {str(Path(__file__).parent)!r})\nfrom pathlib import Path\n"
-            f"from ohpl import study\nPath({str(tmp_path / 'kernel.pid')!r}).write_text(str(os.getpid()))\n"
-            f"study.train_scratch_agents([{{'role': 'sleep', 'pid_file': {str(tmp_path / 'w0.pid')!r}}}, "
+            f"from ohpl.study import work\nPath({str(tmp_path / 'kernel.pid')!r}).write_text(str(os.getpid()))\n"
+            f"work.train_scratch_agents([{{'role': 'sleep', 'pid_file': {str(tmp_path / 'w0.pid')!r}}}, "
             f"{{'role': 'sleep', 'pid_file': {str(tmp_path / 'w1.pid')!r}}}], workers=2, "
             f"scratch_impl='conftest:stand_in_trainer')")
     nbs = write_notebooks(tmp_path / "nbs", 'run_dir = "."', {"capture": cell})  # it sleeps in two workers
     p = write_params(tmp_path / "p.yaml", preset="t")
-    code = (f"from ohpl import runner; runner.run_study({str(p)!r}, stages=['capture'], notebooks_dir={str(nbs)!r}, "
+    code = (f"from ohpl.study import runner; runner.run_study({str(p)!r}, stages=['capture'], notebooks_dir={str(nbs)!r}, "
             f"out={str(tmp_path / 'run')!r}, progress=False)")
     # a terminal's Ctrl-C: SIGINT to the foreground process group (the kernel has a session of its own)
     proc = subprocess.Popen([sys.executable, "-c", code], start_new_session=True, stderr=subprocess.DEVNULL,
@@ -606,7 +608,7 @@ def test_seeds_are_a_checked_list_and_a_single_seed_still_works(notebooks, tmp_p
 
 
 def test_a_stage_key_covers_the_code_it_runs(notebooks, monkeypatch):
-    from ohpl import code_digest
+    from ohpl.provenance import code_digest
 
     params = runner.stage_parameters({"value": 1}, notebooks)
     before = runner.stage_hashes(params, notebooks)
@@ -617,21 +619,21 @@ def test_a_stage_key_covers_the_code_it_runs(notebooks, monkeypatch):
 def test_the_code_digest_follows_imports_and_sees_an_edit(tmp_path, monkeypatch):
     import shutil as sh
 
-    from ohpl import code_digest
+    from ohpl.provenance import code_digest
 
-    closure = {p.name for p in code_digest.closure("ohpl.agent")}
+    closure = {p.name for p in code_digest.closure("ohpl.proxy.agent")}
     assert {"agent.py", "env.py", "network.py", "task.py"} <= closure and "report.py" not in closure
     copy = tmp_path / "ohpl"
     sh.copytree(code_digest.PACKAGE, copy, ignore=sh.ignore_patterns("__pycache__"))
     monkeypatch.setattr(code_digest, "PACKAGE", copy)
     code_digest.closure.cache_clear()
     try:
-        agent, package = code_digest.module_digest("ohpl.agent"), code_digest.package_digest()
+        agent, package = code_digest.module_digest("ohpl.proxy.agent"), code_digest.package_digest()
         (copy / "report.py").write_text((copy / "report.py").read_text() + "\n# an edit\n")
-        assert code_digest.module_digest("ohpl.agent") == agent  # the trainer does not import the report
+        assert code_digest.module_digest("ohpl.proxy.agent") == agent  # the trainer does not import the report
         assert code_digest.package_digest() != package
         (copy / "task.py").write_text((copy / "task.py").read_text().replace("ALPHA = 0.5", "ALPHA = 0.25"))
-        assert code_digest.module_digest("ohpl.agent") != agent  # the reward changed: agents are stale
+        assert code_digest.module_digest("ohpl.proxy.agent") != agent  # the reward changed: agents are stale
     finally:
         code_digest.closure.cache_clear()
 
@@ -640,26 +642,26 @@ def test_an_agent_made_by_other_code_is_set_aside(tmp_path):
     image, box = synthetic()
     config = DQNConfig(arch="base", episodes=2, checkpoint_every=1, learning_starts=32, t_max=5)
     out = tmp_path / "a.pt"
-    study.train_agent(image, box, config, out, log=lambda m: None)
+    work.train_agent(image, box, config, out, log=lambda m: None)
     ckpt = torch.load(out, weights_only=True)
     torch.save({**ckpt, "task": {**ckpt["task"], "code": "older code"}}, out)
     logs = []
-    study.train_agent(image, box, config, out, log=logs.append)
+    work.train_agent(image, box, config, out, log=logs.append)
     assert any("by other code" in m for m in logs) and out.with_suffix(".stale.pt").is_file()
 
 
 def test_a_relative_run_dir_is_the_repositorys_and_reach_stages_read_only_their_methods():
-    assert study.resolve_run_dir("runs/dev") == runner.REPO / "runs" / "dev"
-    assert study.resolve_run_dir("/tmp/x") == Path("/tmp/x")
+    assert work.resolve_run_dir("runs/dev") == runner.REPO / "runs" / "dev"
+    assert work.resolve_run_dir("/tmp/x") == Path("/tmp/x")
     assert runner.stage_depends("static_reach", {"methods": ["ohpl"]}) == ("train",)
     assert runner.stage_depends("moving_reach", {}) == ("train", "scratch", "static_reach")
-    assert study.agent_path("r", "ohpl", "mug", "full", 3) == Path("r/train/mug_full_s3.pt")
+    assert work.agent_path("r", "ohpl", "mug", "full", 3) == Path("r/train/mug_full_s3.pt")
 
 
 def test_a_second_study_on_a_run_folder_is_refused_before_any_stage(notebooks, tmp_path):
     import os
 
-    from ohpl.runlock import run_lock
+    from ohpl.provenance.runlock import run_lock
 
     run = tmp_path / "run"
     p = write_params(tmp_path / "p.yaml", preset="t")
@@ -672,15 +674,15 @@ def test_a_second_study_on_a_run_folder_is_refused_before_any_stage(notebooks, t
 
 TIMED_CELL = '''
 import json, os, time
-from ohpl import study
-out = study.stage_dir(run_dir, "{stage}") / "out.txt"
+from ohpl.study import work
+out = work.stage_dir(run_dir, "{stage}") / "out.txt"
 Path(run_dir, "{stage}.pid").write_text(str(os.getpid()))
 start = time.time()
 time.sleep(sleep_s)
 if fail:
     raise RuntimeError("boom in {stage}")
 out.write_text(json.dumps([start, time.time(), os.getcwd()]))
-study.finish_stage(run_dir, "{stage}", {{}}, [out])
+work.finish_stage(run_dir, "{stage}", {{}}, [out])
 '''
 
 
@@ -710,9 +712,9 @@ def test_independent_stages_run_side_by_side_and_a_stage_waits_for_what_it_reads
                 assert span[dep][1] <= span[stage][0], (dep, stage)  # never before what it reads
     assert span["static_reach"][0] < span["scratch"][1]  # the reach stage ran beside Scratch's tail
     assert not list((run / runner.MARKERS).glob("*.running"))
-    from ohpl import stage_overlap
+    from ohpl.study import overlap
 
-    assert not stage_overlap.KERNELS  # every stage's kernel manager forgotten when its stage ended
+    assert not overlap.KERNELS  # every stage's kernel manager forgotten when its stage ended
     assert all(runner.marker_path(run, s).is_file() for s in runner.STAGES)
     cwds = {span[s][2] for s in runner.STAGES}  # every kernel runs in one empty folder, never the run folder
     assert len(cwds) == 1 and cwds != {str(run)} and not any(Path(cwds.pop()).iterdir())
@@ -729,29 +731,29 @@ def test_a_failing_stage_stops_the_stages_beside_it(tmp_path):
 
 
 def test_an_agent_is_ready_once_there_or_once_its_running_stage_recorded_it(tmp_path):
-    from ohpl import stage_overlap
+    from ohpl.study import overlap
 
     model = ("scratch", "full", "mug", 1)
-    agent = study.agent_path(tmp_path, *[model[i] for i in (0, 2, 1, 3)])
+    agent = work.agent_path(tmp_path, *[model[i] for i in (0, 2, 1, 3)])
     record = agent_files.record_path(agent)
     with pytest.raises(FileNotFoundError, match="run the scratch stage"):
-        stage_overlap.agent_ready(tmp_path, model)  # its stage is not running: it must be there
+        overlap.agent_ready(tmp_path, model)  # its stage is not running: it must be there
     agent.parent.mkdir(parents=True)
     agent.write_bytes(b"old")
-    assert stage_overlap.agent_ready(tmp_path, model)
+    assert overlap.agent_ready(tmp_path, model)
     agent.unlink()
     record.write_text("{}")
-    assert stage_overlap.agent_ready(tmp_path, model)  # recorded, its weights elsewhere
-    write_json(stage_overlap.running_path(tmp_path, "scratch"), {"started": record.stat().st_mtime + 5})
-    assert not stage_overlap.agent_ready(tmp_path, model)  # recorded before the running stage: may be stale
+    assert overlap.agent_ready(tmp_path, model)  # recorded, its weights elsewhere
+    write_json(overlap.running_path(tmp_path, "scratch"), {"started": record.stat().st_mtime + 5})
+    assert not overlap.agent_ready(tmp_path, model)  # recorded before the running stage: may be stale
     os.utime(record, (record.stat().st_mtime + 10,) * 2)
-    assert stage_overlap.agent_ready(tmp_path, model)  # recorded by the running stage
+    assert overlap.agent_ready(tmp_path, model)  # recorded by the running stage
     record.unlink()
-    assert not stage_overlap.agent_ready(tmp_path, model)  # not yet recorded: wait
+    assert not overlap.agent_ready(tmp_path, model)  # not yet recorded: wait
 
 
 def test_jobs_wait_for_their_readiness_in_order(monkeypatch):
-    from ohpl import jobs
+    from ohpl.study import jobs
 
     monkeypatch.setattr(jobs, "POLL_S", 0.01)
     asked = []
@@ -779,7 +781,7 @@ def test_a_deferred_job_set_lets_the_evaluations_beside_it_go_first(tmp_path):
 
     import ray
 
-    from ohpl import jobs
+    from ohpl.study import jobs
 
     jobs.connect(workers=2)
     slots = int(ray.cluster_resources()["CPU"])

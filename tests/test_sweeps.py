@@ -1,5 +1,5 @@
 """The sweeps: start offset and object speed as parameters of the scene and ``ReachEnv``, their
-limits, and the sweep stage's tables and figures (``ohpl.sweeps``)."""
+limits, and the sweep stage's tables and figures (``ohpl.study.stages.sweeps``)."""
 
 import numpy as np
 import pytest
@@ -97,8 +97,8 @@ def sweep_frame() -> "pd.DataFrame":
     """Synthetic runs: OHPL-full fails more from the bottom row as the offset grows, two seeds."""
     import pandas as pd
 
-    from ohpl import sweeps
-    from ohpl.task import STARTS
+    from ohpl.study import sweeps
+    from ohpl.proxy.task import STARTS
 
     LIGHTS = ("left", "right", "above")
 
@@ -119,7 +119,7 @@ def sweep_frame() -> "pd.DataFrame":
 
 
 def test_curve_tables_are_means_over_agents_per_row_and_value(tmp_path):
-    from ohpl import sweeps
+    from ohpl.study import sweeps
 
     runs = sweep_frame()
     off = sweeps.curve_table(runs, "offset", resamples=200)
@@ -148,7 +148,7 @@ def test_curve_tables_are_means_over_agents_per_row_and_value(tmp_path):
 
 
 def test_sweep_values_are_checked_against_the_scene():
-    from ohpl import sweeps
+    from ohpl.study import sweeps
 
     assert sweeps.check_values([0.12, 0.04], [0.02, 0]) == ([0.04, 0.12], [0.0, 0.02])
     with pytest.raises(ValueError, match=f"start_offset must be in \\[0, {sc.MAX_START_OFFSET}\\]"):

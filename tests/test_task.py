@@ -1,4 +1,4 @@
-"""Each concept of the task has one home (``ohpl.task``, ``ohpl.objects.object_label``); the envs,
+"""Each concept of the task has one home (``ohpl.proxy.task``, ``ohpl.robot.objects.object_label``); the envs,
 evaluation and reports use it."""
 
 import inspect
@@ -10,8 +10,9 @@ import pandas as pd
 import pytest
 from conftest import TARGET
 
-from ohpl import corruption, env, evaluate, report, task
-from ohpl.objects import object_label
+from ohpl.analysis import report
+from ohpl.proxy import corruption, env, evaluate, task
+from ohpl.provenance.layout import object_label
 from ohpl.robot import deploy, scene
 from ohpl.robot import env as robot_env
 
@@ -30,7 +31,7 @@ def test_the_envs_evaluation_and_reports_use_the_one_definition():
     assert tuple(scene.START_OFFSETS) == task.STARTS == ("M", "ML", "MR", "T", "TL", "TR", "B", "BL", "BR")
     assert deploy.success_stats is task.success_stats and report.success_stats is task.success_stats
     assert report.object_label is object_label and deploy.object_label is object_label
-    for module in (env, scene, robot_env, evaluate, corruption, deploy, report):  # defined in ohpl.task alone
+    for module in (env, scene, robot_env, evaluate, corruption, deploy, report):  # defined in ohpl.proxy.task alone
         source = inspect.getsource(module)
         assert not re.search(r"^(SUCCESS_(IOU|JACCARD)|T_MAX|STARTS|ALPHA) *=|^def (reward|is_success|standard_error|"
                              r"success_stats|object_label)\(", source, re.M), module.__name__

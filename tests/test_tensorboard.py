@@ -5,7 +5,7 @@ import pytest
 from conftest import TARGET
 from test_cli import ohpl
 
-from ohpl.images import save_image
+from ohpl.proxy.images import save_image
 
 pytest.importorskip("tensorboard")
 

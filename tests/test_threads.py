@@ -76,7 +76,7 @@ def test_cli_threads_option_and_bad_values():
 
 def test_import_ohpl_applies_the_policy_and_records_it():
     env = {k: v for k, v in os.environ.items() if not k.startswith("OMP_") and k != threads.ENV}
-    code = ("import ohpl, torch, cv2\nfrom ohpl import manifest\n"
+    code = ("import ohpl, torch, cv2\nfrom ohpl.provenance import manifest\n"
             "print(torch.get_num_threads(), cv2.getNumThreads(), manifest.provenance()['thread_policy'])")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
     assert out.stdout.split(" ", 2)[:2] == ["1", "1"], out.stdout + out.stderr

@@ -17,9 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ohpl.images import save_image, to_state
-from ohpl.manifest import provenance, write_json
-from ohpl.objects import object_record
+from ohpl.proxy.images import save_image, to_state
+from ohpl.provenance.manifest import provenance, write_json
+from ohpl.robot.objects import object_record
 from ohpl.robot import scene as sc
 from ohpl.robot.env import ReachEnv
 from ohpl.robot.sim import LIGHTS

@@ -6,7 +6,7 @@ import json
 from pathlib import Path
 
 from ohpl.robot.scene import MOVE_SPEED, START_OFFSET, check_motion
-from ohpl.task import STARTS, T_MAX
+from ohpl.proxy.task import STARTS, T_MAX
 from ohpl.robot.sim import LIGHTS, RENDERERS, check_choice
 
 
@@ -67,7 +67,7 @@ def trained_object(agent_path, agent) -> dict | None:
 def check_object(trained: dict | None, name: str, other_ok: bool) -> None:
     """Refuse to deploy an agent on an object other than the one it was trained on (``--other-object``
     allows it); an agent trained on one's own image names none and is not checked."""
-    from ohpl.objects import describe, object_record, resolve_object
+    from ohpl.robot.objects import describe, object_record, resolve_object
 
     if not trained or other_ok:
         return
@@ -79,7 +79,7 @@ def check_object(trained: dict | None, name: str, other_ok: bool) -> None:
 
 
 def run_capture(args) -> int:
-    from ohpl.manifest import check_writable_dir
+    from ohpl.provenance.manifest import check_writable_dir
     from ohpl.robot.capture import capture
 
     _check(args)
@@ -92,7 +92,7 @@ def run_capture(args) -> int:
 
 
 def run_reach(args) -> int:
-    from ohpl.agent import load_agent
+    from ohpl.proxy.agent import load_agent
     from ohpl.robot.deploy import reach
 
     _check(args)
@@ -102,7 +102,7 @@ def run_reach(args) -> int:
     if args.seed < 0:
         raise ValueError(f"--seed must be non-negative, got {args.seed}")
     if args.gif:
-        from ohpl.viz import check_gif_path
+        from ohpl.proxy.viz import check_gif_path
 
         check_gif_path(args.gif)
     if not Path(args.agent).is_file():

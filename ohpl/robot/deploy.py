@@ -1,11 +1,11 @@
 """Zero-shot deployment, the robot's evaluation: run a policy (obs 84x84x3 uint8 -> action) on a
-robot; the proxy's is ``ohpl.evaluate``.
+robot; the proxy's is ``ohpl.proxy.evaluate``.
 
 The deploy loop (``deploy``) uses a robot through three methods only (``Robot``), so a real arm and
 camera plug in by implementing them:
 
 - ``observe() -> image``: the hand-eye camera's RGB image, (H, W, 3) uint8 (360x360 in the study;
-  the state is its resize to 84x84, ``ohpl.images.to_state``, as in training);
+  the state is its resize to 84x84, ``ohpl.proxy.images.to_state``, as in training);
 - ``move(action) -> None``: one of the 7 actions of ``ohpl.ACTIONS`` (robot names: move left,
   right, up, down, forward, backward, stop: 0.02 m in the camera's frame in the study);
 - ``reached() -> bool``: the gripper is in the target area.
@@ -14,22 +14,23 @@ camera plug in by implementing them:
 fake camera, for testing a deployment without an arm).
 
 Success ratio ``p`` over ``n`` runs is reported with its standard error ``sqrt(p (1 - p) / n)``
-(``ohpl.task.success_stats``), as in the paper's Tables I and II.
+(``ohpl.proxy.task.success_stats``), as in the paper's Tables I and II.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
 
-from ohpl.env import draw_boxes
-from ohpl.images import to_state
-from ohpl.objects import object_label
+from ohpl.proxy.env import draw_boxes
+from ohpl.proxy.images import to_state
+from ohpl.provenance.layout import object_label
 from ohpl.robot.env import ReachEnv
 from ohpl.robot.sim import LIGHTS
-from ohpl.task import STARTS, T_MAX, success_stats
-from ohpl.viz import save_gif
+from ohpl.proxy.task import STARTS, T_MAX, success_stats
+from ohpl.proxy.viz import save_gif
 
 
 class Robot(Protocol):
@@ -101,7 +102,7 @@ def reach_frame(env: ReachEnv, info: dict, t: int, action: int | None) -> np.nda
     action about to be taken, the view Jaccard J and the distance to the goal."""
     from ohpl import ACTIONS
     from ohpl.robot.capture import target_box
-    from ohpl.viz import TARGET_COLOUR, caption
+    from ohpl.proxy.viz import TARGET_COLOUR, caption
 
     hand_eye = draw_boxes(env.render(), [target_box(env)], [TARGET_COLOUR])
     return caption(np.hstack([env.workspace_view(), hand_eye]),
@@ -149,21 +150,60 @@ def reach(policy, object="mug", start="M", light="left", moving=False, trials=1,
             env.close()
 
 
-def reach_runs(policy, obj, moving=False, trials=1, seed=0, renderer="auto", robot_urdf=None,
-               t_max=T_MAX, lights=None, starts=None, progress=None, **motion):
+def check_lights(lights) -> tuple[str, ...] | None:
+    """Reach runs' lights: None (every light of ``ohpl.robot.sim.LIGHTS``) or distinct names of them."""
+    if lights is None:
+        return None
+    if isinstance(lights, str) or not lights or len(set(lights)) != len(lights) or set(lights) - set(LIGHTS):
+        raise ValueError(f"lights must be null or a list of distinct names from {', '.join(LIGHTS)}, got {lights!r}")
+    return None if len(lights) == len(LIGHTS) else tuple(lights)  # every light: the default's runs and cache keys
+
+
+def lights_only(runs, sep: str) -> str:
+    """``sep`` and "light(s) X only" when ``runs`` were made under some of the lights, else "" (for
+    the tables' notes)."""
+    used = sorted(set(runs["light"]))
+    return "" if len(used) == len(LIGHTS) else f"{sep}light(s) {', '.join(used)} only"
+
+
+@dataclass(frozen=True)
+class ReachSpec:
+    """How a policy's reach runs are made: ``trials`` episodes per light and start (seeds ``seed``,
+    ``seed + 1``, ...), the renderer, the arm's URDF (None: the UR5e + 2F-85), the step limit, and
+    the lights and starts (None: every one)."""
+
+    trials: int = 1
+    seed: int = 0
+    renderer: str = "auto"
+    robot_urdf: str | None = None
+    t_max: int = T_MAX
+    lights: tuple[str, ...] | None = None
+    starts: tuple[str, ...] | None = None
+
+    def __post_init__(self):
+        object.__setattr__(self, "lights", check_lights(self.lights))
+
+    def key(self) -> dict:
+        """What a cache key of these runs holds (lights only when some are chosen, so runs cached
+        under every light keep their keys)."""
+        return {"trials": self.trials, "seed": self.seed, "renderer": self.renderer, "robot_urdf": self.robot_urdf,
+                "t_max": self.t_max, **({} if self.lights is None else {"lights": list(self.lights)})}
+
+
+def reach_runs(policy, obj, spec: ReachSpec = ReachSpec(), moving=False, progress=None, **motion):
     """Every (light, start, trial) episode of ``policy`` reaching ``obj``: one DataFrame row each
-    (the runs the reports pool, ``ohpl.report.pooled``); ``progress()`` is called after each.
+    (the runs the reports pool, ``ohpl.analysis.report.pooled``); ``progress()`` is called after each.
     ``motion``: ``start_offset``, ``move_speed``, ``move_range`` of ``ReachEnv`` (defaults: the scene's)."""
     import pandas as pd
 
-    env = ReachEnv(obj, "moving" if moving else "static", renderer=renderer, robot_urdf=robot_urdf, max_steps=t_max,
-                   **motion)
+    env = ReachEnv(obj, "moving" if moving else "static", renderer=spec.renderer, robot_urdf=spec.robot_urdf,
+                   max_steps=spec.t_max, **motion)
     rows = []
     try:
-        for light in lights or tuple(LIGHTS):
-            for start in starts or STARTS:
-                for k in range(int(trials)):
-                    ep = run_episode(env, policy, seed + k, {"start": start, "light": light})
+        for light in spec.lights or tuple(LIGHTS):
+            for start in spec.starts or STARTS:
+                for k in range(int(spec.trials)):
+                    ep = run_episode(env, policy, spec.seed + k, {"start": start, "light": light})
                     rows.append({"object": object_label(obj), "light": light, "start": start, "trial": k,
                                  "success": int(ep["success"]), "steps": ep["steps"],
                                  "distance": ep["distance"], "renderer": env.renderer})

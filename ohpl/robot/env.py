@@ -1,10 +1,10 @@
 """``ReachEnv``: the reaching task as a gymnasium env (composes Sim, Arm and Scene).
 
-Observation: the 360x360 hand-eye render through ``ohpl.images.to_state`` (84x84x3 uint8),
+Observation: the 360x360 hand-eye render through ``ohpl.proxy.images.to_state`` (84x84x3 uint8),
 the same pipeline as the proxy's state. Actions: the 7 of ``ohpl.ACTIONS`` move the camera
 0.02 m in its own frame (left, right, up, down, forward, backward, stop); a move that would leave
 the reachable region leaves the robot where it is, as the proxy keeps a box that would leave ``I``.
-Reward and success: the proxy's (``ohpl.task.reward`` and ``is_success``), with the view Jaccard
+Reward and success: the proxy's (``ohpl.proxy.task.reward`` and ``is_success``), with the view Jaccard
 ``J`` (see ``scene``): +1 if J > 0.8, 0.5 (J - 1) if 0 < J <= 0.8, -1 if J = 0. Terminated on
 success (the camera in the target area; ``info["is_success"]``, alias ``info["success"]``),
 truncated at ``T_MAX`` = 50 steps. ``start_offset`` (m, the off-axis distance of the 8 outer starts)
@@ -18,12 +18,12 @@ import gymnasium as gym
 import numpy as np
 
 from ohpl import ACTIONS, IMAGE_SIZE, STATE_SIZE
-from ohpl.images import to_state
+from ohpl.proxy.images import to_state
 from ohpl.robot import scene as sc
 from ohpl.robot.arm import REST_POSE, quat_from_matrix
 from ohpl.robot.camera import Intrinsics, view_matrix
 from ohpl.robot.sim import LIGHTS, RENDERERS, Sim, check_choice
-from ohpl.task import T_MAX, is_success, reward
+from ohpl.proxy.task import T_MAX, is_success, reward
 
 _MOVES = {  # robot action -> (right, up, forward) in steps
     "move_left": (-1, 0, 0), "move_right": (1, 0, 0), "move_up": (0, 1, 0), "move_down": (0, -1, 0),

@@ -14,7 +14,7 @@ camera's right is -y. All numbers are in metres; one action moves the camera 0.0
 - Robot: base on a 0.20 m pedestal at (-0.35, -0.40), behind and to the right of the start
   poses: no part of either robot is in the hand-eye view anywhere in the reachable region (from
   (-0.25, -0.35) on the floor, the arm's base filled up to 13 % of the view from MR, TR and BR).
-- Start poses (``ohpl.task.STARTS``): 30 steps (0.60 m) behind the goal; M on the goal's axis,
+- Start poses (``ohpl.proxy.task.STARTS``): 30 steps (0.60 m) behind the goal; M on the goal's axis,
   the others offset by 0.08 m (4 steps) to the camera's left/right and up/down: ML, MR, T, TL,
   TR, B, BL, BR (``START_OFFSETS``). The offset is a parameter (``start_offset``, up to
   ``MAX_START_OFFSET`` = 0.12 m), and the region's sides grow with it (``REGION_SIDE_MARGIN``).
@@ -22,7 +22,7 @@ camera's right is -y. All numbers are in metres; one action moves the camera 0.0
   360 * 0.30 / 0.90 = 120 px in ``I``; every start sees the object (offsets of at most 0.08 m
   move it at most 34 px from the centre of a 0.84 m wide view).
 - Target area: the camera positions whose view, at the object's depth, has a Jaccard index
-  above 0.8 with the goal view (``ohpl.task.is_success``, the proxy's test). With the 50 deg
+  above 0.8 with the goal view (``ohpl.proxy.task.is_success``, the proxy's test). With the 50 deg
   camera the goal view is 0.280 m wide; the area reaches along the axis from 0.032 m in front
   of the goal to 0.035 m behind it, sideways 0.031 m along one axis at the goal depth, and it
   holds the whole cube of +-0.0155 m around the goal (corners included), so a camera on the
@@ -49,7 +49,7 @@ import numpy as np
 from ohpl.robot.arm import Arm
 from ohpl.robot.camera import Intrinsics, square_jaccard
 from ohpl.robot.sim import p, quiet
-from ohpl.task import STARTS, is_success
+from ohpl.proxy.task import STARTS, is_success
 
 STEP = 0.02
 GOAL_DEPTH = 0.30
@@ -150,7 +150,7 @@ class Scene:
     def __init__(self, sim, object="mug", mode="static", robot_urdf=None, gripper_link=None,
                  intrinsics: Intrinsics = Intrinsics(), start_offset: float = START_OFFSET,
                  move_speed: float = MOVE_SPEED, move_range=MOVE_RANGE):
-        from ohpl.objects import load_object, resolve_object
+        from ohpl.robot.objects import load_object, resolve_object
 
         if mode not in MODES:
             raise ValueError(f"unknown mode {mode!r}; valid: {', '.join(MODES)}")

@@ -27,7 +27,7 @@ import warnings
 
 import numpy as np
 
-from ohpl.bullet import BulletClient, p, pybullet_data, quiet  # noqa: F401
+from ohpl.robot.bullet import BulletClient, p, pybullet_data, quiet  # noqa: F401
 from ohpl.robot.egl_shadows import disable_shadow_map
 
 RENDERERS = ("auto", "egl", "tiny")

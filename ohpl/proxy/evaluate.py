@@ -1,0 +1,95 @@
+"""Evaluation of localisation policies on the proxy: full-length rollouts from seeded start boxes.
+
+One rollout of ``t_max`` steps with no early stop gives the success at every overlap threshold
+(max Jaccard over the rollout >= threshold), reported as a success ratio with standard error
+``sqrt(p (1 - p) / n)`` (``ohpl.proxy.task.success_stats``). The paper's proxy keeps the RoI inside
+``I``: evaluation runs with ``margin=0`` unless told otherwise. The robot's evaluation is
+``ohpl.robot.deploy``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ohpl import N_ACTIONS
+from ohpl.proxy.env import SIGMA_RANGE, LocalisationEnv, random_box_containing, transition
+from ohpl.proxy.images import jaccard
+from ohpl.proxy.task import T_MAX, is_success, success_stats
+
+THRESHOLDS = (0.5, 0.6, 0.7, 0.8, 0.9)
+POLICIES = ("oracle", "random")
+
+
+def start_boxes(image_shape, target_box, n: int, seed: int) -> list[tuple[int, int, int]]:
+    """``n`` seeded start boxes drawn like the env's own resets (random, containing the target)."""
+    rng = np.random.default_rng(seed)
+    return [random_box_containing(target_box, image_shape, rng) for _ in range(n)]
+
+
+class OraclePolicy:
+    """Greedy reference: the action whose next box has the highest Jaccard at the mean step ratio."""
+
+    def __init__(self, env: LocalisationEnv):
+        self.env = env
+        self.sigma = float(np.mean(SIGMA_RANGE))
+
+    def __call__(self, obs, info) -> int:
+        box, env = info["box"], self.env
+        scores = [jaccard(transition(box, a, self.sigma, env.image.shape, env.max_w, env.margin), env.target) for a in range(N_ACTIONS)]
+        return int(np.argmax(scores))  # ties go to the lowest index; no-op (6) only when nothing helps
+
+
+class RandomPolicy:
+    def __init__(self, seed: int = 0):
+        self.rng = np.random.default_rng(seed)
+
+    def __call__(self, obs, info) -> int:
+        return int(self.rng.integers(N_ACTIONS))
+
+
+def make_policy(name: str, env: LocalisationEnv, seed: int = 0):
+    if name == "oracle":
+        return OraclePolicy(env)
+    if name == "random":
+        return RandomPolicy(seed)
+    raise ValueError(f"policy must be one of {', '.join(POLICIES)}, got {name!r}")
+
+
+def rollout(env: LocalisationEnv, policy, start_box, seed: int, keep_states: bool = False) -> dict:
+    """Run ``t_max`` steps from ``start_box`` whatever happens; returns boxes, Jaccards and max J."""
+    if env.terminate_on_success:
+        raise ValueError("rollout needs an env built with terminate_on_success=False")
+    obs, info = env.reset(seed=seed, options={"box": start_box})
+    boxes, ious, states = [info["box"]], [info["jaccard"]], [obs] if keep_states else None
+    for _ in range(env.t_max):
+        obs, _, _, _, info = env.step(policy(obs, info))
+        boxes.append(info["box"])
+        ious.append(info["jaccard"])
+        if keep_states:
+            states.append(obs)
+    ious_arr = np.asarray(ious)
+    hits = np.flatnonzero(is_success(ious_arr, env.success_iou))
+    return {"boxes": boxes, "jaccards": ious, "max_jaccard": float(ious_arr.max()),
+            "steps_to_success": int(hits[0]) if hits.size else None, "states": states}
+
+
+def localise(policy, image, target_box, trials: int = 100, seed: int = 0, t_max: int = T_MAX,
+             thresholds=THRESHOLDS, margin: int = 0) -> dict:
+    """Success at each overlap threshold (with SE) over ``trials`` seeded start boxes; ``margin``
+    as in ``LocalisationEnv`` (0: the paper's proxy)."""
+    if trials < 1:
+        raise ValueError(f"trials must be at least 1, got {trials}")
+    env = LocalisationEnv(image, target_box, t_max=t_max, terminate_on_success=False, margin=margin)
+    if isinstance(policy, str):
+        policy = make_policy(policy, env, seed)
+    runs = [rollout(env, policy, box, seed + i) for i, box in enumerate(start_boxes(env.image.shape, env.target, trials, seed))]
+    return summarise([r["max_jaccard"] for r in runs], [r["steps_to_success"] for r in runs], thresholds)
+
+
+def summarise(max_jaccards, steps_to_success, thresholds=THRESHOLDS) -> dict:
+    m = np.asarray(max_jaccards)
+    n = len(m)
+    success = {f"{t:.1f}": dict(zip(("success", "se"), success_stats(m >= t))) for t in thresholds}
+    steps = [s for s in steps_to_success if s is not None]
+    return {"trials": n, "success": success, "mean_max_jaccard": float(m.mean()),
+            "mean_steps_to_success": float(np.mean(steps)) if steps else None}
