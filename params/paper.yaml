@@ -20,7 +20,7 @@ stages:
   train:
     episodes: 500
     eval_trials: 100
-    augment: null  # the settings of arch "aug" agents (null: ohpl.augment.DEFAULTS); OHPL-aug's run: params/paper_aug.yaml
+    augment: null  # the settings of arch "aug" agents (null: ohpl.proxy.augment.DEFAULTS); OHPL-aug's run: params/paper_aug.yaml
     workers: 2  # two agents at once, one thread each
   corruption:
     trials: 10

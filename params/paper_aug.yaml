@@ -17,7 +17,7 @@ stages:
   train:
     episodes: 500
     eval_trials: 100
-    augment: {}  # ohpl.augment.DEFAULTS (ohpl-augment/1), as pre-registered
+    augment: {}  # ohpl.proxy.augment.DEFAULTS (ohpl-augment/1), as pre-registered
     workers: 2
   static_reach:
     methods: [ohpl]

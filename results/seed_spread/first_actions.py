@@ -9,10 +9,10 @@ results/paper_seed0/capture/OBJ/target.json --arch ARCH --seed N --out AGENTS/OB
 as ``manifest.json`` records). Run from the repository root with OHPL_YCB_DIR set.
 """
 import pandas as pd
-from ohpl.agent import load_agent
+from ohpl.proxy.agent import load_agent
 from ohpl.robot.env import ReachEnv
 from ohpl.robot import scene as sc
-from ohpl.images import to_state
+from ohpl.proxy.images import to_state
 from ohpl import ACTIONS
 AGENTS = "runs/seed_spread"
 names = [a for a, _ in ACTIONS]
