@@ -10,7 +10,7 @@ import pytest
 import torch
 from conftest import TARGET
 
-from ohpl.proxy.agent import DQNConfig, history_csv_path, load_agent, partial_path, read_checkpoint, run_dqn, train
+from ohpl.proxy.agent import DQNConfig, history_csv_path, load_agent, partial_path, read_checkpoint, RunOptions, run_dqn, train
 from ohpl.proxy.env import LocalisationEnv
 from ohpl.proxy.evaluate import localise
 from ohpl.proxy.task import standard_error
@@ -61,7 +61,7 @@ def test_training_flushes_subnormals_and_restores_them_after(scene, tmp_path):
             return self.env.step(action)
 
     run_dqn(Probe(LocalisationEnv(scene, TARGET, t_max=20)), {"kind": "probe"}, DQNConfig(arch="base", **TINY),
-            tmp_path / "a.pt", progress=False)
+            tmp_path / "a.pt", RunOptions(progress=False))
     assert seen and set(seen) == {0.0}
     assert doubled_subnormal() == pytest.approx(2e-40)
 

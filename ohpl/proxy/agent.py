@@ -12,6 +12,7 @@ from __future__ import annotations
 import hashlib
 import pickle
 import time
+import zipfile
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
@@ -23,9 +24,12 @@ from tqdm.auto import tqdm
 
 from ohpl import N_ACTIONS, STATE_SIZE
 from ohpl import progress as study_progress
-from ohpl.proxy.env import TRAIN_MARGIN, LocalisationEnv
+from ohpl.provenance.bounded import check_file
+from ohpl.provenance.code_digest import module_digest
 from ohpl.provenance.layout import history_csv_path, partial_path
 from ohpl.provenance.manifest import atomic_write, provenance, write_text
+from ohpl.proxy.augment import settings as augment_settings
+from ohpl.proxy.env import TRAIN_MARGIN, LocalisationEnv
 from ohpl.proxy.network import ARCHS, QNetwork
 
 FORMAT = "ohpl-agent/2"  # 2: zero-centred inputs (QNetwork.prepare); a format-1 agent must be trained again
@@ -219,10 +223,6 @@ MAX_CHECKPOINT_BYTES = 320 << 20  # unpacked: a partial checkpoint with a full r
 def _check_size(path: Path) -> None:
     """Refuse, before loading, a checkpoint that is not a regular file or whose members unpack to
     over ``MAX_CHECKPOINT_BYTES`` (a compressed padding tensor would be inflated in memory)."""
-    import zipfile
-
-    from ohpl.provenance.bounded import check_file
-
     if not path.exists():
         raise ValueError(f"agent checkpoint not found: {path}")
     check_file(path, "agent checkpoint", MAX_CHECKPOINT_BYTES)
@@ -306,27 +306,37 @@ def _write_history(path: Path, rows: list[dict]):
 def localisation_task(image: np.ndarray, target_box, margin: int, augment=None) -> dict:
     """What a proxy agent learns, and the digest of the code that trains it: stored in its
     checkpoint, compared on resume. An augmented agent's task holds its augmentation's settings."""
-    from ohpl.proxy.augment import settings
-    from ohpl.provenance.code_digest import module_digest
-
     task = {"kind": "localisation", "image_sha256": image_digest(image), "image_shape": list(image.shape),
             "target_box": [int(v) for v in target_box], "margin": int(margin), "code": module_digest("ohpl.proxy.agent")}
-    aug = settings(augment)
+    aug = augment_settings(augment)
     return task if aug is None else {**task, "augment": aug}
 
 
-def train(image: np.ndarray, target_box, config: DQNConfig, out, resume: bool = False,
-          progress: bool = True, extra_metadata: dict | None = None, margin: int = TRAIN_MARGIN,
-          device="cpu", augment=None, log_dir=None) -> Agent:
+@dataclass(frozen=True)
+class RunOptions:
+    """How a DQN run goes, not what it learns (none is in its checkpoint's task or config).
+
+    ``resume``: go on from ``out``'s checkpoint (refused on another task or config); ``progress``:
+    a progress bar; ``extra_metadata``: more entries for the agent's metadata; ``device``: where the
+    networks train (``resolve_device``); ``log_dir``: TensorBoard event files there (``TensorBoardLog``).
+    """
+
+    resume: bool = False
+    progress: bool = True
+    extra_metadata: dict | None = None
+    device: str = "cpu"
+    log_dir: str | Path | None = None
+
+
+def train(image: np.ndarray, target_box, config: DQNConfig, out, *, margin: int = TRAIN_MARGIN, augment=None,
+          **options) -> Agent:
     """Train a DQN on the proxy task over ``image``; checkpoints go to ``out`` (resumable).
-    ``log_dir``: TensorBoard event files there too (``TensorBoardLog``).
     ``margin``: how far (px) the RoI may leave the image (``ohpl.proxy.env``); 0 is the paper's proxy.
-    ``device``: where the networks train (``resolve_device``). ``augment``: OHPL-aug's settings
-    (``ohpl.proxy.augment.settings``: True for the defaults), None for plain training."""
+    ``augment``: OHPL-aug's settings (``ohpl.proxy.augment.settings``: True for the defaults), None
+    for plain training. ``options``: ``RunOptions``' fields (``resume``, ``progress``, ``device``...)."""
     env = LocalisationEnv(image, target_box, t_max=config.t_max, margin=margin, augment=augment)
     task = localisation_task(env.image, env.target, env.margin, env.augment)
-    return run_dqn(env, task, config, out, resume=resume, progress=progress, extra_metadata=extra_metadata,
-                   device=device, log_dir=log_dir)
+    return run_dqn(env, task, config, out, RunOptions(**options))
 
 
 class TensorBoardLog:
@@ -339,7 +349,7 @@ class TensorBoardLog:
             "lr": "train/learning_rate"}
 
     def __init__(self, log_dir, first_episode: int = 0):
-        try:
+        try:  # deferred: tensorboard is optional, and only a run with a log folder needs it
             from torch.utils.tensorboard import SummaryWriter
         except ImportError:
             raise ValueError("--log-dir needs the tensorboard package (environment.txt pins it)") from None
@@ -352,6 +362,151 @@ class TensorBoardLog:
 
     def close(self) -> None:
         self.writer.close()
+
+
+class _EpisodeLog:
+    """Where each episode's row goes besides the history: the progress bar (or, in a job set, the
+    set's status line) and TensorBoard."""
+
+    def __init__(self, config: DQNConfig, options: RunOptions, name: str, first_episode: int):
+        self.name, self.episodes = name, config.episodes
+        self.board = TensorBoardLog(options.log_dir, first_episode) if options.log_dir is not None else None
+        self.in_set = study_progress.in_set()  # a job set's bar shows the episodes instead of a bar of their own
+        self.bar = tqdm(total=config.episodes, initial=first_episode, desc=f"train {config.arch}", unit="ep",
+                        disable=not options.progress or self.in_set)
+
+    def episode(self, history: list[dict]) -> None:
+        if self.board is not None:
+            self.board.episode(history[-1])
+        episode = len(history)
+        success = np.mean([h["success"] for h in history[-50:]])
+        self.bar.set_postfix(success=f"{success:.2f}", eps=f"{history[-1]['eps']:.2f}")
+        self.bar.update()
+        if self.in_set:
+            study_progress.running(f"{self.name} {episode}/{self.episodes} ep, success {success:.2f}",
+                                   force=episode == self.episodes)
+
+    def close(self) -> None:
+        self.bar.close()
+        if self.board is not None:
+            self.board.close()
+
+
+class _Learner:
+    """What DQN learns with and what a resume restores: the Q-network and its target, the
+    optimiser, the replay memory, the random generator, the history and the step count."""
+
+    RESUME_KEYS = {"target", "optimiser", "replay", "rng", "env_rng", "torch_rng"}
+
+    def __init__(self, config: DQNConfig, device: torch.device):
+        torch.manual_seed(config.seed)
+        self.config, self.device = config, device
+        self.rng = np.random.default_rng(config.seed)
+        self.q = QNetwork(config.arch).to(device)
+        self.q_target = QNetwork(config.arch).to(device)
+        self.q_target.load_state_dict(self.q.state_dict())
+        self.optimiser = torch.optim.RMSprop(self.q.parameters(), lr=config.lr, alpha=config.rms_alpha,
+                                             eps=config.rms_eps)
+        self.replay = Replay(config.replay_size)
+        self.history: list[dict] = []
+        self.step = 0
+
+    @property
+    def episode(self) -> int:
+        return len(self.history)
+
+    def resume_state(self, env) -> dict:
+        return {"target": to_cpu(self.q_target.state_dict()), "optimiser": to_cpu(self.optimiser.state_dict()),
+                "replay": self.replay.state_dict(), "rng": self.rng.bit_generator.state,
+                "env_rng": env.np_random.bit_generator.state, "torch_rng": torch.get_rng_state()}
+
+    def load(self, ckpt: dict, env) -> None:
+        """Load a partial checkpoint, field by field (each load raises on a field that does not fit)."""
+        r, progress, history = ckpt.get("resume"), ckpt["progress"], ckpt.get("history")
+        if not isinstance(r, dict) or set(r) != self.RESUME_KEYS:
+            raise ValueError("its resume state lacks fields")
+        episode, step, episodes = progress.get("episode"), progress.get("step"), self.config.episodes
+        if type(episode) is not int or not 0 <= episode <= episodes or type(step) is not int or step < 0:
+            raise ValueError(f"episode {episode!r} and step {step!r} must be counts, the episode at most {episodes}")
+        if not isinstance(history, list) or len(history) != episode or not all(isinstance(h, dict) for h in history):
+            raise ValueError(f"its history does not hold one row for each of its {episode} episodes")
+        for net, state in ((self.q, ckpt["state_dict"]), (self.q_target, r["target"])):
+            net.load_state_dict(state)
+            check_finite(state, "the checkpoint")
+        self.optimiser.load_state_dict(r["optimiser"])
+        self.replay.load_state_dict(r["replay"])
+        for generator, state in ((self.rng, r["rng"]), (env.np_random, r["env_rng"])):
+            if not isinstance(state, dict) or state.get("bit_generator") != type(generator.bit_generator).__name__:
+                raise ValueError("a random generator's state is not a PCG64 state")
+            generator.bit_generator.state = state
+        if not isinstance(r["torch_rng"], torch.Tensor) or r["torch_rng"].shape != torch.get_rng_state().shape:
+            raise ValueError("PyTorch's random state has the wrong size")
+        torch.set_rng_state(r["torch_rng"])
+        self.history, self.step = list(history), step
+
+    def act(self, obs: np.ndarray, eps: float, random_steps: int) -> int:
+        """Uniformly random for the first ``random_steps`` steps and with probability ``eps``, else greedy."""
+        if self.step < random_steps or self.rng.random() < eps:
+            return int(self.rng.integers(N_ACTIONS))
+        with torch.no_grad():
+            return int(self.q(torch.from_numpy(obs)[None].to(self.device)).argmax())
+
+    def learn(self, obs, action, reward, next_obs, terminated) -> float | None:
+        """Store a transition, then (once the memory holds enough) one update on a sampled batch and,
+        every ``target_update`` steps, the target network's sync; the update's loss or None."""
+        config = self.config
+        self.replay.add(obs, action, reward, next_obs, terminated)
+        self.step += 1
+        loss = None
+        if len(self.replay) >= max(config.learning_starts, config.batch_size):
+            batch = [x.to(self.device) for x in self.replay.sample(self.rng, config.batch_size)]
+            loss = _update(self.q, self.q_target, self.optimiser, batch, config)
+        if self.step % config.target_update == 0:
+            self.q_target.load_state_dict(self.q.state_dict())
+        return loss
+
+
+class _Checkpoints:
+    """A run's files: the finished agent ``out``, its partial checkpoint until then, and their histories."""
+
+    def __init__(self, out, task: dict, config: DQNConfig):
+        self.out, self.task, self.config = Path(out), task, config
+        self.partial = partial_path(self.out)
+
+    def resume(self, learner: _Learner, env, resume: bool) -> Path | None:
+        """Load the checkpoint into ``learner`` when ``resume``; the checkpoint's path if it holds a
+        complete agent. Without ``resume`` an existing checkpoint is refused, not overwritten."""
+        source = checkpoint_source(self.out)
+        if not source.exists():
+            return None
+        if not resume:
+            raise ValueError(f"{source} exists: pass resume=True (--resume) to go on, or choose another path")
+        ckpt = read_checkpoint(source)
+        if ckpt["task"] != self.task or ckpt["config"] != asdict(self.config):
+            raise ValueError(f"cannot resume {source}: it was trained on another task or config")
+        if ckpt["progress"].get("complete") is True:
+            _remove_partial(self.partial)
+            return source
+        try:
+            learner.load(ckpt, env)
+        except (ValueError, TypeError, KeyError, RuntimeError, IndexError) as err:
+            first = (str(err).strip().splitlines() or [type(err).__name__])[0][:200]
+            raise ValueError(f"cannot resume {source}: a damaged checkpoint ({first}); delete it to train "
+                             f"afresh") from None
+        return None
+
+    def save(self, learner: _Learner, env, metadata: dict, complete: bool) -> None:
+        """Write the agent (``complete``, then the partial files go) or a partial checkpoint, atomically."""
+        ckpt = {"format": FORMAT, "config": asdict(self.config), "state_dict": to_cpu(learner.q.state_dict()),
+                "metadata": metadata, "task": self.task, "history": learner.history,
+                "progress": {"episode": learner.episode, "step": learner.step, "complete": complete}}
+        if not complete:
+            ckpt["resume"] = learner.resume_state(env)
+        path = self.out if complete else self.partial
+        atomic_write(path, lambda tmp: torch.save(ckpt, tmp))
+        _write_history(history_csv_path(path), learner.history)
+        if complete:
+            _remove_partial(self.partial)
 
 
 @contextmanager
@@ -370,137 +525,51 @@ def flushing_denormals():
 
 
 @flushing_denormals()
-def run_dqn(env, task: dict, config: DQNConfig, out, *, resume: bool = False, progress: bool = True,
-            extra_metadata: dict | None = None, random_steps: int = 0, reset_options=None, device="cpu",
-            log_dir=None) -> Agent:
+def run_dqn(env, task: dict, config: DQNConfig, out, options: RunOptions = RunOptions(), random_steps: int = 0,
+            reset_options=None) -> Agent:
     """The DQN loop over any env with 84x84x3 uint8 observations and 7 actions.
 
+    ``task`` identifies what is learnt: a resume on another task or config is refused.
     ``random_steps``: uniformly random actions for the first steps (Scratch's exploration phase);
     ``reset_options(rng) -> dict``: options for each episode's reset (e.g. a random start).
-    ``task`` identifies what is learnt: a resume on another task or config is refused.
-    ``device``: where the networks train; the replay memory stays in CPU memory, and checkpoints
-    hold CPU tensors whatever the device (they load anywhere). The CPU's numbers are the reference.
+    The replay memory stays in CPU memory whatever ``options.device``, and checkpoints hold CPU
+    tensors (they load anywhere). The CPU's numbers are the reference.
     """
-    out = Path(out)
-    dev = resolve_device(device)
-    torch.manual_seed(config.seed)
-    rng = np.random.default_rng(config.seed)
-    q = QNetwork(config.arch).to(dev)
-    q_target = QNetwork(config.arch).to(dev)
-    q_target.load_state_dict(q.state_dict())
-    optimiser = torch.optim.RMSprop(q.parameters(), lr=config.lr, alpha=config.rms_alpha, eps=config.rms_eps)
-    replay = Replay(config.replay_size)
-    history: list[dict] = []
-    episode, step = 0, 0
+    device = resolve_device(options.device)
+    learner = _Learner(config, device)
     env.reset(seed=config.seed)
-
-    partial, source = partial_path(out), checkpoint_source(out)
-    if resume and source.exists():
-        ckpt = read_checkpoint(source)
-        if ckpt["task"] != task or ckpt["config"] != asdict(config):
-            raise ValueError(f"cannot resume {source}: it was trained on another task or config")
-        if ckpt["progress"].get("complete") is True:
-            _remove_partial(partial)
-            return load_agent(source, dev)
-        try:
-            history, episode, step = _resume(ckpt, config, q, q_target, optimiser, replay, rng, env)
-        except (ValueError, TypeError, KeyError, RuntimeError, IndexError) as err:
-            first = (str(err).strip().splitlines() or [type(err).__name__])[0][:200]
-            raise ValueError(f"cannot resume {source}: a damaged checkpoint ({first}); delete it to train "
-                             f"afresh") from None
-    elif source.exists() and not resume:
-        raise ValueError(f"{source} exists: pass resume=True (--resume) to go on, or choose another path")
-
-    metadata = {**provenance(asdict(config), getattr(env, "renderer", None)), "device": dev.type,
-                **(extra_metadata or {}), "filter_impl": q.filter.impl if q.filter is not None else None}
-
-    def save(complete: bool):
-        ckpt = {"format": FORMAT, "config": asdict(config), "state_dict": to_cpu(q.state_dict()), "metadata": metadata,
-                "task": task, "history": history,
-                "progress": {"episode": episode, "step": step, "complete": complete}}
-        if not complete:
-            ckpt["resume"] = {"target": to_cpu(q_target.state_dict()), "optimiser": to_cpu(optimiser.state_dict()),
-                              "replay": replay.state_dict(),
-                              "rng": rng.bit_generator.state, "env_rng": env.np_random.bit_generator.state,
-                              "torch_rng": torch.get_rng_state()}
-        path = out if complete else partial
-        atomic_write(path, lambda tmp: torch.save(ckpt, tmp))
-        _write_history(history_csv_path(path), history)
-        if complete:
-            _remove_partial(partial)
-
-    board = TensorBoardLog(log_dir, episode) if log_dir is not None else None
-    in_set = study_progress.in_set()  # a job set's bar shows the episodes instead of a bar of their own
-    bar = tqdm(total=config.episodes, initial=episode, desc=f"train {config.arch}", unit="ep",
-               disable=not progress or in_set)
-    start = time.perf_counter() - (history[-1]["wall_s"] if history else 0.0)
-    while episode < config.episodes:
-        eps, lr = config.epsilon(episode), config.learning_rate(episode)
-        for group in optimiser.param_groups:
+    files = _Checkpoints(out, task, config)
+    complete = files.resume(learner, env, options.resume)
+    if complete:
+        return load_agent(complete, device)
+    q = learner.q
+    metadata = {**provenance(asdict(config), getattr(env, "renderer", None)), "device": device.type,
+                **(options.extra_metadata or {}), "filter_impl": q.filter.impl if q.filter is not None else None}
+    log = _EpisodeLog(config, options, files.out.stem, learner.episode)
+    start = time.perf_counter() - (learner.history[-1]["wall_s"] if learner.history else 0.0)
+    while learner.episode < config.episodes:
+        eps, lr = config.epsilon(learner.episode), config.learning_rate(learner.episode)
+        for group in learner.optimiser.param_groups:
             group["lr"] = lr
-        obs, info = env.reset(options=reset_options(rng) if reset_options else None)
-        ret, losses, done, t, terminated = 0.0, [], False, 0, False
+        obs, info = env.reset(options=reset_options(learner.rng) if reset_options else None)
+        ret, losses, t, done, terminated = 0.0, [], 0, False, False
         while not done:
-            if step < random_steps or rng.random() < eps:
-                action = int(rng.integers(N_ACTIONS))
-            else:
-                with torch.no_grad():
-                    action = int(q(torch.from_numpy(obs)[None].to(dev)).argmax())
+            action = learner.act(obs, eps, random_steps)
             next_obs, r, terminated, truncated, info = env.step(action)
-            replay.add(obs, action, r, next_obs, terminated)
-            obs, ret, done, t, step = next_obs, ret + r, terminated or truncated, t + 1, step + 1
-            if len(replay) >= max(config.learning_starts, config.batch_size):
-                batch = [t.to(dev) for t in replay.sample(rng, config.batch_size)]
-                losses.append(_update(q, q_target, optimiser, batch, config))
-            if step % config.target_update == 0:
-                q_target.load_state_dict(q.state_dict())
-        history.append({"episode": episode, "return": ret, "steps": t, "success": int(terminated),
-                        "final_jaccard": float(info.get("jaccard", float("nan"))), "eps": eps,
-                        "lr": lr, "loss": float(np.mean(losses)) if losses else float("nan"),
-                        "wall_s": time.perf_counter() - start})
-        if board is not None:
-            board.episode(history[-1])
-        episode += 1
-        recent = history[-50:]
-        success = np.mean([h["success"] for h in recent])
-        bar.set_postfix(success=f"{success:.2f}", eps=f"{eps:.2f}")
-        bar.update()
-        if in_set:
-            study_progress.running(f"{out.stem} {episode}/{config.episodes} ep, success {success:.2f}",
-                                   force=episode == config.episodes)
-        if episode % config.checkpoint_every == 0 and episode < config.episodes:
-            save(complete=False)
-    bar.close()
-    if board is not None:
-        board.close()
-    save(complete=True)
-    return Agent(q, config, {**metadata, "task": task}, dev)
-
-
-def _resume(ckpt: dict, config: DQNConfig, q, q_target, optimiser, replay: Replay, rng, env):
-    """Load a partial checkpoint's resume state, field by field (each load raises on a field that
-    does not fit); returns its history, episode and step."""
-    r, progress, history = ckpt.get("resume"), ckpt["progress"], ckpt.get("history")
-    if not isinstance(r, dict) or set(r) != {"target", "optimiser", "replay", "rng", "env_rng", "torch_rng"}:
-        raise ValueError("its resume state lacks fields")
-    episode, step = progress.get("episode"), progress.get("step")
-    if type(episode) is not int or not 0 <= episode <= config.episodes or type(step) is not int or step < 0:
-        raise ValueError(f"episode {episode!r} and step {step!r} must be counts, the episode at most {config.episodes}")
-    if not isinstance(history, list) or len(history) != episode or not all(isinstance(h, dict) for h in history):
-        raise ValueError(f"its history does not hold one row for each of its {episode} episodes")
-    for net, state in ((q, ckpt["state_dict"]), (q_target, r["target"])):
-        net.load_state_dict(state)
-        check_finite(state, "the checkpoint")
-    optimiser.load_state_dict(r["optimiser"])
-    replay.load_state_dict(r["replay"])
-    for generator, state in ((rng, r["rng"]), (env.np_random, r["env_rng"])):
-        if not isinstance(state, dict) or state.get("bit_generator") != type(generator.bit_generator).__name__:
-            raise ValueError("a random generator's state is not a PCG64 state")
-        generator.bit_generator.state = state
-    if not isinstance(r["torch_rng"], torch.Tensor) or r["torch_rng"].shape != torch.get_rng_state().shape:
-        raise ValueError("PyTorch's random state has the wrong size")
-    torch.set_rng_state(r["torch_rng"])
-    return list(history), episode, step
+            loss = learner.learn(obs, action, r, next_obs, terminated)
+            if loss is not None:
+                losses.append(loss)
+            obs, ret, done, t = next_obs, ret + r, terminated or truncated, t + 1
+        learner.history.append({"episode": learner.episode, "return": ret, "steps": t, "success": int(terminated),
+                                "final_jaccard": float(info.get("jaccard", float("nan"))), "eps": eps, "lr": lr,
+                                "loss": float(np.mean(losses)) if losses else float("nan"),
+                                "wall_s": time.perf_counter() - start})
+        log.episode(learner.history)
+        if learner.episode % config.checkpoint_every == 0 and learner.episode < config.episodes:
+            files.save(learner, env, metadata, complete=False)
+    log.close()
+    files.save(learner, env, metadata, complete=True)
+    return Agent(q, config, {**metadata, "task": task}, device)
 
 
 def _update(q, q_target, optimiser, batch, config: DQNConfig) -> float:

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import gymnasium as gym
 
 from ohpl.provenance.code_digest import module_digest
-from ohpl.proxy.agent import Agent, DQNConfig, run_dqn
+from ohpl.proxy.agent import Agent, DQNConfig, RunOptions, run_dqn
 from ohpl.robot.env import ReachEnv
 from ohpl.robot.scene import SCENE, STARTS, STEP
 from ohpl.robot.sim import LIGHTS
@@ -67,8 +67,8 @@ def train_scratch(object: str, config: DQNConfig, out, setup: ScratchSetup = Scr
     env = ReachEnv(object, mode="static", renderer=setup.renderer, robot_urdf=setup.robot_urdf, max_steps=config.t_max)
     try:
         task = scratch_task(object, setup.robot_urdf, setup.random_steps)
-        return run_dqn(ScratchReward(env), task, config, out, resume=resume, progress=progress,
-                       random_steps=setup.random_steps, reset_options=random_start,
-                       extra_metadata={"renderer": env.renderer}, device=device)
+        options = RunOptions(resume=resume, progress=progress, extra_metadata={"renderer": env.renderer},
+                             device=device)
+        return run_dqn(ScratchReward(env), task, config, out, options, setup.random_steps, random_start)
     finally:
         env.close()
