@@ -13,7 +13,7 @@ import torch
 
 from ohpl.proxy import fused_filter
 from ohpl.proxy.agent import DQNConfig, _update
-from ohpl.proxy.network import FILTER_IMPLS, QNetwork, default_filter_impl
+from ohpl.proxy.network import FALLBACK, FILTER_IMPLS, QNetwork, default_filter_impl
 
 
 def _per_call_s(fn, seconds: float = 1.0, min_calls: int = 5) -> float:
@@ -217,6 +217,8 @@ def bench(robot: bool = True, beside: bool = False, parts: bool = False, peer: s
     out["update_ms_full"] = out[f"update_ms_full_{default}"]
     out["full_over_base"] = out["update_ms_full"] / out["update_ms_base"]
     out["filter_impl"] = default
+    out["update_ms_full_fallback"] = out[f"update_ms_full_{FALLBACK}"]  # what runs without a C compiler
+    out["fallback_over_base"] = out["update_ms_full_fallback"] / out["update_ms_base"]
     out["act_ms_base"], out["act_ms_full"] = act_ms("base"), act_ms("full")
     out.update(filter_parts())
     if robot:

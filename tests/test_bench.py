@@ -108,3 +108,14 @@ def test_filter_parts_report_time_and_gflops_beside_the_base_convs():
     for name in ("filter_forward", "filter_forward_backward", "base_convs_forward", "base_convs_forward_backward"):
         assert out[f"{name}_ms"] > 0 and out[f"{name}_gflops"] > 0, name
     assert out["matmul_512_gflops"] > 0
+
+
+def test_bench_reports_the_fallback_beside_the_default(monkeypatch):
+    monkeypatch.setattr(bench, "env_steps_per_s", lambda: 1.0)
+    monkeypatch.setattr(bench, "update_ms", lambda variants: {name: 10.0 * (i + 1) for i, name in enumerate(variants)})
+    monkeypatch.setattr(bench, "act_ms", lambda arch: 1.0)
+    monkeypatch.setattr(bench, "filter_parts", lambda: {})
+    out = bench.bench(robot=False)
+    assert out["update_ms_full_fallback"] == out[f"update_ms_full_{bench.FALLBACK}"]
+    assert out["fallback_over_base"] == pytest.approx(out["update_ms_full_fallback"] / out["update_ms_base"], abs=1e-3)
+    assert out["full_over_base"] == pytest.approx(out["update_ms_full"] / out["update_ms_base"], abs=1e-3)

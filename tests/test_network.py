@@ -1,11 +1,14 @@
 from pathlib import Path
 
+import warnings
+
 import pytest
 import torch
 from torch.nn import functional as F
 
 from ohpl.proxy import fused_filter
-from ohpl.proxy.network import FILTER_IMPLS, QNetwork, StridedConv2d, filter_provenance, parameter_counts
+from ohpl.proxy.network import FALLBACK, QNetwork, filter_provenance, parameter_counts
+from ohpl.proxy.strided_grad import StridedConv2d
 
 
 def test_shapes_and_parameter_counts():
@@ -33,7 +36,7 @@ def test_attention_map_has_the_state_size_and_lies_in_0_1():
     assert att.shape == x.shape and float(att.min()) >= 0 and float(att.max()) <= 1
 
 
-@pytest.mark.parametrize("impl", FILTER_IMPLS[1:])
+@pytest.mark.parametrize("impl", ["fused", FALLBACK])
 @pytest.mark.parametrize("batch", [1, 32])
 def test_fast_filter_equals_reference(impl, batch):
     torch.manual_seed(0)
@@ -111,16 +114,32 @@ def test_strided_conv_gradients_match_conv2d():
             assert torch.allclose(a, b, atol=1e-5)
 
 
-def test_without_a_compiler_the_filter_falls_back_with_a_warning(monkeypatch, tmp_path):
+def test_without_a_compiler_the_fallback_runs_with_one_warning_and_the_reference_gradients(monkeypatch, tmp_path):
+    """No compiler: the default networks (an agent builds two) take the PyTorch fallback, say so in
+    one warning line, record it, and give the reference's forward and gradients (relative error
+    at most 1e-5)."""
     monkeypatch.setenv("CC", str(tmp_path / "no-such-compiler"))
     monkeypatch.setenv("OHPL_CACHE_DIR", str(tmp_path / "cache"))
     fused_filter._library.cache_clear()
     try:
         ok, reason = fused_filter.available()
         assert not ok and "no-such-compiler" in reason
-        with pytest.warns(UserWarning, match="falls back to PyTorch's convs"):
-            net = QNetwork("full")
-        assert net.filter.impl == "channels_last"
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            nets = [QNetwork("full") for _ in range(2)]
+        assert len(caught) == 1 and issubclass(caught[0].category, UserWarning)
+        message = str(caught[0].message)
+        assert "\n" not in message and "no-such-compiler" in message
+        assert "falls back to PyTorch's convs" in message and repr(FALLBACK) in message
+        assert all(net.filter.impl == FALLBACK for net in nets) and filter_provenance()["impl"] == FALLBACK
+        torch.manual_seed(7)
+        ref = QNetwork("full", filter_impl="reference")
+        nets[0].load_state_dict(ref.state_dict())
+        x = torch.rand(3, 84, 84, 3).permute(0, 3, 1, 2)
+        y_ref, gx_ref, gp_ref = _filter_grads(ref, x)
+        y, gx, gp = _filter_grads(nets[0], x)
+        for a, b in zip([y, gx, *gp], [y_ref, gx_ref, *gp_ref]):
+            assert (a - b).norm() <= 1e-5 * b.norm()
     finally:
         fused_filter._library.cache_clear()
 

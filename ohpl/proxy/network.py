@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import warnings
 
 import torch
@@ -12,20 +13,31 @@ from ohpl import N_ACTIONS, STATE_SIZE
 from ohpl.provenance import manifest
 from ohpl.proxy import fused_filter
 from ohpl.proxy.fused_filter import FILTER_DILATIONS
-from ohpl.proxy.strided_grad import strided_conv_backward
+from ohpl.proxy.strided_grad import StridedConv2d
 
 ARCHS = ("base", "full")
-FILTER_IMPLS = ("reference", "channels_last", "fused")  # slowest first; see ``ohpl bench``
+# The filter's backends, fastest first: the C kernel; PyTorch's convs in channels-last memory (the
+# fallback where the kernel does not build, and on other devices); the same convs in the default
+# NCHW layout (the plain form: ONNX export, the tests' reference). ``ohpl bench`` times them.
+FILTER_IMPLS = ("fused", "channels_last", "reference")
+FALLBACK = "channels_last"
 INPUT_CENTRE = 0.5  # subtracted from the [0, 1] pixels (QNetwork.prepare)
 
 
+@functools.lru_cache(maxsize=None)
+def _warn_fallback(reason: str) -> None:
+    """One warning line per reason the kernel is not available, however many networks are built."""
+    warnings.warn(f"{reason}; the dynamic filter falls back to PyTorch's convs in channels-last memory "
+                  f"({FALLBACK!r}: slower; same math, other rounding: the same seed trains another agent)",
+                  stacklevel=4)
+
+
 def default_filter_impl() -> str:
-    """"fused" (the C kernel) where it builds, else "channels_last", with a warning saying why."""
+    """"fused" (the C kernel) where it builds, else the fallback, with a warning saying why."""
     ok, reason = fused_filter.available()
     if not ok:
-        warnings.warn(f"{reason}; the dynamic filter falls back to PyTorch's convs (slower; same math, other "
-                      f"rounding: the same seed trains another agent)", stacklevel=3)
-    return "fused" if ok else "channels_last"
+        _warn_fallback(reason)
+    return "fused" if ok else FALLBACK
 
 
 def filter_provenance() -> dict:
@@ -33,7 +45,7 @@ def filter_provenance() -> dict:
     (compiler, flags, instruction sets, OpenMP runtime) or why it is not available. The fallback
     sums in another order than the kernel: the same seed gives another agent."""
     ok, _ = fused_filter.available()
-    return {"impl": "fused" if ok else "channels_last", "dilations": list(FILTER_DILATIONS),
+    return {"impl": "fused" if ok else FALLBACK, "dilations": list(FILTER_DILATIONS),
             "kernel": fused_filter.build_info()}
 
 
@@ -44,10 +56,10 @@ class DynamicFilter(nn.Module):
     """Four 3x3 convs (dilations 1, 2, 4, 1; 3 maps; ReLU), then 1x1 conv + sigmoid: an attention map
     of the state's size that multiplies the state element-wise (Yu & Koltun 2016; Jia et al. 2016).
 
-    Three implementations of the same math (``ohpl bench`` times them): "reference", PyTorch's
-    convs in the default NCHW layout, where 3-channel dilated convs take a slow generic kernel;
-    "channels_last", the same convs in channels-last memory; "fused", a C kernel for all five convs
-    (``ohpl.proxy.fused_filter``), the default on CPU tensors. Other devices use "channels_last".
+    ``impl`` (one of ``FILTER_IMPLS``; default ``default_filter_impl()``) picks the backend: "fused",
+    the C kernel for all five convs and the product (``ohpl.proxy.fused_filter``), on float32 CPU
+    tensors, other tensors taking PyTorch's convs; "channels_last" or "reference", PyTorch's convs
+    in that memory layout. The same parameters and math whatever the backend.
     """
 
     def __init__(self, channels: int = 3, impl: str | None = None):
@@ -64,16 +76,11 @@ class DynamicFilter(nn.Module):
         self.out = nn.Conv2d(channels, channels, 1)
 
     def attention(self, x: torch.Tensor) -> torch.Tensor:
-        """The attention map alone (for figures; "fused" computes it with PyTorch's convs)."""
-        if self.impl == "reference":  # written plainly, default (NCHW) layout: the check for the fast path
-            h = x.contiguous()
-            for conv, d in zip(self.convs, FILTER_DILATIONS):
-                h = F.relu(F.conv2d(h, conv.weight, conv.bias, padding=d, dilation=d))
-        else:
-            h = x.contiguous(memory_format=torch.channels_last)
-            for conv in self.convs:
-                h = F.relu(conv(h))
-        return torch.sigmoid(self.out(h))
+        """The attention map alone, with PyTorch's convs (NCHW for "reference", else channels-last)."""
+        h = x.contiguous(memory_format=torch.contiguous_format if self.impl == "reference" else torch.channels_last)
+        for conv, d in zip(self.convs, FILTER_DILATIONS):
+            h = F.relu(F.conv2d(h, conv.weight, conv.bias, padding=d, dilation=d))
+        return torch.sigmoid(F.conv2d(h, self.out.weight, self.out.bias))
 
     def flat_parameters(self) -> torch.Tensor:
         """The 348 parameters in module order, as the fused kernel takes them."""
@@ -84,46 +91,15 @@ class DynamicFilter(nn.Module):
             return fused_filter.dynamic_filter(x, self.flat_parameters())
         return x * self.attention(x)
 
+    def then_conv(self, x: torch.Tensor, conv: StridedConv2d) -> torch.Tensor:
+        """``conv(self(x))``; with the kernel and a plain conv, the two as one function (a faster
+        backward, the same bits)."""
+        if self._fused(x) and conv.plain():
+            return fused_filter.filter_then_conv(x, self.flat_parameters(), conv.weight, conv.bias, conv.stride[0])
+        return conv(self(x))
+
     def _fused(self, x: torch.Tensor) -> bool:
         return self.impl == "fused" and x.device.type == "cpu" and x.dtype == torch.float32
-
-
-class _StridedConv(torch.autograd.Function):
-    """conv2d (no padding, kernel k = r * stride s) with a faster input gradient
-    (``ohpl.proxy.strided_grad``). Used for conv1 behind the dynamic filter."""
-
-    @staticmethod
-    def forward(ctx, x, weight, bias, stride):
-        ctx.save_for_backward(x, weight)
-        ctx.stride = stride
-        return F.conv2d(x, weight, bias, stride=stride)
-
-    @staticmethod
-    def backward(ctx, grad_y):
-        x, weight = ctx.saved_tensors
-        blocks, grad_w, grad_b = strided_conv_backward(grad_y, x, weight, ctx.stride, ctx.needs_input_grad[:3])
-        grad_x = None
-        if blocks is not None:
-            covered = F.pixel_shuffle(blocks, ctx.stride)  # rows and columns the kernel reached
-            h, w = x.shape[2:]
-            grad_x = covered if covered.shape[2:] == (h, w) else F.pad(covered, (0, w - covered.shape[3], 0, h - covered.shape[2]))
-        return grad_x, grad_w, grad_b, None
-
-
-class StridedConv2d(nn.Conv2d):
-    """nn.Conv2d(c_in, c_out, k, stride=s) with a faster input gradient (see _StridedConv); other
-    settings (padding, dilation, groups, no bias, k not a multiple of s) take nn.Conv2d's path."""
-
-    def plain(self) -> bool:
-        """No padding, dilation or groups, a bias, and a square kernel that is a multiple of the stride."""
-        (k, k2), (s, s2) = self.kernel_size, self.stride
-        return (self.padding == (0, 0) and self.dilation == (1, 1) and self.groups == 1 and self.bias is not None
-                and k == k2 and s == s2 and k % s == 0)
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        if self.plain() and x.requires_grad and torch.is_grad_enabled():
-            return _StridedConv.apply(x, self.weight, self.bias, self.stride[0])
-        return super().forward(x)
 
 
 class QNetwork(nn.Module):
@@ -157,13 +133,9 @@ class QNetwork(nn.Module):
 
     def forward(self, states: torch.Tensor) -> torch.Tensor:
         x = self.prepare(states)
-        conv1 = self.features[0]
-        if self.filter is not None and self.filter._fused(x) and conv1.plain():  # the two as one: faster backward
-            h = fused_filter.filter_then_conv(x, self.filter.flat_parameters(), conv1.weight, conv1.bias, conv1.stride[0])
-            return self.head(self.features[1:](h))
-        if self.filter is not None:
-            x = self.filter(x)
-        return self.head(self.features(x))
+        conv1, rest = self.features[0], self.features[1:]
+        h = conv1(x) if self.filter is None else self.filter.then_conv(x, conv1)
+        return self.head(rest(h))
 
 
 def parameter_counts(net: QNetwork) -> dict:
