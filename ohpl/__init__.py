@@ -4,6 +4,8 @@ A DQN agent learns, from one hand-eye image, to localise an object by shifting a
 square RoI; the same policy then drives a simulated arm to reach the object.
 """
 
+import gymnasium
+
 __version__ = "0.1.0"
 
 # The 7 actions, in this order everywhere (proxy name, robot name).
@@ -26,8 +28,6 @@ def _register_envs() -> None:
     ``gymnasium.make("ohpl/Reach-v0", object=..., mode=...)``: the envs load on first make. Each
     env truncates its own episodes (``t_max``, ``max_steps``; default ``T_MAX``), so no TimeLimit
     wrapper caps a longer one."""
-    import gymnasium
-
     for env_id, entry_point in (("ohpl/Localisation-v0", "ohpl.proxy.env:LocalisationEnv"),
                                 ("ohpl/Reach-v0", "ohpl.robot.env:ReachEnv")):
         if env_id not in gymnasium.registry:

@@ -11,8 +11,11 @@ import json
 import os
 import shutil
 import threading
+import time
 from contextlib import contextmanager
 from pathlib import Path
+
+from ohpl.provenance.manifest import write_json
 
 ENV = "OHPL_PROGRESS_DIR"
 EVERY_S = 2.0  # how often the bar is refreshed from the reports
@@ -23,8 +26,6 @@ def report(desc: str, done: int, total: int, running: str = "") -> None:
     running ones are (``running``, shown in brackets; when a study runs)."""
     folder = os.environ.get(ENV)
     if folder:
-        from ohpl.provenance.manifest import write_json
-
         write_json(Path(folder) / f"{desc.replace(' ', '_').replace('/', '_')}.json",
                    {"desc": desc, "done": int(done), "total": int(total), **({"running": running} if running else {})})
 
@@ -68,8 +69,6 @@ def in_set() -> bool:
 def running(text: str, force: bool = False) -> None:
     """Show how far the running job is (``mug_full_s0 120/500 ep``) on its set's bar, at most
     twice a second unless ``force``; nothing without one."""
-    import time
-
     if _SET_BAR is not None and (force or time.monotonic() - _running_shown[0] >= _RUNNING_EVERY_S):
         _running_shown[0] = time.monotonic()
         _SET_BAR.set_postfix_str(text)

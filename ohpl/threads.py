@@ -97,8 +97,8 @@ def apply(threads: int | None = None) -> int:
     if n > 1 and not set_wait_policy():
         warnings.warn("PyTorch was imported before OMP_WAIT_POLICY was set: its OpenMP threads spin-wait; "
                       "call ohpl.threads.set_wait_policy() before importing torch", stacklevel=2)
-    import cv2
-    import torch
+    import cv2  # deferred, as torch: imported after the environment above is set, and not by `import ohpl`
+    import torch  # deferred: see cv2
 
     global _applied
     torch.set_num_threads(n)

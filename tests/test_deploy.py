@@ -4,7 +4,7 @@ import pytest
 
 from ohpl import ACTIONS
 from ohpl.analysis.report import pooled
-from ohpl.robot.deploy import reach_runs
+from ohpl.robot.deploy import ReachSpec, reach_runs
 
 FORWARD = [robot for _, robot in ACTIONS].index("move_forward")
 STOP = [robot for _, robot in ACTIONS].index("stop")
@@ -14,8 +14,8 @@ STOP = [robot for _, robot in ACTIONS].index("stop")
 def test_reach_runs_scores_a_fixed_policy(action, expected):
     # From M the target area is straight ahead (30 steps): always-forward reaches it, always-stop never.
     calls = []
-    runs = reach_runs(lambda obs: action, "mug", trials=1, renderer="tiny", lights=["left"], starts=["M"],
-                      progress=lambda: calls.append(1))
+    spec = ReachSpec(trials=1, renderer="tiny", lights=("left",), starts=("M",))
+    runs = reach_runs(lambda obs: action, "mug", spec, progress=lambda: calls.append(1))
     assert list(runs["start"]) == ["M"] and list(runs["success"]) == [int(expected)] and calls == [1]
     assert list(runs["steps"]) == [29 if expected else 50]  # success on step 29; else truncated at T_MAX
     cell = pooled(runs, ["object", "start"]).iloc[0]

@@ -16,7 +16,7 @@ from ohpl.robot import scene as sc
 from ohpl.robot.arm import REST_POSE
 from ohpl.proxy.task import T_MAX
 from ohpl.robot.capture import capture, mask_jaccard, object_mask, silhouette_depth, target_box
-from ohpl.robot.deploy import reach, success_stats
+from ohpl.robot.deploy import ReachTrials, reach, success_stats
 
 YCB = "/work/shared/assets/ycb"
 UR5_URDF = "/work/shared/assets/ur5_robotiq/urdf/ur5_robotiq_85.urdf"
@@ -264,7 +264,7 @@ def test_step_refuses_bad_action(env):
 
 
 def test_forward_policy_reaches_from_M_and_stats(env, tmp_path):
-    res = reach(lambda obs: A["move_forward"], OBJECT, "M", "left", trials=1, env=env, gif=tmp_path / "r.gif")
+    res = reach(lambda obs: A["move_forward"], env, ReachTrials("M", "left", trials=1), gif=tmp_path / "r.gif")
     # the target area begins 0.035 m behind the goal: success on step 29 of the 30
     assert res["success_ratio"] == 1.0 and res["episodes"][0]["steps"] == sc.START_STEPS - 1
     assert (tmp_path / "r.gif").stat().st_size > 0

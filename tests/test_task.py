@@ -27,20 +27,23 @@ def test_the_envs_evaluation_and_reports_use_the_one_definition():
     assert env.reward is task.reward and robot_env.reward is task.reward
     assert env.is_success is task.is_success and robot_env.is_success is task.is_success
     assert evaluate.is_success is task.is_success and scene.is_success is task.is_success
+    assert corruption.is_success is task.is_success
     assert report.STARTS is task.STARTS and corruption.STARTS is task.STARTS and scene.STARTS is task.STARTS
     assert tuple(scene.START_OFFSETS) == task.STARTS == ("M", "ML", "MR", "T", "TL", "TR", "B", "BL", "BR")
+    assert scene.START_GRID is task.START_GRID and set(task.START_GRID) == set(task.STARTS)
+    assert task.START_ROWS == {"top": ("T", "TL", "TR"), "middle": ("M", "ML", "MR"), "bottom": ("B", "BL", "BR")}
     assert deploy.success_stats is task.success_stats and report.success_stats is task.success_stats
     assert report.object_label is object_label and deploy.object_label is object_label
     for module in (env, scene, robot_env, evaluate, corruption, deploy, report):  # defined in ohpl.proxy.task alone
         source = inspect.getsource(module)
-        assert not re.search(r"^(SUCCESS_(IOU|JACCARD)|T_MAX|STARTS|ALPHA) *=|^def (reward|is_success|standard_error|"
+        assert not re.search(r"^(SUCCESS_(IOU|JACCARD)|T_MAX|STARTS|START_GRID|ALPHA) *=|^def (reward|is_success|standard_error|"
                              r"success_stats|object_label)\(", source, re.M), module.__name__
 
 
 @pytest.mark.parametrize("fn,name", [
     (env.LocalisationEnv.__init__, "t_max"), (robot_env.ReachEnv.__init__, "max_steps"),
     (evaluate.localise, "t_max"), (corruption.max_jaccards, "t_max"), (corruption.run, "t_max"),
-    (deploy.reach_runs, "t_max"),
+    (deploy.ReachSpec, "t_max"),
 ])
 def test_every_episode_length_defaults_to_t_max(fn, name):
     assert default(fn, name) == task.T_MAX == 50
@@ -91,7 +94,15 @@ def test_evaluation_and_reports_pool_with_success_stats():
     m = rng.uniform(0.4, 1.0, 50)
     summary = evaluate.summarise(m, [None] * 50)
     for t, cell in summary["success"].items():
-        assert (cell["success"], cell["se"]) == task.success_stats(m >= float(t))
+        assert (cell["success"], cell["se"]) == task.success_stats(task.is_success(m, float(t)))
+
+
+def test_a_jaccard_equal_to_a_threshold_is_no_success():
+    """Integer boxes can give J exactly 0.5 (a box of half the target's area inside it): no success there."""
+    summary = evaluate.summarise([0.5, 0.5, 0.9, 1.0], [None] * 4)
+    assert summary["success"]["0.5"]["success"] == 0.5 and summary["success"]["0.9"]["success"] == 0.25
+    source = "\n".join(inspect.getsource(m) for m in (env, evaluate, corruption, scene, robot_env, deploy))
+    assert not re.search(r"jaccard\w* *>=? *(t|threshold|SUCCESS_JACCARD)\b|>= *t\b", source)
 
 
 def test_object_label_is_a_file_safe_name():

@@ -10,6 +10,8 @@ import stat
 import struct
 from pathlib import Path
 
+import yaml
+
 MAX_TEXT_BYTES = 1 << 20  # params files, boxes, markers, records and manifests
 MAX_IMAGE_BYTES = 16 << 20  # a 360x360 RGB image is at most 389 kB uncompressed
 MAX_DEPTH = 64  # nesting of JSON and YAML documents
@@ -97,8 +99,6 @@ def read_json(path, what: str = "JSON file", limit: int = MAX_TEXT_BYTES):
 def load_yaml(text: str, what: str):
     """``yaml.safe_load`` with nesting (``MAX_DEPTH``) and aliases bounded before composing: the
     values an alias would repeat are counted over the node graph, never expanded (``MAX_NODES``)."""
-    import yaml
-
     try:
         depth = 0
         for event in yaml.parse(text, Loader=yaml.SafeLoader):
@@ -121,8 +121,6 @@ def load_yaml(text: str, what: str):
 
 def _expanded_size(node, seen: dict) -> int:
     """How many values ``node`` stands for with every alias expanded (memoised on shared nodes)."""
-    import yaml
-
     if id(node) in seen:
         return seen[id(node)]
     size = 1

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import ast
 import hashlib
+import json
 from functools import lru_cache
 from pathlib import Path
 
@@ -83,8 +84,6 @@ def package_digest() -> str:
 def notebook_digest(notebook) -> str:
     """One digest of the code a notebook runs: the ``ohpl`` modules its code cells import (IPython
     magics aside) and everything those reach."""
-    import json
-
     modules = {"ohpl"}
     for cell in json.loads(Path(notebook).read_text())["cells"]:
         if cell["cell_type"] != "code":

@@ -4,8 +4,13 @@ so that a long grid resumes chunk by chunk and a changed input computes afresh."
 from __future__ import annotations
 
 import hashlib
+import io
 import json
+import sys
 from pathlib import Path
+
+from ohpl.provenance.bounded import read_bytes, read_json
+from ohpl.provenance.manifest import atomic_write, write_json
 
 
 def file_digest(path) -> str:
@@ -22,9 +27,8 @@ def cached_frame(path, key: dict, compute, log=None):
     The key file ``<name>.key.json`` holds ``key`` and the SHA-256 of the CSV written with it: a
     cached CSV that does not match it (edited, damaged, planted) or does not parse as a table is
     never used: it is computed again, with a one-line warning (``log``, else stderr)."""
-    import pandas as pd
+    import pandas as pd  # deferred: pandas is slow to import, and only the study's caches need it
 
-    from ohpl.provenance.manifest import atomic_write, write_json
 
     path, meta = Path(path), Path(path).with_suffix(".key.json")
     cached = _read_cached(path, meta, json.loads(json.dumps(key, default=str)))
@@ -40,11 +44,8 @@ def cached_frame(path, key: dict, compute, log=None):
 
 def _read_cached(path: Path, meta: Path, key: dict):
     """The cached frame, or why it cannot be used ("" when there is none for this key)."""
-    import io
+    import pandas as pd  # deferred: see cached_frame
 
-    import pandas as pd
-
-    from ohpl.provenance.bounded import read_bytes, read_json
 
     if not path.exists() or not meta.exists():
         return ""
@@ -68,6 +69,4 @@ def _read_cached(path: Path, meta: Path, key: dict):
 
 
 def _warn(message: str) -> None:
-    import sys
-
     print(message, file=sys.stderr)

@@ -16,13 +16,14 @@ import json
 from dataclasses import asdict
 from pathlib import Path
 
+from ohpl.provenance.bounded import read_json
 from ohpl.provenance.layout import history_csv_path, partial_path, record_path
+from ohpl.provenance.manifest import write_json
+from ohpl.proxy.agent import OutdatedCheckpoint, checkpoint_source, load_agent, read_checkpoint
+
 
 def write_record(out) -> dict:
     """Record the finished agent in ``out`` (from its checkpoint: config and task as trained)."""
-    from ohpl.proxy.agent import read_checkpoint
-    from ohpl.provenance.manifest import write_json
-
     ckpt = read_checkpoint(out)
     record = {"sha256": hashlib.sha256(Path(out).read_bytes()).hexdigest(), "config": ckpt["config"],
               "task": ckpt["task"]}
@@ -34,8 +35,6 @@ def read_record(out) -> dict | None:
     path = record_path(out)
     if not path.is_file():
         return None
-    from ohpl.provenance.bounded import read_json
-
     record = read_json(path, "agent record")
     if not isinstance(record, dict) or not isinstance(record.get("sha256"), str) or len(record["sha256"]) != 64 \
             or not isinstance(record.get("config"), dict) or not isinstance(record.get("task"), dict):
@@ -73,8 +72,6 @@ def agent_digest(out) -> str:
 def load_weights(out, device="cpu"):
     """The agent in ``out``, for an evaluation that is not cached; where only its record is here,
     a clear error saying how to get the file back."""
-    from ohpl.proxy.agent import load_agent
-
     if not Path(out).is_file() and (record := read_record(out)) is not None:
         raise FileNotFoundError(
             f"{out} (SHA-256 {record['sha256']}) is not on this machine and this evaluation of it is not cached: "
@@ -93,8 +90,6 @@ def set_aside_if_stale(out, config, task: dict | None = None, log=print) -> bool
 
 def stale_reason(out: Path, config, task: dict | None = None) -> tuple[str | None, dict | None]:
     """(why ``out`` or its partial checkpoint must not be reused or None, the checkpoint read)."""
-    from ohpl.proxy.agent import OutdatedCheckpoint, checkpoint_source, read_checkpoint
-
     source = checkpoint_source(out)
     if not source.exists():
         return None, None

@@ -6,7 +6,8 @@ variance V) corrupt the left-lit test images of the 9 starts; ``light right`` an
 use the test images captured under those lights. Each image has its own target box (the goal
 view projected into it). Each trial is one rollout of ``t_max`` steps with no early stop from a
 seeded start box containing the target, the RoI kept inside the image (``margin=0``, the
-paper's proxy, as in ``ohpl.proxy.evaluate``); its max Jaccard gives the success at every threshold.
+paper's proxy, as in ``ohpl.proxy.evaluate``); its max Jaccard gives the success at every threshold
+(``ohpl.proxy.task.is_success``: J above it).
 The trials of one image run in lockstep so the agent sees them as one batch.
 """
 
@@ -18,7 +19,7 @@ import torch
 from ohpl.proxy.env import LocalisationEnv
 from ohpl.proxy.evaluate import THRESHOLDS, start_boxes
 from ohpl.proxy.images import gaussian_blur, gaussian_noise, load_image
-from ohpl.proxy.task import STARTS, T_MAX
+from ohpl.proxy.task import STARTS, T_MAX, is_success
 
 
 def conditions(blur_kernels=(7, 15), noise_variances=(10, 20), lights=("right", "above")) -> list[str]:
@@ -64,22 +65,22 @@ def max_jaccards(agent, image, box, trials: int, seed: int, t_max: int = T_MAX) 
 
 
 def run(agents: dict, test: dict, object_name: str, conds=None, trials: int = 10, seed: int = 0,
-        thresholds=THRESHOLDS, t_max: int = T_MAX, starts=STARTS):
-    """One row per (arch, condition, start, trial, threshold) with ``hit`` = max J >= threshold.
+        t_max: int = T_MAX):
+    """One row per (arch, condition, start, trial, threshold of ``THRESHOLDS``) with ``hit``: the
+    trial's max J is above the threshold.
 
     ``agents``: ``{arch: Agent}``; ``test``: the capture's test images (``load_capture()["test"]``)."""
-    import pandas as pd
+    import pandas as pd  # deferred: pandas is slow to import, and only the study's runs need it
 
     rows = []
     for ci, cond in enumerate(conds or conditions()):
-        for si, start in enumerate(starts):
+        for si, start in enumerate(STARTS):
             rng = np.random.default_rng([seed, ci, si])  # the same noise for every arch
             image, box = condition_image(test, cond, start, rng)
             for arch, agent in agents.items():
                 best = max_jaccards(agent, image, box, trials, seed + 1000 * si, t_max)
-                for k, j in enumerate(best):
-                    for t in thresholds:
-                        rows.append({"object": object_name, "arch": arch, "condition": cond, "start": start,
-                                     "trial": k, "threshold": float(t), "max_jaccard": float(j), "hit": int(j >= t)})
+                cell = {"object": object_name, "arch": arch, "condition": cond, "start": start}
+                rows += [{**cell, "trial": k, "threshold": float(t), "max_jaccard": float(j),
+                          "hit": int(is_success(j, t))} for k, j in enumerate(best) for t in THRESHOLDS]
     return pd.DataFrame(rows)
 

@@ -1,7 +1,7 @@
 """Evaluation of localisation policies on the proxy: full-length rollouts from seeded start boxes.
 
 One rollout of ``t_max`` steps with no early stop gives the success at every overlap threshold
-(max Jaccard over the rollout >= threshold), reported as a success ratio with standard error
+(max Jaccard over the rollout above the threshold, ``ohpl.proxy.task.is_success``), reported as a success ratio with standard error
 ``sqrt(p (1 - p) / n)`` (``ohpl.proxy.task.success_stats``). The paper's proxy keeps the RoI inside
 ``I``: evaluation runs with ``margin=0`` unless told otherwise. The robot's evaluation is
 ``ohpl.robot.deploy``.
@@ -74,8 +74,8 @@ def rollout(env: LocalisationEnv, policy, start_box, seed: int, keep_states: boo
 
 
 def localise(policy, image, target_box, trials: int = 100, seed: int = 0, t_max: int = T_MAX,
-             thresholds=THRESHOLDS, margin: int = 0) -> dict:
-    """Success at each overlap threshold (with SE) over ``trials`` seeded start boxes; ``margin``
+             margin: int = 0) -> dict:
+    """Success at each of ``THRESHOLDS`` (with SE) over ``trials`` seeded start boxes; ``margin``
     as in ``LocalisationEnv`` (0: the paper's proxy)."""
     if trials < 1:
         raise ValueError(f"trials must be at least 1, got {trials}")
@@ -83,13 +83,13 @@ def localise(policy, image, target_box, trials: int = 100, seed: int = 0, t_max:
     if isinstance(policy, str):
         policy = make_policy(policy, env, seed)
     runs = [rollout(env, policy, box, seed + i) for i, box in enumerate(start_boxes(env.image.shape, env.target, trials, seed))]
-    return summarise([r["max_jaccard"] for r in runs], [r["steps_to_success"] for r in runs], thresholds)
+    return summarise([r["max_jaccard"] for r in runs], [r["steps_to_success"] for r in runs])
 
 
 def summarise(max_jaccards, steps_to_success, thresholds=THRESHOLDS) -> dict:
     m = np.asarray(max_jaccards)
     n = len(m)
-    success = {f"{t:.1f}": dict(zip(("success", "se"), success_stats(m >= t))) for t in thresholds}
+    success = {f"{t:.1f}": dict(zip(("success", "se"), success_stats(is_success(m, t)))) for t in thresholds}
     steps = [s for s in steps_to_success if s is not None]
     return {"trials": n, "success": success, "mean_max_jaccard": float(m.mean()),
             "mean_steps_to_success": float(np.mean(steps)) if steps else None}

@@ -10,20 +10,26 @@ Needs the ``onnx`` extra (``pip install -e '.[onnx]'``); ``parity`` compares onn
 from __future__ import annotations
 
 import contextlib
+import importlib
 import io
+import logging
+import warnings
 from pathlib import Path
 
 import numpy as np
+import torch
 
 from ohpl import ACTIONS, STATE_SIZE
+from ohpl.provenance.manifest import atomic_write
+from ohpl.proxy.agent import load_agent
+from ohpl.proxy.agent_files import agent_sha256
+from ohpl.proxy.network import QNetwork
 
 OPSET = 18
 EXTRA = "pip install -e '.[onnx]'"
 
 
 def _require(module: str):
-    import importlib
-
     try:
         return importlib.import_module(module)
     except ImportError:
@@ -32,8 +38,6 @@ def _require(module: str):
 
 def reference_network(agent):
     """``agent``'s network with the filter's PyTorch reference path, in eval mode, on the CPU."""
-    from ohpl.proxy.network import QNetwork
-
     net = QNetwork(agent.config.arch, filter_impl="reference" if agent.config.arch == "full" else None)
     net.load_state_dict({k: v.cpu() for k, v in agent.net.state_dict().items()})
     return net.eval()
@@ -42,9 +46,6 @@ def reference_network(agent):
 @contextlib.contextmanager
 def _quiet_exporter():
     """The exporter's notes (optional torchvision ops, deprecations) kept off stderr."""
-    import logging
-    import warnings
-
     logger = logging.getLogger("torch.onnx")
     level = logger.level
     logger.setLevel(logging.ERROR)
@@ -58,12 +59,6 @@ def _quiet_exporter():
 
 def export_onnx(agent_path, onnx_path) -> dict:
     """Write ``agent_path``'s Q-network to ``onnx_path`` (atomically); returns what it wrote."""
-    import torch
-
-    from ohpl.proxy.agent import load_agent
-    from ohpl.proxy.agent_files import agent_sha256
-    from ohpl.provenance.manifest import atomic_write
-
     _require("onnx"), _require("onnxscript")
     onnx_path = Path(onnx_path)
     if onnx_path.suffix != ".onnx":
@@ -92,10 +87,6 @@ def export_onnx(agent_path, onnx_path) -> dict:
 def parity(agent_path, onnx_path, n: int = 100, seed: int = 0) -> float:
     """The largest absolute difference between onnxruntime's and PyTorch's Q-values (the agent as
     loaded, its default filter implementation) on ``n`` random states."""
-    import torch
-
-    from ohpl.proxy.agent import load_agent
-
     ort = _require("onnxruntime")
     session = ort.InferenceSession(str(onnx_path), providers=["CPUExecutionProvider"])
     states = np.random.default_rng(seed).integers(0, 256, (n, STATE_SIZE, STATE_SIZE, 3), dtype=np.uint8)

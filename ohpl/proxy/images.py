@@ -9,6 +9,8 @@ import cv2
 import numpy as np
 
 from ohpl import IMAGE_SIZE, STATE_SIZE
+from ohpl.provenance.bounded import MAX_IMAGE_BYTES, image_size, read_bytes, read_json
+from ohpl.provenance.manifest import atomic_write
 
 MIN_BOX = 20  # smallest RoI side (pixels)
 
@@ -35,8 +37,6 @@ def load_image(path: str | os.PathLike) -> np.ndarray:
     """Read an RGB image file (PNG, JPEG or BMP); grayscale, RGBA and unreadable files are refused,
     and so, from the header before any decoding, is an image larger than ``IMAGE_SIZE`` a side (a
     decompression bomb costs no memory). The file is read once, bounded (``ohpl.provenance.bounded``)."""
-    from ohpl.provenance.bounded import MAX_IMAGE_BYTES, image_size, read_bytes
-
     path = Path(path)
     data = read_bytes(path, "image file", MAX_IMAGE_BYTES)
     width, height = image_size(data, path)
@@ -57,8 +57,6 @@ def load_image(path: str | os.PathLike) -> np.ndarray:
 
 def save_image(path: str | os.PathLike, image: np.ndarray) -> Path:
     """Write an RGB uint8 image atomically (format from the suffix)."""
-    from ohpl.provenance.manifest import atomic_write
-
     image = check_image(image)
     ok, buf = cv2.imencode(Path(path).suffix or ".png", cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
     if not ok:
@@ -100,8 +98,6 @@ def check_box(box, image_shape=(IMAGE_SIZE, IMAGE_SIZE), margin: int = 0) -> tup
 def parse_box(text: str) -> tuple[int, int, int]:
     """Parse ``"x,y,w"`` (integers) or a path to a JSON file ``{"x": .., "y": .., "w": ..}`` of
     JSON integers, read bounded (``ohpl.provenance.bounded``: a regular file, its size and nesting)."""
-    from ohpl.provenance.bounded import read_json
-
     if Path(text).suffix == ".json":
         data = read_json(text, "box file", 64 << 10)  # a regular file of at most 64 kB
         if not isinstance(data, dict) or any(k not in data for k in "xyw"):

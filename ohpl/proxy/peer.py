@@ -6,7 +6,7 @@ ohpl's step count as its budget; one thread, one process, one after the other.
 
 Left as each library does it: SB3 anneals epsilon linearly (ohpl: exponentially, over the same
 half of training) and decays the learning rate along the steps (ohpl: per episode, the same
-overall factor). Both are scored by ``ohpl.proxy.evaluate.localise`` (J >= 0.8 over seeded starts).
+overall factor). Both are scored by ``ohpl.proxy.evaluate.localise`` (J > 0.8 over seeded starts).
 """
 
 from __future__ import annotations
@@ -14,6 +14,14 @@ from __future__ import annotations
 import tempfile
 import time
 from pathlib import Path
+
+import torch
+
+from ohpl.proxy.agent import DQNConfig, load_agent, train
+from ohpl.proxy.env import TRAIN_MARGIN, LocalisationEnv
+from ohpl.proxy.evaluate import localise
+from ohpl.proxy.images import check_box, load_image, parse_box
+from ohpl.proxy.network import INPUT_CENTRE, QNetwork
 
 PEERS = ("sb3",)
 INSTALL = "pip install 'stable-baselines3==2.9.2' (the 'peer' extra: pip install 'ohpl[peer]')"
@@ -24,18 +32,16 @@ def check_peer(name: str) -> None:
     """Refuse an unknown peer, or one whose library is not installed, with how to install it."""
     if name not in PEERS:
         raise ValueError(f"unknown peer {name!r}; valid: {', '.join(PEERS)}")
-    try:
+    try:  # deferred: stable-baselines3 is optional
         import stable_baselines3  # noqa: F401
     except ImportError:
         raise ValueError(f"--peer sb3 needs stable-baselines3, which is not installed: {INSTALL}") from None
 
 
 def _sb3_model(env, config, total_steps: int):
-    import torch
-    from stable_baselines3 import DQN
-    from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+    from stable_baselines3 import DQN  # deferred: stable-baselines3 is optional (check_peer)
+    from stable_baselines3.common.torch_layers import BaseFeaturesExtractor  # deferred: see DQN
 
-    from ohpl.proxy.network import INPUT_CENTRE, QNetwork
 
     class MnihFeatures(BaseFeaturesExtractor):
         """QNetwork("base")'s convs; SB3 hands them (N, 3, 84, 84) in [0, 1] (normalize_images)."""
@@ -65,12 +71,6 @@ def compare(name: str = "sb3", capture=DEFAULT_CAPTURE, episodes: int = 200, see
             trials: int = 100) -> dict:
     """Train ohpl's base DQN for ``episodes`` episodes, then the peer for the same number of steps,
     on ``capture``'s image and target; wall time per 1,000 steps, final proxy success, ratios."""
-    import torch
-
-    from ohpl.proxy.agent import DQNConfig, load_agent, train
-    from ohpl.proxy.env import TRAIN_MARGIN, LocalisationEnv
-    from ohpl.proxy.evaluate import localise
-    from ohpl.proxy.images import check_box, load_image, parse_box
 
     check_peer(name)
     capture = Path(capture)

@@ -16,10 +16,17 @@ T_MAX = 50  # steps per episode
 SUCCESS_JACCARD = 0.8  # success: J above this
 ALPHA = 0.5  # the reward's slope below success
 STARTS = ("M", "ML", "MR", "T", "TL", "TR", "B", "BL", "BR")  # the 9 start poses, in the paper's order
+# Each start's place on the 3x3 grid, (right, up) in units of the start offset (ohpl.robot.scene).
+START_GRID = {"M": (0.0, 0.0), "ML": (-1.0, 0.0), "MR": (1.0, 0.0), "T": (0.0, 1.0), "TL": (-1.0, 1.0),
+              "TR": (1.0, 1.0), "B": (0.0, -1.0), "BL": (-1.0, -1.0), "BR": (1.0, -1.0)}
+START_ROWS = {row: tuple(s for s in STARTS if START_GRID[s][1] == up)
+              for row, up in (("top", 1.0), ("middle", 0.0), ("bottom", -1.0))}
 
 
 def is_success(jaccard, threshold: float = SUCCESS_JACCARD):
-    """``J > threshold``; elementwise for an array of Jaccard indices."""
+    """The success test, ``J > threshold`` (the paper's "above 0.8"), for every evaluation: the
+    envs' success, the proxy's evaluation at each overlap threshold, the corruption study.
+    Elementwise for an array of Jaccard indices."""
     return jaccard > threshold
 
 

@@ -6,14 +6,16 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from PIL import Image
 
+from ohpl import ACTIONS
 from ohpl.proxy.env import draw_boxes
 from ohpl.provenance.manifest import atomic_write, check_writable_dir
 
 
 def time_colours(n: int) -> list[tuple[int, int, int]]:
     """``n`` RGB colours from dark blue to yellow (viridis)."""
-    from matplotlib import colormaps
+    from matplotlib import colormaps  # deferred: matplotlib is slow to import, and only the colours need it
 
     cmap = colormaps["viridis"]
     return [tuple(int(255 * c) for c in cmap(i / max(1, n - 1))[:3]) for i in range(n)]
@@ -58,8 +60,6 @@ def localisation_frame(image: np.ndarray, target, box, t: int, jaccard: float, a
 def localisation_gif_frames(env, policy, start_box, seed: int, full_episode: bool = False) -> list[np.ndarray]:
     """Frames of one episode of ``policy`` in ``env`` (a ``LocalisationEnv``) from ``start_box``:
     it stops at success (J > 0.8) unless ``full_episode``, and at ``env.t_max`` steps."""
-    from ohpl import ACTIONS
-
     obs, info = env.reset(seed=seed, options={"box": start_box})
     frames, done, t = [], False, 0
     while not done:
@@ -91,8 +91,6 @@ def check_gif_path(path) -> Path:
 def save_gif(path, frames, fps: float = 4.0, colours: int = GIF_COLOURS, max_frames: int = GIF_FRAMES) -> Path:
     """``frames`` (RGB uint8) as a looping GIF of one ``colours``-entry palette; at most
     ``max_frames`` of them, evenly spaced, the first and last kept."""
-    from PIL import Image
-
     path = check_gif_path(path)
     if not frames:
         raise ValueError("no frames to write")

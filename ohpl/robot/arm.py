@@ -24,8 +24,10 @@ from pathlib import Path
 import airo_models
 import numpy as np
 
+from ohpl.provenance.bounded import read_text
 from ohpl.provenance.manifest import user_cache, write_text
 from ohpl.robot.bullet import BulletClient, p, quiet
+from ohpl.robot.objects import check_meshes
 
 CAMERA_LINK = "hand_eye_camera"
 # Camera in the gripper link's frame: 4.5 cm above the fingers (+x), at the fingertips (z).
@@ -121,8 +123,6 @@ def _camera_link(root: ET.Element, parent: str) -> None:
 def _read(path: Path) -> ET.Element:
     """Parse a URDF, dropping Drake's extensions (their prefix is used undeclared) and making
     mesh paths absolute."""
-    from ohpl.provenance.bounded import read_text
-
     text = re.sub(r"<robot\b", '<robot xmlns:drake="drake"', read_text(path, "robot URDF", 64 << 20), count=1)
     root = ET.fromstring(text)
     for parent in root.iter():
@@ -166,8 +166,6 @@ def build_urdf(robot_urdf: str | os.PathLike | None = None, gripper_link: str | 
         root = _ur5e_robotiq()
         source = "airo-models:ur5e+robotiq_2f_85"
     else:
-        from ohpl.robot.objects import check_meshes
-
         path = Path(robot_urdf)
         if not path.exists():
             raise ValueError(f"robot URDF not found: {path}")

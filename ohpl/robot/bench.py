@@ -13,8 +13,9 @@ from ohpl.proxy.images import to_state
 from ohpl.robot import scene as sc
 from ohpl.robot.camera import view_matrix
 from ohpl.robot.env import MOVES, ReachEnv
+from ohpl.robot.objects import available_objects, object_set
 from ohpl.robot.sim import LIGHTS
-from ohpl.proxy.task import T_MAX
+from ohpl.proxy.task import STARTS, T_MAX
 
 FORWARD, BACKWARD = 4, 5  # the action indices that move the camera along its axis
 
@@ -107,8 +108,6 @@ def small_render_difference(objects=None, renderer: str = "egl") -> dict:
     """The 84x84 observation rendered straight at 84x84 against the 360x360 render through
     ``to_state`` (INTER_AREA), over the 9 starts x 3 lights of each object: the mean and max
     absolute pixel difference (0-255) per object and overall, and the share of identical bytes."""
-    from ohpl.robot.objects import available_objects, object_set
-
     objects = list(objects or available_objects())
     out, diffs = {"small_render_object_set": object_set()}, []
     for obj in objects:
@@ -116,7 +115,7 @@ def small_render_difference(objects=None, renderer: str = "egl") -> dict:
         try:
             own = []
             for light in LIGHTS:
-                for start in sc.STARTS:
+                for start in STARTS:
                     env.reset(seed=0, options={"start": start, "light": light})
                     d = np.abs(to_state(env.hand_eye_view()).astype(np.int16) - _small_view(env).astype(np.int16))
                     own.append(d)

@@ -19,6 +19,7 @@ import numpy as np
 
 from ohpl.proxy.images import save_image, to_state
 from ohpl.provenance.manifest import provenance, write_json
+from ohpl.proxy.task import STARTS
 from ohpl.robot.objects import object_record
 from ohpl.robot import scene as sc
 from ohpl.robot.env import ReachEnv
@@ -83,7 +84,7 @@ def capture(object, out_dir, light="left", renderer="auto", robot_urdf=None, tes
         write_json(out / "target.json", {**dict(zip("xyw", box)), "object": object_record(env.scene.spec)})
         boxes = {}
         if test_images:
-            for start in sc.STARTS:
+            for start in STARTS:
                 for lit in LIGHTS:
                     env.reset(options={"start": start, "light": lit})
                     name = f"{start}_{lit}"

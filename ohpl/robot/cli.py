@@ -5,8 +5,14 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from ohpl.robot.scene import MOVE_SPEED, START_OFFSET, check_motion
+from ohpl.provenance.manifest import check_writable_dir
 from ohpl.proxy.task import STARTS, T_MAX
+from ohpl.proxy.viz import check_gif_path
+from ohpl.robot.capture import capture
+from ohpl.robot.deploy import ReachTrials, reach
+from ohpl.robot.env import ReachEnv
+from ohpl.robot.objects import describe, object_record, resolve_object
+from ohpl.robot.scene import MOVE_SPEED, START_OFFSET, check_motion
 from ohpl.robot.sim import LIGHTS, RENDERERS, check_choice
 
 
@@ -49,8 +55,6 @@ def _check(args) -> None:
 def trained_object(agent_path, agent) -> dict | None:
     """The object an agent was trained on: the one it records, else, for an agent of a study's run
     folder (``<run>/train/<object>_<arch>_s<seed>.pt``), its capture's (set and name, no digest)."""
-    import json
-
     if agent.metadata.get("object"):
         return agent.metadata["object"]
     path = Path(agent_path)
@@ -67,8 +71,6 @@ def trained_object(agent_path, agent) -> dict | None:
 def check_object(trained: dict | None, name: str, other_ok: bool) -> None:
     """Refuse to deploy an agent on an object other than the one it was trained on (``--other-object``
     allows it); an agent trained on one's own image names none and is not checked."""
-    from ohpl.robot.objects import describe, object_record, resolve_object
-
     if not trained or other_ok:
         return
     target = object_record(resolve_object(name))
@@ -79,9 +81,6 @@ def check_object(trained: dict | None, name: str, other_ok: bool) -> None:
 
 
 def run_capture(args) -> int:
-    from ohpl.provenance.manifest import check_writable_dir
-    from ohpl.robot.capture import capture
-
     _check(args)
     check_writable_dir(args.out)
     res = capture(args.object, args.out, args.light, args.renderer, args.robot_urdf)
@@ -92,8 +91,7 @@ def run_capture(args) -> int:
 
 
 def run_reach(args) -> int:
-    from ohpl.proxy.agent import load_agent
-    from ohpl.robot.deploy import reach
+    from ohpl.proxy.agent import load_agent  # deferred: PyTorch, which capture and --help need not load
 
     _check(args)
     check_motion(args.start_offset, args.move_speed)
@@ -102,16 +100,18 @@ def run_reach(args) -> int:
     if args.seed < 0:
         raise ValueError(f"--seed must be non-negative, got {args.seed}")
     if args.gif:
-        from ohpl.proxy.viz import check_gif_path
-
         check_gif_path(args.gif)
     if not Path(args.agent).is_file():
         raise ValueError(f"agent file not found: {args.agent}")
     agent = load_agent(args.agent, device=args.device)
     check_object(trained_object(args.agent, agent), args.object, args.other_object)
-    res = reach(agent.act, args.object, args.start, args.light, args.moving, args.trials, args.seed,
-                args.renderer, args.robot_urdf, args.gif, progress=True, start_offset=args.start_offset,
-                move_speed=args.move_speed)
+    env = ReachEnv(args.object, "moving" if args.moving else "static", args.start, args.light, args.renderer,
+                   args.robot_urdf, start_offset=args.start_offset, move_speed=args.move_speed)
+    try:
+        res = reach(agent.act, env, ReachTrials(args.start, args.light, args.trials, args.seed), args.gif,
+                    progress=True)
+    finally:
+        env.close()
     if args.json:
         print(json.dumps(res))
     else:

@@ -23,14 +23,17 @@ from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
+from tqdm.auto import tqdm
 
+from ohpl import ACTIONS
+from ohpl.provenance.layout import object_label
 from ohpl.proxy.env import draw_boxes
 from ohpl.proxy.images import to_state
-from ohpl.provenance.layout import object_label
+from ohpl.proxy.task import STARTS, T_MAX, success_stats
+from ohpl.proxy.viz import TARGET_COLOUR, caption, save_gif
+from ohpl.robot.capture import target_box
 from ohpl.robot.env import ReachEnv
 from ohpl.robot.sim import LIGHTS
-from ohpl.proxy.task import STARTS, T_MAX, success_stats
-from ohpl.proxy.viz import save_gif
 
 
 class Robot(Protocol):
@@ -100,10 +103,6 @@ class ReplayRobot:
 def reach_frame(env: ReachEnv, info: dict, t: int, action: int | None) -> np.ndarray:
     """The workspace beside the hand-eye view with the goal view's box (green), above the step, the
     action about to be taken, the view Jaccard J and the distance to the goal."""
-    from ohpl import ACTIONS
-    from ohpl.robot.capture import target_box
-    from ohpl.proxy.viz import TARGET_COLOUR, caption
-
     hand_eye = draw_boxes(env.render(), [target_box(env)], [TARGET_COLOUR])
     return caption(np.hstack([env.workspace_view(), hand_eye]),
                    f"t={t}  next: {ACTIONS[action][1] if action is not None else 'done'}  J={info['jaccard']:.2f}  "
@@ -124,30 +123,30 @@ def run_episode(env: ReachEnv, policy, seed=None, options=None, frames=None) -> 
             "jaccard": info["jaccard"]}
 
 
-def reach(policy, object="mug", start="M", light="left", moving=False, trials=1, seed=0,
-          renderer="auto", robot_urdf=None, gif=None, env: ReachEnv | None = None, progress: bool = False,
-          **motion) -> dict:
-    """``trials`` episodes from one start and light; ``gif`` saves the first one; ``motion`` as in
-    ``reach_runs``."""
-    from tqdm.auto import tqdm
+@dataclass(frozen=True)
+class ReachTrials:
+    """``trials`` episodes from one start under one light, seeded ``seed``, ``seed + 1``, ..."""
 
-    own = env is None
-    env = env or ReachEnv(object, "moving" if moving else "static", start, light, renderer, robot_urdf, **motion)
-    try:
-        episodes, frames = [], [] if gif else None
-        for k in tqdm(range(int(trials)), desc="reach", unit="episode", disable=not progress):
-            episodes.append(run_episode(env, policy, seed + k, {"start": start, "light": light},
-                                        frames if k == 0 else None))
-        if gif:
-            save_gif(gif, frames, fps=5)
-        ratio, se = success_stats([e["success"] for e in episodes])
-        return {"object": env.scene.spec.name, "object_set": env.scene.spec.source, "start": start, "light": light,
-                "mode": env.mode, "trials": len(episodes), "success_ratio": ratio, "se": se,
-                "mean_steps": float(np.mean([e["steps"] for e in episodes])),
-                "renderer": env.renderer, "episodes": episodes}
-    finally:
-        if own:
-            env.close()
+    start: str = "M"
+    light: str = "left"
+    trials: int = 1
+    seed: int = 0
+
+
+def reach(policy, env: ReachEnv, trials: ReachTrials = ReachTrials(), gif=None, progress: bool = False) -> dict:
+    """``trials``' episodes of ``policy`` in ``env`` (its object, mode, renderer and motion);
+    ``gif`` saves the first one; ``progress``: a progress bar."""
+    where = {"start": trials.start, "light": trials.light}
+    episodes, frames = [], [] if gif else None
+    for k in tqdm(range(int(trials.trials)), desc="reach", unit="episode", disable=not progress):
+        episodes.append(run_episode(env, policy, trials.seed + k, where, frames if k == 0 else None))
+    if gif:
+        save_gif(gif, frames, fps=5)
+    ratio, se = success_stats([e["success"] for e in episodes])
+    return {"object": env.scene.spec.name, "object_set": env.scene.spec.source, **where, "mode": env.mode,
+            "trials": len(episodes), "success_ratio": ratio, "se": se,
+            "mean_steps": float(np.mean([e["steps"] for e in episodes])), "renderer": env.renderer,
+            "episodes": episodes}
 
 
 def check_lights(lights) -> tuple[str, ...] | None:
@@ -194,7 +193,7 @@ def reach_runs(policy, obj, spec: ReachSpec = ReachSpec(), moving=False, progres
     """Every (light, start, trial) episode of ``policy`` reaching ``obj``: one DataFrame row each
     (the runs the reports pool, ``ohpl.analysis.report.pooled``); ``progress()`` is called after each.
     ``motion``: ``start_offset``, ``move_speed``, ``move_range`` of ``ReachEnv`` (defaults: the scene's)."""
-    import pandas as pd
+    import pandas as pd  # deferred: pandas is slow to import, and a single reach (``reach``) needs none
 
     env = ReachEnv(obj, "moving" if moving else "static", renderer=spec.renderer, robot_urdf=spec.robot_urdf,
                    max_steps=spec.t_max, **motion)

@@ -24,7 +24,7 @@ import numpy as np
 
 from ohpl.robot.bullet import BulletClient, p, pybullet_data, quiet
 
-from ohpl.provenance.bounded import check_file
+from ohpl.provenance.bounded import check_file, read_text
 from ohpl.provenance.manifest import user_cache, write_text
 
 ENV_VAR = "OHPL_YCB_DIR"
@@ -146,8 +146,6 @@ def resolve_object(name_or_path: str) -> ObjectSpec:
 def check_meshes(urdf: Path, what: str = "object") -> None:
     """Every local file a URDF names (its meshes) a regular file of bounded size: PyBullet would
     block on a FIFO and read a device without end."""
-    from ohpl.provenance.bounded import read_text
-
     text = read_text(urdf, f"{what} URDF", MAX_MESH_BYTES)
     for name in re.findall(r"""filename\s*=\s*["']([^"']+)["']""", text):
         name = html.unescape(name)

@@ -48,8 +48,9 @@ import numpy as np
 
 from ohpl.robot.arm import Arm
 from ohpl.robot.camera import Intrinsics, square_jaccard
+from ohpl.robot.objects import load_object, resolve_object
 from ohpl.robot.sim import p, quiet
-from ohpl.proxy.task import STARTS, is_success
+from ohpl.proxy.task import START_GRID, STARTS, is_success
 
 STEP = 0.02
 GOAL_DEPTH = 0.30
@@ -77,13 +78,9 @@ MIN_CLEARANCE = 0.05  # m between the region's front and the object's (or platfo
 # Camera rotation in the world: columns x right = -y, y down = -z, z forward = +x.
 CAMERA_ROTATION = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
 
-START_DIRECTIONS = ((0.0, 0.0), (-1.0, 0.0), (1.0, 0.0), (0.0, 1.0), (-1.0, 1.0), (1.0, 1.0), (0.0, -1.0),
-                    (-1.0, -1.0), (1.0, -1.0))  # (right, up) of the starts, in the order of STARTS
-
-
 def start_offsets(offset: float = START_OFFSET) -> dict:
     """Start offsets (right, up) in the camera frame, metres, keyed by the start names (M, ML, ...)."""
-    return {name: (offset * r, offset * u) for name, (r, u) in zip(STARTS, START_DIRECTIONS)}
+    return {name: (offset * START_GRID[name][0], offset * START_GRID[name][1]) for name in STARTS}
 
 
 START_OFFSETS = start_offsets()
@@ -150,8 +147,6 @@ class Scene:
     def __init__(self, sim, object="mug", mode="static", robot_urdf=None, gripper_link=None,
                  intrinsics: Intrinsics = Intrinsics(), start_offset: float = START_OFFSET,
                  move_speed: float = MOVE_SPEED, move_range=MOVE_RANGE):
-        from ohpl.robot.objects import load_object, resolve_object
-
         if mode not in MODES:
             raise ValueError(f"unknown mode {mode!r}; valid: {', '.join(MODES)}")
         self.start_offset, self.move_speed, self.move_range = check_motion(start_offset, move_speed, move_range)

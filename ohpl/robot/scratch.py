@@ -16,7 +16,8 @@ import gymnasium as gym
 from ohpl.provenance.code_digest import module_digest
 from ohpl.proxy.agent import Agent, DQNConfig, RunOptions, run_dqn
 from ohpl.robot.env import ReachEnv
-from ohpl.robot.scene import SCENE, STARTS, STEP
+from ohpl.proxy.task import STARTS
+from ohpl.robot.scene import SCENE, STEP
 from ohpl.robot.sim import LIGHTS
 
 RANDOM_STEPS = 1000
