@@ -1,29 +1,27 @@
 """The paper's claims against the study's agents: a table computed from the runs, never typed.
 
 Each claim is a paired contrast over agents (``ohpl.analysis.stats``) or a measured quantity, beside the
-number the paper's Tables I and II (``ohpl.analysis.report``) or its text give, with a verdict by the rule
+number the paper's Tables I and II or its text give (``ohpl.analysis.paper``), with a verdict by the rule
 of its kind (``RULES``). ``load_reach_runs`` reads the reach runs of one or more run folders.
 """
 
 from __future__ import annotations
 
 import json
-import re
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
 from ohpl.analysis import stats
-from ohpl.analysis.report import PAPER_TABLE1, PAPER_TABLE2, markdown_table, stamp_text
+from ohpl.analysis.paper import BOTTOM, MIDDLE_TOP, PAPER_SHARE, PAPER_STEPS, PAPER_TABLE1, PAPER_TABLE2
+from ohpl.analysis.report import markdown_table, stamp_text
+from ohpl.provenance.layout import REACH_TASKS, parse_run_name, parse_spread_name
+from ohpl.provenance.manifest import atomic_write, write_text
 from ohpl.proxy.augment import AUG_ARCH
 
-MIDDLE_TOP = ("M", "ML", "MR", "T", "TL", "TR")
-BOTTOM = ("B", "BL", "BR")
 COMPETITIVE_MARGIN = 10.0  # percentage points: "competitive" = at most this far below Scratch
 SHARE_FACTOR = 2.0  # "about X %": within a factor of this of X
-PAPER_SHARE = 0.01  # % (Sec. IV-B and V)
-PAPER_STEPS = (7.0, 15.0)  # Sec. III-D and IV-A
 PROXY_STEPS = "mean_steps_to_J>0.8"
 
 RULES = {
@@ -56,9 +54,6 @@ COLUMNS = {
 
 # -- loading ---------------------------------------------------------------------------------------------
 
-TASK_DIRS = {"static_reach": "static", "moving_reach": "moving"}
-RUN_FILE = re.compile(r"^(?P<method>ohpl|scratch)_(?P<arch>[A-Za-z]+)_(?P<object>.+?)(?:_s(?P<seed>\d+))?\.csv$")
-SPREAD_FILE = re.compile(r"^(?P<object>.+)_(?P<arch>[A-Za-z]+)_s(?P<seed>\d+)_(?P<task>static|moving)\.csv$")
 NOT_MEASURED = {"ours": np.nan, "low": np.nan, "high": np.nan, "units": 0, "seeds": 0, "unpaired": 0}
 RUN_KEY = ["task", "method", "arch", "object", "seed", "start", "light", "trial"]
 
@@ -86,8 +81,7 @@ def _read_stage(stage: Path, task: str) -> list[pd.DataFrame]:
                       stage / "runs.csv")]
     frames = []
     for path in sorted((stage / "runs").glob("*.csv")) if (stage / "runs").is_dir() else []:
-        m = RUN_FILE.match(path.name)
-        meta = m.groupdict() if m else {}
+        meta = parse_run_name(path.name) or {}
         meta = {"method": meta.get("method"), "arch": meta.get("arch"), "object": meta.get("object"),
                 "seed": meta.get("seed") or _manifest_seed(stage), "task": task}
         frames.append(_fill(pd.read_csv(path), meta, path))
@@ -104,11 +98,11 @@ def load_reach_runs(run_dirs) -> pd.DataFrame:
     run_dirs = [run_dirs] if isinstance(run_dirs, (str, Path)) else list(run_dirs)
     frames = []
     for d in map(Path, run_dirs):
-        found = [f for sub, task in TASK_DIRS.items() if (d / sub).is_dir() for f in _read_stage(d / sub, task)]
+        found = [f for sub, task in REACH_TASKS.items() if (d / sub).is_dir() for f in _read_stage(d / sub, task)]
         for path in sorted(d.glob("*.csv")) if not found else []:
-            m = SPREAD_FILE.match(path.name)
-            if m:
-                found.append(_fill(pd.read_csv(path), {"method": "ohpl", **m.groupdict()}, path))
+            meta = parse_spread_name(path.name)
+            if meta:
+                found.append(_fill(pd.read_csv(path), {"method": "ohpl", **meta}, path))
         if not found:
             raise ValueError(f"{d}: no reach runs (static_reach/, moving_reach/ or "
                              "<object>_<arch>_s<seed>_<static|moving>.csv)")
@@ -260,7 +254,7 @@ def claims_table(runs: pd.DataFrame, proxy: pd.DataFrame | None = None, filter_s
     ``proxy``: one row per proxy agent with ``steps_column``; ``filter_share``: the filter's share of
     the full network's parameters (a fraction), measured from ``ohpl.proxy.network`` when not given."""
     if filter_share is None:
-        from ohpl.proxy.network import QNetwork, parameter_counts
+        from ohpl.proxy.network import QNetwork, parameter_counts  # deferred: PyTorch
 
         filter_share = parameter_counts(QNetwork("full"))["filter_share"]
     sides = paper_sides()
@@ -341,8 +335,6 @@ def write_claims(table: pd.DataFrame, out_dir, name: str = "claims", resamples: 
     """``<out_dir>/<name>.csv`` and ``<name>.md`` (atomic): the Markdown says what each column is
     above the table, quotes each claim and gives the note under it; a preset other than "paper"
     is labelled a smoke run, whose verdicts test the pipeline, not the paper."""
-    from ohpl.provenance.manifest import atomic_write, write_text
-
     out_dir = Path(out_dir)
     csv = atomic_write(out_dir / f"{name}.csv", lambda tmp: table.to_csv(tmp, index=False, float_format="%.3f"))
     shown = table.drop(columns=["statement"]).copy()

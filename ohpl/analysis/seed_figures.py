@@ -19,7 +19,8 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
 from ohpl.analysis import stats  # noqa: E402
-from ohpl.analysis.report import METHOD_NAMES, MODELS, PAPER_TABLE1, PAPER_TABLE2, STARTS, TABLE2_OBJECTS  # noqa: E402
+from ohpl.analysis.paper import PAPER_TABLE1, PAPER_TABLE2, TABLE2_OBJECTS  # noqa: E402
+from ohpl.analysis.report import METHOD_NAMES, MODELS, STARTS  # noqa: E402
 
 COLOURS = {m: f"C{i}" for i, m in enumerate(MODELS)}
 

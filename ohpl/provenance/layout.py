@@ -124,3 +124,30 @@ def running_path(run_dir, stage) -> Path:
 def progress_dir(run_dir) -> Path:
     """Where a running study's stages report how far their jobs are (``ohpl.study.progress``)."""
     return Path(run_dir) / MARKERS / "progress"
+
+
+_AGENT_FILE = re.compile(r"^(?P<object>.+)_(?P<arch>[A-Za-z]+)(?:_s(?P<seed>\d+))?"
+                         r"(?:\.pt|\.history\.csv|\.record\.json)$")
+_CORRUPTION_FILE = re.compile(r"^(?P<object>.+?)(?:_s(?P<seed>\d+))?\.csv$")
+
+
+def parse_agent_name(name: str) -> dict | None:
+    """The fields (object, arch, seed: None where the name has none, as in a one-seed run's
+    ``mug_full.pt``) of a finished agent's file, history or record (``agent_path``,
+    ``history_csv_path``, ``record_path``); None for any other name, a resume checkpoint's included."""
+    m = _AGENT_FILE.match(name)
+    return m.groupdict() if m else None
+
+
+def history_agent_path(history) -> Path:
+    """The agent file whose training history ``history`` is (the inverse of ``history_csv_path``)."""
+    history = Path(history)
+    if not history.name.endswith(".history.csv"):
+        raise ValueError(f"{history} is no training history (<agent>.history.csv)")
+    return history.with_name(history.name[: -len(".history.csv")] + ".pt")
+
+
+def parse_corruption_name(name: str) -> dict | None:
+    """``corruption_path``'s fields (object, seed: None in a one-seed run's ``mug.csv``), or None."""
+    m = _CORRUPTION_FILE.match(name)
+    return m.groupdict() if m else None
