@@ -10,6 +10,7 @@ import pytest
 
 from ohpl.study import notebooks, runner
 from ohpl.study.params import load_params
+from ohpl.study.stage import NOTEBOOKS, REPO
 
 LANGUAGE_INFO = {"codemirror_mode": {"name": "ipython", "version": 3}, "file_extension": ".py",
                  "mimetype": "text/x-python", "name": "python", "nbconvert_exporter": "python",
@@ -22,7 +23,7 @@ WIDGETS = {"application/vnd.jupyter.widget-state+json": {
 
 def test_committed_notebooks_are_in_normal_form():
     for stem in runner.STAGES.values():
-        path = runner.NOTEBOOKS / f"{stem}.ipynb"
+        path = NOTEBOOKS / f"{stem}.ipynb"
         text = path.read_text()
         assert text == notebooks.normal_text(text), f"{path} has drifted: normalise it (ohpl.study.notebooks)"
         assert all("id" in c for c in json.loads(text)["cells"]), f"{path}: a cell without an id"
@@ -71,8 +72,8 @@ def checkout(tmp_path, monkeypatch):
     """A git checkout of the notebooks, as the study's notebooks folder."""
     monkeypatch.setenv("JUPYTER_DATA_DIR", str(tmp_path / "jupyter"))  # the notary's signatures
     repo = tmp_path / "repo"
-    shutil.copytree(runner.NOTEBOOKS, repo / "notebooks")
-    shutil.copy(runner.REPO / ".gitignore", repo / ".gitignore")  # JupyterLab's checkpoints
+    shutil.copytree(NOTEBOOKS, repo / "notebooks")
+    shutil.copy(REPO / ".gitignore", repo / ".gitignore")  # JupyterLab's checkpoints
     monkeypatch.setattr(notebooks, "FOLDER", (repo / "notebooks").resolve())
     git(tmp_path, "init", "-q", str(repo))
     git(repo, "add", "notebooks", ".gitignore")
@@ -81,7 +82,7 @@ def checkout(tmp_path, monkeypatch):
 
 
 def keys(notebooks_dir):
-    params = load_params(runner.REPO / "params" / "paper.yaml")
+    params = load_params(REPO / "params" / "paper.yaml")
     return runner.stage_hashes(runner.stage_parameters(params, notebooks_dir), notebooks_dir)
 
 
@@ -167,4 +168,4 @@ def test_jupyterlab_in_headless_chromium_opens_and_autosaves_a_notebook_without_
     saved = (checkout / "elsewhere" / "01_capture.ipynb").read_text()
     assert json.loads(saved)["metadata"]["language_info"].get("version"), "JupyterLab saved nothing: no test"
     assert git(checkout, "status", "--porcelain", "--", "notebooks") == ""
-    assert (checkout / "notebooks" / "01_capture.ipynb").read_text() == (runner.NOTEBOOKS / "01_capture.ipynb").read_text()
+    assert (checkout / "notebooks" / "01_capture.ipynb").read_text() == (NOTEBOOKS / "01_capture.ipynb").read_text()

@@ -9,7 +9,10 @@ import pandas as pd
 import pytest
 import yaml
 
+from ohpl.provenance.layout import marker_path
 from ohpl.study import runner
+from ohpl.study.notebooks import notebook_parameters
+from ohpl.study.stage import NOTEBOOKS, REPO
 
 pytestmark = pytest.mark.slow
 
@@ -41,20 +44,20 @@ def tiny_run(tmp_path_factory):
 
 
 def _published() -> dict:
-    folder = runner.REPO / "figures"
+    folder = REPO / "figures"
     return {p.name: p.stat().st_mtime for p in folder.iterdir()} if folder.is_dir() else {}
 
 
 def test_every_notebook_has_one_parameters_cell_and_short_cells():
     for nb in runner.STAGES.values():
-        path = runner.NOTEBOOKS / f"{nb}.ipynb"
+        path = NOTEBOOKS / f"{nb}.ipynb"
         cells = json.loads(path.read_text())["cells"]
         tagged = [c for c in cells if "parameters" in c["metadata"].get("tags", [])]
         assert len(tagged) == 1, path
         for c in cells:
             if c["cell_type"] == "code":
                 assert len("".join(c["source"]).splitlines()) <= 40, f"{path}: a cell longer than a screen"
-        declared = runner.notebook_parameters(path)
+        declared = notebook_parameters(path)
         assert {"run_dir", "preset", "objects"} <= set(declared), path
 
 
@@ -105,7 +108,7 @@ def test_a_missing_scratch_trainer_fails_clearly(tiny_run, tmp_path):
     with pytest.raises(runner.StageFailed, match=r"(?s)stage scratch .* cell \d+ .*no_such_module.*"
                                                  r"executed notebook: .*04_scratch\.ipynb"):
         runner.run_study(params, stages=["scratch"], progress=False, allow_code=True)
-    assert not runner.marker_path(run_dir, "scratch").exists()  # a failed stage is never marked done
+    assert not marker_path(run_dir, "scratch").exists()  # a failed stage is never marked done
 
 
 def test_train_notebook_on_your_own_image(tmp_path, scene):
@@ -117,7 +120,7 @@ def test_train_notebook_on_your_own_image(tmp_path, scene):
     params = {"run_dir": str(tmp_path / "run"), "preset": "tiny", "image": str(tmp_path / "mine.png"),
               "box": "150,130,80", "episodes": 2, "eval_trials": 2,
               "train_config": {"learning_starts": 40, "t_max": 10}}
-    papermill.execute_notebook(str(runner.NOTEBOOKS / "02_train.ipynb"), str(tmp_path / "02_train.ipynb"),
+    papermill.execute_notebook(str(NOTEBOOKS / "02_train.ipynb"), str(tmp_path / "02_train.ipynb"),
                                parameters=params, kernel_name=runner.KERNEL, progress_bar=False)
     figures = {p.name for p in (tmp_path / "run" / "figures").iterdir()}
     assert {"proxy_learning_curves.png", "fig4_localisation.png", "dynamic_filter_attention.png"} <= figures
@@ -138,7 +141,7 @@ def test_a_notebook_run_by_hand_shows_one_bar_updating_in_place_and_nothing_on_s
     from ohpl.proxy.images import save_image
 
     save_image(tmp_path / "mine.png", scene)
-    nb = parameterize_notebook(load_notebook_node(str(runner.NOTEBOOKS / "02_train.ipynb")), {
+    nb = parameterize_notebook(load_notebook_node(str(NOTEBOOKS / "02_train.ipynb")), {
         "run_dir": str(tmp_path / "run"), "preset": "tiny", "image": str(tmp_path / "mine.png"), "box": "150,130,80",
         "archs": ["base"], "seeds": [0, 1], "episodes": 3, "eval_trials": 2, "progress": True,
         "train_config": {"learning_starts": 40, "t_max": 10}})

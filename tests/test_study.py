@@ -24,11 +24,17 @@ import yaml
 from ohpl.study import params as params_file
 from ohpl.analysis import report
 from ohpl.proxy import agent_files
-from ohpl.study import reach, runner, work
-from ohpl.proxy.agent import DQNConfig, history_csv_path, load_agent, partial_path
+from ohpl.provenance import layout
+from ohpl.provenance.layout import history_csv_path, partial_path
+from ohpl.proxy.agent import DQNConfig, load_agent
+from ohpl.robot.deploy import ReachSpec, check_lights
+from ohpl.study import reach, runner
+from ohpl.study.stage import REPO, finish_stage, require, resolve_objects, resolve_run_dir
+from ohpl.study.jobs import JobOptions
+from ohpl.study.stages import scratch, train
 from ohpl.provenance.manifest import write_json
 from ohpl.proxy.task import standard_error
-from ohpl.robot.scratch import scratch_task
+from ohpl.robot.scratch import ScratchSetup, scratch_task
 
 
 # -- numbers -----------------------------------------------------------------------------------------
@@ -132,13 +138,14 @@ def test_a_figure_saved_twice_gives_the_same_bytes(tmp_path):
 
 OK_CELL = '''
 from pathlib import Path
-from ohpl.study import work
-out = work.stage_dir(run_dir, "{stage}") / "out.txt"
+from ohpl.provenance.layout import stage_dir
+from ohpl.study.stage import finish_stage
+out = stage_dir(run_dir, "{stage}") / "out.txt"
 n = int(out.read_text()) + 1 if out.exists() else 1
 out.write_text(str(n))
 if fail:
     raise RuntimeError("boom in {stage}")
-work.finish_stage(run_dir, "{stage}", {{"value": value}}, [out])
+finish_stage(run_dir, "{stage}", {{"value": value}}, [out])
 '''
 
 
@@ -189,24 +196,24 @@ def test_unknown_or_mistyped_parameters_are_named(notebooks, tmp_path):
 
 def test_the_real_presets_validate_against_the_notebooks():
     for name in ("quick", "paper"):
-        params = params_file.load_params(runner.REPO / "params" / f"{name}.yaml")
+        params = params_file.load_params(REPO / "params" / f"{name}.yaml")
         per_stage = runner.stage_parameters(params)
         assert set(per_stage) == set(runner.STAGES)
         assert all(v["preset"] == name for v in per_stage.values())
-    paper = params_file.load_params(runner.REPO / "params" / "paper.yaml")
+    paper = params_file.load_params(REPO / "params" / "paper.yaml")
     assert paper["publish"] is True and len(paper["objects"]) == 8
     assert paper["stages"]["corruption"]["trials"] == 10 and paper["stages"]["moving_reach"]["trials"] == 3
-    assert params_file.load_params(runner.REPO / "params" / "quick.yaml").get("publish") is False
+    assert params_file.load_params(REPO / "params" / "quick.yaml").get("publish") is False
 
 
 def test_paper_ohpl_is_the_paper_preset_with_only_ohpl_in_the_reach_stages():
-    paper = runner.stage_parameters(params_file.load_params(runner.REPO / "params" / "paper.yaml"))
-    ohpl_only = runner.stage_parameters(params_file.load_params(runner.REPO / "params" / "paper_ohpl.yaml"))
+    paper = runner.stage_parameters(params_file.load_params(REPO / "params" / "paper.yaml"))
+    ohpl_only = runner.stage_parameters(params_file.load_params(REPO / "params" / "paper_ohpl.yaml"))
     for stage in paper:
         differs = {k for k in paper[stage] if paper[stage][k] != ohpl_only[stage].get(k)}
         assert differs == ({"methods"} if stage in ("static_reach", "moving_reach", "sweeps") else set()), stage
         assert ohpl_only[stage].get("methods", ["ohpl"]) == ["ohpl"]
-    assert params_file.load_params(runner.REPO / "params" / "paper_ohpl.yaml")["publish"] is False
+    assert params_file.load_params(REPO / "params" / "paper_ohpl.yaml")["publish"] is False
 
 
 def test_extends_lays_a_params_file_over_another(tmp_path):
@@ -230,49 +237,49 @@ def test_extends_lays_a_params_file_over_another(tmp_path):
 
 def test_git_keeps_the_paper_run_folder_but_not_unfinished_checkpoints():
     """A paper run spans sessions, each on a fresh checkout: its agents must be committable."""
-    if not (runner.REPO / ".git").exists():
+    if not (REPO / ".git").exists():
         pytest.skip("not a git checkout")
-    run_dir = params_file.load_params(runner.REPO / "params" / "paper.yaml")["run_dir"]
-    agent, other_seed = (work.agent_path(run_dir, "scratch", "mug", "full", s) for s in (0, 3))
+    run_dir = params_file.load_params(REPO / "params" / "paper.yaml")["run_dir"]
+    agent, other_seed = (layout.agent_path(run_dir, "scratch", "mug", "full", s) for s in (0, 3))
     paths = [agent, history_csv_path(agent), history_csv_path(other_seed),
              partial_path(agent), history_csv_path(partial_path(agent)), other_seed, agent.with_suffix(".stale.pt")]
-    check = subprocess.run(["git", "check-ignore", "--no-index", *map(str, paths)], cwd=runner.REPO,
+    check = subprocess.run(["git", "check-ignore", "--no-index", *map(str, paths)], cwd=REPO,
                            capture_output=True, text=True)
     # partial files, weights beyond seed 0 (their SHA-256 is in the manifest) and stale agents are ignored
     assert check.stdout.split() == [str(p) for p in paths[3:]]
     kept = [agent_files.record_path(other_seed), Path(run_dir) / "static_reach" / "runs" / "ohpl_full_mug_s3.csv",
             Path(run_dir) / "train" / "runs" / "mug_full_s3.proxy.key.json", Path("runs") / "quick" / "x.csv"]
-    check = subprocess.run(["git", "check-ignore", "--no-index", *map(str, kept)], cwd=runner.REPO,
+    check = subprocess.run(["git", "check-ignore", "--no-index", *map(str, kept)], cwd=REPO,
                            capture_output=True, text=True)
     assert check.stdout.split() == [str(kept[-1])]  # records and cached evaluations are kept; runs/ of other presets not
 
 
 def test_agent_weights_may_be_absent_when_their_sha256_is_recorded(tmp_path):
     run = tmp_path / "run"
-    agent, log = work.stage_dir(run, "train") / "mug_full_s1.pt", run / "train" / "mug_full_s1.history.csv"
+    agent, log = layout.stage_dir(run, "train") / "mug_full_s1.pt", run / "train" / "mug_full_s1.history.csv"
     agent.write_bytes(b"weights")
     log.write_text("episode\n")
-    man = json.loads(work.finish_stage(run, "train", {}, [agent, log]).read_text())
+    man = json.loads(finish_stage(run, "train", {}, [agent, log]).read_text())
     assert man["weights_sha256"] == {"train/mug_full_s1.pt": hashlib.sha256(b"weights").hexdigest()}
-    write_json(runner.marker_path(run, "train"), {"hash": "h", "outputs": man["outputs"],
+    write_json(layout.marker_path(run, "train"), {"hash": "h", "outputs": man["outputs"],
                                                           "weights_sha256": man["weights_sha256"]})
     agent.unlink()
     assert runner.stage_complete(run, "train", "h")  # the weights are not in git, their digest is
     with pytest.raises(FileNotFoundError, match="kept out of git.*records its SHA-256.*again with --force"):
-        work.require(agent, "train")
+        require(agent, "train")
     log.unlink()
     assert not runner.stage_complete(run, "train", "h")  # any other output must be there
     log.write_text("episode\n")
     agent.write_bytes(b"weights")  # retrained bit for bit: nothing to say
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        work.finish_stage(run, "train", {}, [agent, log])
+        finish_stage(run, "train", {}, [agent, log])
     agent.write_bytes(b"other weights")
     with pytest.warns(UserWarning, match="1 agent file.*differ from those recorded.*train/mug_full_s1.pt"):
-        work.finish_stage(run, "train", {}, [agent, log])
+        finish_stage(run, "train", {}, [agent, log])
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        work.finish_stage(run, "train", {"episodes": 2}, [agent, log])  # other parameters: other agents
+        finish_stage(run, "train", {"episodes": 2}, [agent, log])  # other parameters: other agents
 
 
 def test_skip_rerun_on_change_and_failure_report(notebooks, tmp_path):
@@ -303,7 +310,7 @@ def test_skip_rerun_on_change_and_failure_report(notebooks, tmp_path):
     assert "stage train (02_train) failed in cell" in msg and "RuntimeError: boom in train" in msg
     assert f"executed notebook: {run / 'notebooks' / '02_train.ipynb'}" in msg
     assert (run / "notebooks" / "02_train.ipynb").is_file()
-    assert not runner.marker_path(run, "train").exists()
+    assert not layout.marker_path(run, "train").exists()
     # a later stage cannot run alone on an incomplete upstream stage
     with pytest.raises(ValueError, match="reads the outputs of train"):
         runner.run_study(p, stages=["corruption"], notebooks_dir=notebooks, out=run, progress=False)
@@ -311,7 +318,7 @@ def test_skip_rerun_on_change_and_failure_report(notebooks, tmp_path):
 
 def test_publish_copies_figures_and_tables_only_when_asked_and_the_run_is_complete(notebooks, tmp_path):
     run = tmp_path / "run"
-    (run / runner.MARKERS).mkdir(parents=True)  # a study's run folder: the stages' figures and tables are its own
+    (run / layout.MARKERS).mkdir(parents=True)  # a study's run folder: the stages' figures and tables are its own
     for sub, name in (("figures", "fig.png"), ("tables", "t.md")):
         (run / sub).mkdir(parents=True)
         (run / sub / name).write_text("x")
@@ -330,12 +337,12 @@ def test_publish_copies_figures_and_tables_only_when_asked_and_the_run_is_comple
 
 
 def test_objects_resolve_from_count_list_or_all(monkeypatch):
-    monkeypatch.setattr("ohpl.robot.objects.default_objects", lambda: ["a", "b", "c"])
-    assert work.resolve_objects(None) == ["a", "b", "c"]
-    assert work.resolve_objects(2) == ["a", "b"]
-    assert work.resolve_objects(["mug"]) == ["mug"]
+    monkeypatch.setattr("ohpl.study.stage.default_objects", lambda: ["a", "b", "c"])
+    assert resolve_objects(None) == ["a", "b", "c"]
+    assert resolve_objects(2) == ["a", "b"]
+    assert resolve_objects(["mug"]) == ["mug"]
     with pytest.raises(ValueError, match="first 4"):
-        work.resolve_objects(4)
+        resolve_objects(4)
 
 
 # -- resume ----------------------------------------------------------------------------------------------
@@ -361,7 +368,7 @@ def test_interrupted_training_resumes_from_its_checkpoint(tmp_path, monkeypatch)
 
     monkeypatch.setattr(agent_mod, "_write_history", interrupt)
     with pytest.raises(KeyboardInterrupt):
-        work.train_agent(image, box, config, out, log=lambda *_: None)
+        train.train_agent(image, box, config, out, log=lambda *_: None)
     monkeypatch.setattr(agent_mod, "_write_history", real)
     assert not out.exists() and not load_agent(partial_path(out)).metadata["progress"]["complete"]
     assert not history_csv_path(out).exists()
@@ -373,7 +380,7 @@ def test_interrupted_training_resumes_from_its_checkpoint(tmp_path, monkeypatch)
     assert agent_files.set_aside_if_stale(other, replace(config, episodes=3), log=lambda m: None)
     assert partial_path(other.with_suffix(".stale.pt")).is_file() and not partial_path(other).exists()
     logs = []
-    work.train_agent(image, box, config, out, log=logs.append)
+    train.train_agent(image, box, config, out, log=logs.append)
     assert any("resuming at episode 2" in m for m in logs)
     hist = pd.read_csv(history_csv_path(out))
     assert len(hist) == 4 and hist["episode"].tolist() == [0, 1, 2, 3]
@@ -382,11 +389,11 @@ def test_interrupted_training_resumes_from_its_checkpoint(tmp_path, monkeypatch)
     assert not partial_path(out).exists() and not history_csv_path(partial_path(out)).exists()
     # a changed config never silently reuses the old agent: it is set aside and trained afresh
     logs = []
-    work.train_agent(image, box, replace(config, episodes=3), out, log=logs.append)
+    train.train_agent(image, box, replace(config, episodes=3), out, log=logs.append)
     assert any("stale" in m for m in logs) and out.with_suffix(".stale.pt").is_file()
     assert len(pd.read_csv(history_csv_path(out))) == 3
     logs = []  # and so does another margin (the task, not the config)
-    work.train_agent(image, box, replace(config, episodes=3), out, log=logs.append, margin=0)
+    train.train_agent(image, box, replace(config, episodes=3), out, log=logs.append, margin=0)
     assert any("stale" in m for m in logs) and load_agent(out).metadata["task"]["margin"] == 0
     # the first agent set aside is kept, not overwritten by the second
     assert load_agent(out.with_suffix(".stale.pt")).config.episodes == 4
@@ -397,31 +404,31 @@ def test_interrupted_training_resumes_from_its_checkpoint(tmp_path, monkeypatch)
     with pytest.raises(ValueError, match="older ohpl .*train it again"):
         load_agent(out)
     logs = []
-    work.train_agent(image, box, replace(config, episodes=3), out, log=logs.append, margin=0)
+    train.train_agent(image, box, replace(config, episodes=3), out, log=logs.append, margin=0)
     assert any("made by an older ohpl" in m for m in logs) and load_agent(out).metadata["progress"]["complete"]
 
 
 def test_a_trained_agents_proxy_row_is_cached_until_the_agent_or_its_evaluation_changes(tmp_path, monkeypatch):
-    import ohpl.proxy.evaluate
-
     image, box = synthetic()
     caps = {"disc": {"image": image, "box": box}}
-    args = (tmp_path, caps, ["base"], [0], 3, 60, {"learning_starts": 32, "t_max": 10})
-    first, _ = work.train_agents(*args, 4)
+    args = (tmp_path, caps, ["base"], [0])
+    training = train.Training(episodes=3, margin=60, config={"learning_starts": 32, "t_max": 10}, eval_trials=4)
+    first, _ = train.train_agents(*args, training)
     calls = []
-    real = ohpl.proxy.evaluate.localise
-    monkeypatch.setattr(ohpl.proxy.evaluate, "localise", lambda *a, **k: calls.append(k) or real(*a, **k))
-    again, _ = work.train_agents(*args, 4)
+    real = train.localise
+    monkeypatch.setattr(train, "localise", lambda *a, **k: calls.append(k) or real(*a, **k))
+    again, _ = train.train_agents(*args, training)
     assert calls == []  # the same agent and evaluation: the cached row, no evaluation
     pd.testing.assert_frame_equal(again, first)
-    work.train_agents(*args, 5)  # other trials: evaluated afresh
+    training = replace(training, eval_trials=5)
+    train.train_agents(*args, training)  # other trials: evaluated afresh
     assert [k["trials"] for k in calls] == [5]
-    agent = work.agent_path(tmp_path, "ohpl", "disc", "base", 0)
+    agent = layout.agent_path(tmp_path, "ohpl", "disc", "base", 0)
     agent.unlink()  # its weights elsewhere, its record here: neither trained nor evaluated again
-    pd.testing.assert_frame_equal(work.train_agents(*args, 5)[0], again)
+    pd.testing.assert_frame_equal(train.train_agents(*args, training)[0], again)
     assert [k["trials"] for k in calls] == [5] and not agent.exists()
     agent_files.record_path(agent).unlink()  # the agent retrained (another file): evaluated afresh
-    work.train_agents(*args, 5)
+    train.train_agents(*args, training)
     assert [k["trials"] for k in calls] == [5, 5]
 
 
@@ -440,11 +447,12 @@ def test_a_cached_frame_is_reused_for_its_key_and_computed_afresh_for_another(tm
 
 
 def test_reach_lights_and_sweep_values_are_checked_and_every_light_keeps_the_default_key():
-    assert reach.check_lights(None) is None and reach.check_lights(["above", "left", "right"]) is None
-    assert reach.check_lights(["right"]) == ["right"] and reach.lights_key(["right"]) == {"lights": ["right"]}
+    assert check_lights(None) is None and check_lights(["above", "left", "right"]) is None
+    assert check_lights(["right"]) == ("right",) and ReachSpec(lights=["right"]).key()["lights"] == ["right"]
+    assert "lights" not in ReachSpec(lights=["above", "left", "right"]).key()
     for bad in ("left", [], ["left", "left"], ["sun"]):
         with pytest.raises(ValueError, match="lights must be null or a list of distinct names from left, right, above"):
-            reach.check_lights(bad)
+            check_lights(bad)
     with pytest.raises(ValueError, match="^sweeps in p.yaml: lights must be"):
         runner.stage_parameters({"stages": {"sweeps": {"lights": ["sun"]}}}, where="p.yaml")
     assert runner.stage_parameters({"stages": {"sweeps": {"lights": ["left"]}}})["sweeps"]["lights"] == ["left"]
@@ -458,45 +466,46 @@ def test_the_committed_reach_runs_keep_their_cache_keys(monkeypatch):
     """The paper run's cached static and sweep runs are filed under the keys the code builds now,
     their CSVs' digests included, but for the code digest: that is the digest of the code that
     made them (a change to the code they ran makes them stale, and a study recomputes them)."""
-    from ohpl.study import sweeps
+    from ohpl.study.stages import sweeps
 
-    run_dir, keys = runner.REPO / "results" / "paper", []
+    run_dir, keys = REPO / "results" / "paper", []
     capture = lambda path, key, compute: keys.append((path, key)) or pd.DataFrame()
     monkeypatch.setattr(reach, "cached_frame", capture)
     monkeypatch.setattr(sweeps, "cached_frame", capture)
     model = ("ohpl", "base", "baseball", 0)
-    reach._reach_model(run_dir, "static_reach", False, 1, 0, "auto", None, 50, "cpu", None, model)
-    sweeps._sweep_job(run_dir, 1, 0, "auto", None, 50, "cpu", None, ("offset", 0.04, model))
+    reach._reach_model(run_dir, "static_reach", False, ReachSpec(trials=1, t_max=50), "cpu", model)
+    sweeps._sweep_job(run_dir, ReachSpec(trials=1, t_max=50), "cpu", ("offset", 0.04, model))
     for path, key in keys:
         stored = json.loads(path.with_suffix(".key.json").read_text())
         assert stored.pop("csv_sha256") == hashlib.sha256(path.read_bytes()).hexdigest(), path
         assert len(stored.pop("code")) == 16 and {k: v for k, v in key.items() if k != "code"} == stored, path
-    reach._reach_model(run_dir, "static_reach", False, 1, 0, "auto", None, 50, "cpu", ["left"], model)
+    reach._reach_model(run_dir, "static_reach", False, ReachSpec(trials=1, t_max=50, lights=["left"]), "cpu", model)
     assert keys[-1][1] == {**keys[0][1], "lights": ["left"]}
 
 
 def test_scratch_agents_train_and_reach_in_worker_processes(tmp_path):
-    config = DQNConfig(episodes=2, t_max=4, learning_starts=4, batch_size=4, checkpoint_every=1)
-    jobs = [{"object": "mug", "arch": arch, "config": replace(config, arch=arch), "progress": False,
-             "out": work.agent_path(tmp_path, "scratch", "mug", arch, 0), "resume": True, "random_steps": 4}
-            for arch in ("base", "full")]
-    work.train_scratch_agents(jobs, workers=2)
-    for job in jobs:
+    training = scratch.ScratchTraining(episodes=2, config={"t_max": 4, "learning_starts": 4, "batch_size": 4,
+                                                           "checkpoint_every": 1}, setup=ScratchSetup(random_steps=4))
+    jobs = scratch.scratch_jobs(tmp_path, ["mug"], ["base", "full"], [0], training)
+    scratch.train_scratch_agents(jobs, JobOptions(workers=2))
+    for job, arch in zip(jobs, ("base", "full")):
         agent = load_agent(job["out"])
-        assert agent.metadata["progress"]["complete"] and agent.config.arch == job["arch"]
+        assert agent.metadata["progress"]["complete"] and agent.config.arch == arch
         assert len(pd.read_csv(history_csv_path(job["out"]))) == 2
     # the reach grid: the same runs, in the same order, from two workers as from one
-    grid = lambda stage, workers: reach.reach_study(tmp_path, stage, ["mug"], ["base", "full"], ["scratch"],
-                                                    moving=True, trials=1, seeds=[0], t_max=2, workers=workers)
+    models = reach.Models(("mug",), ("base", "full"), ("scratch",), (0,))
+    grid = lambda stage, workers: reach.reach_study(tmp_path, stage, models, ReachSpec(trials=1, t_max=2), True,
+                                                    JobOptions(workers=workers))
     one, two = grid("one", 1), grid("two", 2)
     assert len(one) == 2 * 27 and list(one["arch"]) == ["base"] * 27 + ["full"] * 27
     pd.testing.assert_frame_equal(one, two)
-    lit = reach.reach_study(tmp_path, "lit", ["mug"], ["base"], ["scratch"], moving=False, trials=1, seeds=[0], t_max=2,
-                            lights=["above"])
+    lit = reach.reach_study(tmp_path, "lit", reach.Models(("mug",), ("base",), ("scratch",), (0,)),
+                            ReachSpec(trials=1, t_max=2, lights=["above"]))
     assert len(lit) == 9 and set(lit["light"]) == {"above"}
     assert sorted(p.name for p in (tmp_path / "two" / "runs").glob("*.csv")) == ["scratch_base_mug_s0.csv", "scratch_full_mug_s0.csv"]
     with pytest.raises(FileNotFoundError, match="run the train stage"):  # before any worker starts
-        reach.reach_study(tmp_path, "two", ["mug"], ["base"], ["scratch", "ohpl"], moving=True, trials=1, seeds=[0], workers=2)
+        reach.reach_study(tmp_path, "two", reach.Models(("mug",), ("base",), ("scratch", "ohpl"), (0,)), ReachSpec(),
+                          True, JobOptions(workers=2))
     # an agent trained on another task (here: in the older scene) is set aside, never resumed
     out, config, task = jobs[0]["out"], jobs[0]["config"], scratch_task("mug", None, 4)
     assert not agent_files.set_aside_if_stale(out, config, task)
@@ -504,26 +513,26 @@ def test_scratch_agents_train_and_reach_in_worker_processes(tmp_path):
     assert not out.exists() and out.with_suffix(".stale.pt").is_file()
     bad = [{**jobs[0], "object": "no_such_object", "out": tmp_path / "bad.pt"}]
     with pytest.raises(ValueError, match="no_such_object"):
-        work.train_scratch_agents(bad, workers=2)
+        scratch.train_scratch_agents(bad, JobOptions(workers=2))
     with pytest.raises(ValueError, match="workers must be at least 1"):
-        work.train_scratch_agents(jobs, workers=0)
+        scratch.train_scratch_agents(jobs, JobOptions(workers=0))
     # on another machine, from what git keeps (histories, records, cached runs) without the weights:
     # the agents are not trained again and their runs come from the cache
-    work.train_scratch_agents(jobs, workers=1)  # the agent set aside above, trained again
+    scratch.train_scratch_agents(jobs)  # the agent set aside above, trained again
     before = grid("two", 1)
     histories = [history_csv_path(job["out"]).read_bytes() for job in jobs]
     digests = [hashlib.sha256(job["out"].read_bytes()).hexdigest() for job in jobs]
     assert [agent_files.read_record(job["out"])["sha256"] for job in jobs] == digests
     for job in jobs:
         job["out"].unlink()
-    work.train_scratch_agents(jobs, workers=1)
+    scratch.train_scratch_agents(jobs)
     assert [history_csv_path(job["out"]).read_bytes() for job in jobs] == histories
     assert not any(job["out"].exists() for job in jobs)
     pd.testing.assert_frame_equal(grid("two", 1), before)
     (tmp_path / "two" / "runs" / "scratch_full_mug_s0.csv").unlink()  # an evaluation not cached needs the file
     with pytest.raises(FileNotFoundError, match=f"mug_full_s0.pt \\(SHA-256 {digests[1]}\\) is not on this machine"):
         grid("two", 1)
-    work.train_scratch_agents([{**jobs[1], "config": replace(jobs[1]["config"], episodes=3)}], workers=1)
+    scratch.train_scratch_agents([{**jobs[1], "config": replace(jobs[1]["config"], episodes=3)}])
     assert load_agent(jobs[1]["out"]).config.episodes == 3  # recorded for other parameters: trained
 
 
@@ -534,7 +543,7 @@ def test_an_error_stops_the_other_scratch_worker_at_once(tmp_path):
     jobs = [{"role": role, "pid_file": pid_file} for role in ("sleep", "fail")]
     start = time.monotonic()
     with pytest.raises(ValueError, match="this trainer fails"):
-        work.train_scratch_agents(jobs, workers=2, scratch_impl="conftest:stand_in_trainer")
+        scratch.train_scratch_agents(jobs, JobOptions(workers=2), scratch_impl="conftest:stand_in_trainer")
     assert time.monotonic() - start < 60  # not the sleeper's 300 s
     pid = int(pid_file.read_text())
     assert _gone(pid, within_s=5), f"worker {pid} still runs"  # terminated, not left to finish
@@ -562,9 +571,10 @@ def test_ctrl_c_stops_the_study_its_kernel_and_scratch_workers(tmp_path):
     import time
 
     cell = (f"import os, sys\nsys.path.insert(0, {str(Path(__file__).parent)!r})\nfrom pathlib import Path\n"
-            f"from ohpl.study import work\nPath({str(tmp_path / 'kernel.pid')!r}).write_text(str(os.getpid()))\n"
-            f"work.train_scratch_agents([{{'role': 'sleep', 'pid_file': {str(tmp_path / 'w0.pid')!r}}}, "
-            f"{{'role': 'sleep', 'pid_file': {str(tmp_path / 'w1.pid')!r}}}], workers=2, "
+            f"from ohpl.study.jobs import JobOptions\nfrom ohpl.study.stages.scratch import train_scratch_agents\n"
+            f"Path({str(tmp_path / 'kernel.pid')!r}).write_text(str(os.getpid()))\n"
+            f"train_scratch_agents([{{'role': 'sleep', 'pid_file': {str(tmp_path / 'w0.pid')!r}}}, "
+            f"{{'role': 'sleep', 'pid_file': {str(tmp_path / 'w1.pid')!r}}}], JobOptions(workers=2), "
             f"scratch_impl='conftest:stand_in_trainer')")
     nbs = write_notebooks(tmp_path / "nbs", 'run_dir = "."', {"capture": cell})  # it sleeps in two workers
     p = write_params(tmp_path / "p.yaml", preset="t")
@@ -629,10 +639,10 @@ def test_the_code_digest_follows_imports_and_sees_an_edit(tmp_path, monkeypatch)
     code_digest.closure.cache_clear()
     try:
         agent, package = code_digest.module_digest("ohpl.proxy.agent"), code_digest.package_digest()
-        (copy / "report.py").write_text((copy / "report.py").read_text() + "\n# an edit\n")
+        (copy / "analysis" / "report.py").write_text((copy / "analysis" / "report.py").read_text() + "\n# an edit\n")
         assert code_digest.module_digest("ohpl.proxy.agent") == agent  # the trainer does not import the report
         assert code_digest.package_digest() != package
-        (copy / "task.py").write_text((copy / "task.py").read_text().replace("ALPHA = 0.5", "ALPHA = 0.25"))
+        (copy / "proxy" / "task.py").write_text((copy / "proxy" / "task.py").read_text().replace("ALPHA = 0.5", "ALPHA = 0.25"))
         assert code_digest.module_digest("ohpl.proxy.agent") != agent  # the reward changed: agents are stale
     finally:
         code_digest.closure.cache_clear()
@@ -642,20 +652,20 @@ def test_an_agent_made_by_other_code_is_set_aside(tmp_path):
     image, box = synthetic()
     config = DQNConfig(arch="base", episodes=2, checkpoint_every=1, learning_starts=32, t_max=5)
     out = tmp_path / "a.pt"
-    work.train_agent(image, box, config, out, log=lambda m: None)
+    train.train_agent(image, box, config, out, log=lambda m: None)
     ckpt = torch.load(out, weights_only=True)
     torch.save({**ckpt, "task": {**ckpt["task"], "code": "older code"}}, out)
     logs = []
-    work.train_agent(image, box, config, out, log=logs.append)
+    train.train_agent(image, box, config, out, log=logs.append)
     assert any("by other code" in m for m in logs) and out.with_suffix(".stale.pt").is_file()
 
 
 def test_a_relative_run_dir_is_the_repositorys_and_reach_stages_read_only_their_methods():
-    assert work.resolve_run_dir("runs/dev") == runner.REPO / "runs" / "dev"
-    assert work.resolve_run_dir("/tmp/x") == Path("/tmp/x")
+    assert resolve_run_dir("runs/dev") == REPO / "runs" / "dev"
+    assert resolve_run_dir("/tmp/x") == Path("/tmp/x")
     assert runner.stage_depends("static_reach", {"methods": ["ohpl"]}) == ("train",)
     assert runner.stage_depends("moving_reach", {}) == ("train", "scratch", "static_reach")
-    assert work.agent_path("r", "ohpl", "mug", "full", 3) == Path("r/train/mug_full_s3.pt")
+    assert layout.agent_path("r", "ohpl", "mug", "full", 3) == Path("r/train/mug_full_s3.pt")
 
 
 def test_a_second_study_on_a_run_folder_is_refused_before_any_stage(notebooks, tmp_path):
@@ -674,15 +684,16 @@ def test_a_second_study_on_a_run_folder_is_refused_before_any_stage(notebooks, t
 
 TIMED_CELL = '''
 import json, os, time
-from ohpl.study import work
-out = work.stage_dir(run_dir, "{stage}") / "out.txt"
+from ohpl.provenance.layout import stage_dir
+from ohpl.study.stage import finish_stage
+out = stage_dir(run_dir, "{stage}") / "out.txt"
 Path(run_dir, "{stage}.pid").write_text(str(os.getpid()))
 start = time.time()
 time.sleep(sleep_s)
 if fail:
     raise RuntimeError("boom in {stage}")
 out.write_text(json.dumps([start, time.time(), os.getcwd()]))
-work.finish_stage(run_dir, "{stage}", {{}}, [out])
+finish_stage(run_dir, "{stage}", {{}}, [out])
 '''
 
 
@@ -711,11 +722,11 @@ def test_independent_stages_run_side_by_side_and_a_stage_waits_for_what_it_reads
             else:
                 assert span[dep][1] <= span[stage][0], (dep, stage)  # never before what it reads
     assert span["static_reach"][0] < span["scratch"][1]  # the reach stage ran beside Scratch's tail
-    assert not list((run / runner.MARKERS).glob("*.running"))
+    assert not list((run / layout.MARKERS).glob("*.running"))
     from ohpl.study import overlap
 
     assert not overlap.KERNELS  # every stage's kernel manager forgotten when its stage ended
-    assert all(runner.marker_path(run, s).is_file() for s in runner.STAGES)
+    assert all(layout.marker_path(run, s).is_file() for s in runner.STAGES)
     cwds = {span[s][2] for s in runner.STAGES}  # every kernel runs in one empty folder, never the run folder
     assert len(cwds) == 1 and cwds != {str(run)} and not any(Path(cwds.pop()).iterdir())
 
@@ -727,14 +738,14 @@ def test_a_failing_stage_stops_the_stages_beside_it(tmp_path):
         go()
     assert time.monotonic() - start < 60  # not the Scratch stand-in's 300 s
     assert _gone(int((run / "scratch.pid").read_text()), within_s=10)  # its kernel was stopped
-    assert not runner.marker_path(run, "scratch").exists() and not (run / "corruption").exists()
+    assert not layout.marker_path(run, "scratch").exists() and not (run / "corruption").exists()
 
 
 def test_an_agent_is_ready_once_there_or_once_its_running_stage_recorded_it(tmp_path):
     from ohpl.study import overlap
 
     model = ("scratch", "full", "mug", 1)
-    agent = work.agent_path(tmp_path, *[model[i] for i in (0, 2, 1, 3)])
+    agent = layout.agent_path(tmp_path, *[model[i] for i in (0, 2, 1, 3)])
     record = agent_files.record_path(agent)
     with pytest.raises(FileNotFoundError, match="run the scratch stage"):
         overlap.agent_ready(tmp_path, model)  # its stage is not running: it must be there

@@ -63,17 +63,18 @@ def model_runs(run_dir, model, spec: ReachSpec, device: str, moving: bool, **mot
     return reach_runs(agent.act, obj, spec, moving, **motion)
 
 
-def _reach_model(run_dir, stage: str, spec: ReachSpec, device: str, model):
-    moving = stage == "moving_reach"
+def _reach_model(run_dir, stage: str, moving: bool, spec: ReachSpec, device: str, model):
     return cached_frame(reach_runs_path(run_dir, stage, model), model_key(run_dir, model, spec, moving=moving),
                         lambda: model_runs(run_dir, model, spec, device, moving))
 
 
-def reach_study(run_dir, stage: str, models: Models, spec: ReachSpec, options: JobOptions = JobOptions()):
-    """Every model's runs (one row a run; see the module's docstring), ``options.workers`` models at
-    a time, each once its agent is ready (``overlap.agent_ready``), cached in ``<stage>/runs/``."""
+def reach_study(run_dir, stage: str, models: Models, spec: ReachSpec, moving: bool = False,
+                options: JobOptions = JobOptions()):
+    """Every model's runs (one row a run; see the module's docstring), static or ``moving``,
+    ``options.workers`` models at a time, each once its agent is ready (``overlap.agent_ready``),
+    cached in ``<stage>/runs/``."""
     todo = models.all()
-    frames = run_jobs(partial(_reach_model, run_dir, stage, spec, options.device), todo, options.workers, stage,
+    frames = run_jobs(partial(_reach_model, run_dir, stage, moving, spec, options.device), todo, options.workers, stage,
                       "model", options.progress, ready=partial(overlap.agent_ready, run_dir))
     return pd.concat([df.assign(method=m, arch=a, seed=s) for df, (m, a, _, s) in zip(frames, todo)],
                      ignore_index=True)
@@ -84,7 +85,7 @@ def reach_stage(run_dir, stage: str, models: Models, spec: ReachSpec, options: J
     """What notebooks 05 (static) and 06 (moving) compute: every model's runs (``runs.csv``) and the
     paper-style table beside the paper's numbers; returns (runs, table, its Markdown, outputs)."""
     moving = stage == "moving_reach"
-    runs = reach_study(run_dir, stage, models, spec, options)
+    runs = reach_study(run_dir, stage, models, spec, moving, options)
     runs_csv = stage_dir(run_dir, stage) / "runs.csv"
     atomic_write(runs_csv, lambda tmp: runs.to_csv(tmp, index=False))
     long, markdown = (report.moving_table if moving else report.static_table)(runs)
