@@ -12,6 +12,7 @@ from ohpl import threads
 DEVICES = ("auto", "cpu", "cuda")
 ARCHS = ("base", "full", "aug")  # aug: full, trained with --augment (OHPL-aug)
 EPISODES, CHECKPOINT_EVERY = 500, 50  # DQNConfig's defaults, without importing PyTorch for --help (a test checks)
+SWEEPS = ("offset", "speed")  # ohpl.analysis.sweep_curves.SWEEPS, without importing pandas for --help (a test checks)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -55,6 +56,29 @@ COMMANDS = {
     "study": ("Run the study's notebooks (01_capture ... 07_sweeps) in order with papermill into one run folder; "
               "a stage whose parameters, notebook code and package code are unchanged is skipped.",
               "ohpl study --params params/quick.yaml"),
+    "claims": ("The paper's claims, Tables I and II over agents and the sweep curves of one or more run folders "
+               "read together (the models of several runs side by side): claims, table1/2_over_agents (.csv, .md), "
+               "tables/sweep_* where the runs have sweeps, and their figures. Trains and simulates nothing.",
+               "ohpl claims --runs results/paper results/paper_aug --out results/claims_with_aug"),
+    "numbers": ("Print the figures of a paper-preset run that REPRODUCTION.md quotes: the proxy agents and the "
+                "filter's parameter share, Tables I and II as mean success over agents, the Scratch learning "
+                "curves, the corruption study and the stage wall times. Trains and simulates nothing.",
+                "ohpl numbers --run results/paper_seed0"),
+    "spread": ("The seed spread of the OHPL agents: write (or with --check, compare with) the summary of one row "
+               "per agent and task, and print its pooled, per-seed, paired and per-start figures and, with "
+               "--first-actions, the first-action figures.",
+               "ohpl spread --runs results/paper_seed0 results/seed_spread --summary results/seed_spread/summary.csv "
+               "--check --first-actions results/seed_spread/first_actions.csv"),
+    "recheck": ("Recompute one sweep job (27 runs) of every seed-0 agent file of a run with this checkout's code "
+                "and compare runs and cache keys with the committed ones; writes one row a job to "
+                "OUT/<sweep>_<value>_<blas>.csv and exits 1 when any job differs.",
+                "ohpl recheck --run results/paper --sweep offset --value 0.12 --out results/recheck"),
+    "first-actions": ("The first greedy action of every OHPL agent of the runs' moving reach at each of the 9 "
+                      "starts on the static view, the moving view and the moving view with the platform pasted "
+                      "in; writes first_actions.csv and summary.csv and prints the checks of "
+                      "results/first_actions/PREDICTIONS.md and the platform's pixels per object. Needs "
+                      "OHPL_YCB_DIR and the agents' weights.",
+                      "ohpl first-actions --runs results/paper results/paper_aug --out results/first_actions"),
 }
 
 
@@ -82,7 +106,22 @@ def build_parser() -> argparse.ArgumentParser:
                      "results/paper/train/mug_full_s0.pt --image results/paper/capture/mug/image.png --box "
                      "results/paper/capture/mug/target.json --gif mug.gif\nmore: ohpl COMMAND --help")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    add_train_command(sub)
+    add_localise_command(sub)
+    add_bench_command(sub)
+    add_export_command(sub)
+    add_robot_commands(sub)
+    add_fetch_ycb(sub)
+    add_study_command(sub)
+    add_analysis_commands(sub)
+    for name in ("train", "localise", "bench", "reach", "recheck", "first-actions"):
+        add_threads_option(sub.choices[name])
+    add_device_option(sub.choices["reach"])
+    _document(sub)
+    return parser
 
+
+def add_train_command(sub) -> None:
     tr = sub.add_parser("train", help="train a DQN on the single-image localisation task")
     tr.add_argument("--image", required=True, help="RGB image file (I)")
     tr.add_argument("--box", required=True, help="target box 'x,y,w' or a target.json")
@@ -104,6 +143,8 @@ def build_parser() -> argparse.ArgumentParser:
     add_device_option(tr)
     tr.set_defaults(func=run_train)
 
+
+def add_localise_command(sub) -> None:
     lo = sub.add_parser("localise", help="evaluate a policy on the localisation task")
     who = lo.add_mutually_exclusive_group(required=True)
     who.add_argument("--agent", help="agent file")
@@ -118,6 +159,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="the GIF runs all T_max steps instead of stopping at success")
     lo.set_defaults(func=run_localise)
 
+
+def add_bench_command(sub) -> None:
     be = sub.add_parser("bench", help="measure performance figures")
     be.add_argument("--json", action="store_true", help="print one JSON object")
     be.add_argument("--no-robot", action="store_true", help="skip the robot workspace figures")
@@ -130,21 +173,14 @@ def build_parser() -> argparse.ArgumentParser:
                     help="training episodes for --peer (each trainer; default 200)")
     be.set_defaults(func=run_bench)
 
+
+def add_export_command(sub) -> None:
     ex = sub.add_parser("export", help="write an agent's Q-network as ONNX for a robot stack")
     ex.add_argument("--agent", required=True, help="agent file (agent.pt)")
     ex.add_argument("--onnx", required=True, help="ONNX file to write (policy.onnx)")
     ex.add_argument("--no-check", action="store_true",
                     help="skip the comparison with PyTorch on 100 states (it needs onnxruntime)")
     ex.set_defaults(func=run_export)
-
-    add_robot_commands(sub)
-    add_fetch_ycb(sub)
-    add_study_command(sub)
-    for name in ("train", "localise", "bench", "reach"):
-        add_threads_option(sub.choices[name])
-    add_device_option(sub.choices["reach"])
-    _document(sub)
-    return parser
 
 
 def add_threads_option(parser) -> None:
@@ -243,7 +279,8 @@ def run_export(args) -> int:
     if not Path(args.agent).is_file():
         raise ValueError(f"agent file not found: {args.agent}")
     res = export_onnx(args.agent, args.onnx)
-    check = "not compared" if args.no_check else f"max |ONNX - PyTorch| {parity(args.agent, args.onnx):.1e} on 100 states"
+    check = ("not compared" if args.no_check
+             else f"max |ONNX - PyTorch| {parity(args.agent, args.onnx):.1e} on 100 states")
     print(f"wrote {res['onnx']}: arch {res['arch']}, opset {res['opset']}, input {res['input']}, output "
           f"{res['output']} (argmax: the action); {check}")
     return 0
@@ -294,6 +331,123 @@ def run_study_command(args) -> int:
         return 1
     total = sum(r["wall_s"] for r in report.values())
     print(f"study finished: {len(report)} stages, {total:.0f} s")
+    return 0
+
+
+def add_analysis_commands(sub) -> None:
+    """The commands that recompute a run's tables and figures from its committed files."""
+    cl = sub.add_parser("claims", help="the claims and Tables I-II over agents of run folders read together")
+    cl.add_argument("--runs", nargs="+", required=True, help="run folders (or flat seed-spread folders) to read")
+    cl.add_argument("--out", required=True, help="folder for the tables and figures")
+    cl.add_argument("--no-figures", action="store_true", help="write the tables only")
+    cl.set_defaults(func=run_claims)
+    nu = sub.add_parser("numbers", help="print the figures REPRODUCTION.md quotes for a paper-preset run")
+    nu.add_argument("--run", required=True, help="a paper-preset run folder (results/paper)")
+    nu.set_defaults(func=run_numbers)
+    sp = sub.add_parser("spread", help="the OHPL agents' seed spread: summary and figures")
+    sp.add_argument("--runs", nargs="+", required=True, help="run folders (or flat seed-spread folders) to read")
+    sp.add_argument("--summary", required=True, help="summary CSV to write (with --check: to compare with)")
+    sp.add_argument("--check", action="store_true", help="compare with --summary instead of writing it (exit 1 "
+                    "when it differs)")
+    sp.add_argument("--first-actions", default=None, help="a first_actions.csv (ohpl first-actions) to report on")
+    sp.set_defaults(func=run_spread)
+    re_ = sub.add_parser("recheck", help="recompute a run's sweep jobs and compare them with the committed ones")
+    re_.add_argument("--run", required=True, help="run folder with a sweeps stage (results/paper)")
+    re_.add_argument("--sweep", choices=SWEEPS, default="offset", help="which sweep (default offset)")
+    re_.add_argument("--value", type=float, default=0.12, help="the sweep's value (default 0.12)")
+    re_.add_argument("--out", required=True, help="folder for <sweep>_<value>_<blas>.csv")
+    re_.set_defaults(func=run_recheck)
+    fa = sub.add_parser("first-actions", help="the OHPL agents' first greedy actions on three views")
+    fa.add_argument("--runs", nargs="+", required=True, help="run folders whose OHPL agents to read")
+    fa.add_argument("--out", required=True, help="folder for first_actions.csv and summary.csv")
+    fa.set_defaults(func=run_first_actions)
+
+
+def _folders(paths, flag: str) -> list[Path]:
+    """``paths`` as folders, each of which must exist."""
+    folders = [Path(p) for p in ([paths] if isinstance(paths, str) else paths)]
+    missing = [str(p) for p in folders if not p.is_dir()]
+    if missing:
+        raise ValueError(f"{flag}: no such folder: {', '.join(missing)}")
+    return folders
+
+
+def run_claims(args) -> int:
+    from ohpl.analysis.claims_report import write_claims_report
+
+    runs, paths = write_claims_report(_folders(args.runs, "--runs"), args.out, figures=not args.no_figures)
+    counts = runs.groupby(["method", "arch"])["seed"].nunique()
+    print(f"{len(runs)} episodes; seeds per model: {counts.to_dict()}; {len(paths)} files written to {args.out}")
+    return 0
+
+
+def run_numbers(args) -> int:
+    from ohpl.analysis.run_numbers import run_numbers as numbers
+
+    print("\n".join(numbers(_folders(args.run, "--run")[0])))
+    return 0
+
+
+def run_spread(args) -> int:
+    import pandas as pd
+
+    from ohpl.analysis import seed_spread
+    from ohpl.provenance.manifest import atomic_write
+
+    runs = seed_spread.spread_runs(_folders(args.runs, "--runs"))
+    summary = seed_spread.summary(runs)
+    actions = pd.read_csv(args.first_actions) if args.first_actions else None
+    if args.check:
+        committed = pd.read_csv(args.summary)
+        if not seed_spread.same_summary(committed, summary):
+            print(f"{args.summary} differs from the runs:")
+            print(pd.concat([committed, summary]).drop_duplicates(keep=False).to_string())
+            return 1
+        print(f"{args.summary} reproduced exactly")
+    else:
+        atomic_write(args.summary, lambda tmp: summary.to_csv(tmp, index=False))
+    print("\n".join(seed_spread.spread_lines(runs, summary, actions)))
+    return 0
+
+
+def recompute_sweep_job(scratch_run, model, sweep: str, value: float, key: dict) -> None:
+    """One sweep job by the study's own code (``ohpl.study.stages.sweeps``), as its cache key says."""
+    from ohpl.robot.deploy import ReachSpec
+    from ohpl.study.reach import Models
+    from ohpl.study.stages.sweeps import Sweep, sweep_runs
+
+    method, arch, obj, seed = model
+    spec = ReachSpec(key["trials"], key["seed"], key["renderer"], key["robot_urdf"], key["t_max"])
+    values = Sweep(offsets=(value,)) if sweep == "offset" else Sweep(speeds=(value,))
+    sweep_runs(scratch_run, Models((obj,), (arch,), (method,), (seed,), (seed,)), values, spec)
+
+
+def run_recheck(args) -> int:
+    from functools import partial
+
+    from tqdm import tqdm
+
+    from ohpl.analysis import recheck
+    from ohpl.provenance.manifest import atomic_write
+
+    run = _folders(args.run, "--run")[0]
+    out = Path(args.out) / f"{args.sweep}_{args.value:g}_{recheck.blas_core().lower()}.csv"
+    bar = partial(tqdm, desc=f"{args.sweep} {args.value:g}", unit="job")
+    table = recheck.recheck(run, args.sweep, args.value, recompute_sweep_job, bar)
+    atomic_write(out, lambda tmp: table.to_csv(tmp, index=False))
+    same = int(table["same_file"].sum())
+    print(table.to_string(index=False))
+    print(f"{same} of {len(table)} jobs recomputed byte for byte; {int(table['runs_differing'].sum())} of "
+          f"{int(table['runs'].sum())} runs differ ({out})")
+    return 0 if same == len(table) else 1
+
+
+def run_first_actions(args) -> int:
+    from ohpl.analysis.first_actions import write_first_actions
+
+    paths, lines = write_first_actions(_folders(args.runs, "--runs"), args.out)
+    print("\n".join(lines))
+    print(f"wrote {', '.join(map(str, paths))}")
     return 0
 
 

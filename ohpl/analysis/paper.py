@@ -5,10 +5,10 @@ from __future__ import annotations
 
 from statistics import fmean
 
-from ohpl.proxy.task import STARTS
+from ohpl.proxy.task import START_ROWS, STARTS
 
-MIDDLE_TOP = ("M", "ML", "MR", "T", "TL", "TR")
-BOTTOM = ("B", "BL", "BR")
+MIDDLE_TOP = START_ROWS["middle"] + START_ROWS["top"]
+BOTTOM = START_ROWS["bottom"]
 
 # Table I: success % (SE %) per start (in STARTS' order), static objects.
 _TABLE1_ROWS = {

@@ -9,10 +9,11 @@ from pathlib import Path
 from ohpl.analysis import report, stats
 from ohpl.analysis.paper import PAPER_BOTTOM, PAPER_SCRATCH_MOVING
 from ohpl.provenance.layout import object_label
+from ohpl.proxy.task import START_ROWS
 from ohpl.robot.deploy import lights_only
 from ohpl.robot.scene import MOVE_SPEED, START_OFFSET
 
-ROWS = {"top": ("T", "TL", "TR"), "middle": ("M", "ML", "MR"), "bottom": ("B", "BL", "BR")}
+ROWS = START_ROWS  # the offset sweep's panels: top, middle, bottom
 ROW_OF = {start: row for row, starts in ROWS.items() for start in starts}
 # sweep: (the scene's parameter it sets, its task, its axis label)
 SWEEPS = {"offset": ("start_offset", "static", "start offset (m)"),

@@ -29,7 +29,7 @@ from ohpl.provenance.run_cache import cached_frame
 from ohpl.robot.deploy import ReachSpec
 from ohpl.robot.scene import check_motion
 from ohpl.study import overlap, reach
-from ohpl.study.jobs import JobOptions, run_jobs
+from ohpl.study.jobs import JobOptions, JobSet, run_jobs
 from ohpl.study.reach import Models
 from ohpl.study.stage import Stage
 
@@ -94,8 +94,8 @@ def sweep_runs(run_dir, models: Models, sweep: Sweep, spec: ReachSpec, options: 
     """Every model over both sweeps, ``options.workers`` jobs at a time: one row a run, with
     ``sweep``, ``value`` and the start's ``row``."""
     todo = [m for m in models.all() if not (m[0] == "scratch" and m[1] == "aug")]  # augmentation is OHPL's
-    frames = run_jobs(partial(_sweep_job, run_dir, spec, options.device), sweep.jobs(todo), options.workers, "sweeps",
-                      "job", options.progress, ready=partial(_job_ready, run_dir))
+    frames = run_jobs(partial(_sweep_job, run_dir, spec, options.device), sweep.jobs(todo), options.workers,
+                      JobSet("sweeps", "job", ready=partial(_job_ready, run_dir)), options.progress)
     runs = pd.concat(frames, ignore_index=True)
     runs["row"] = runs["start"].map(ROW_OF)
     return runs
