@@ -35,7 +35,7 @@ from pathlib import Path
 import torch
 from torch.nn import functional as F
 
-from ohpl.provenance.manifest import cache_root, private_dir
+from ohpl.provenance import manifest
 from ohpl.proxy.strided_grad import strided_conv_backward
 
 SOURCE = Path(__file__).with_name("filter_kernel.c")
@@ -156,7 +156,7 @@ def _library() -> ctypes.CDLL | str:
     """The loaded kernel, or a one-line reason it is not available."""
     compiler = os.environ.get("CC", "cc")
     try:
-        folder = private_dir(cache_root() / "kernels")
+        folder = manifest.private_dir(manifest.cache_root() / "kernels")
     except ValueError as e:
         return f"cannot use the kernel cache: {e}"
     for march in marches():  # a compiler too old for a level goes on to the next
