@@ -19,11 +19,12 @@ from pathlib import Path
 from ohpl.provenance.bounded import read_json
 from ohpl.provenance.layout import history_csv_path, partial_path, record_path
 from ohpl.provenance.manifest import write_json
-from ohpl.proxy.agent import OutdatedCheckpoint, checkpoint_source, load_agent, read_checkpoint
 
 
 def write_record(out) -> dict:
     """Record the finished agent in ``out`` (from its checkpoint: config and task as trained)."""
+    from ohpl.proxy.agent import read_checkpoint  # deferred: PyTorch, which reading records needs not load
+
     ckpt = read_checkpoint(out)
     record = {"sha256": hashlib.sha256(Path(out).read_bytes()).hexdigest(), "config": ckpt["config"],
               "task": ckpt["task"]}
@@ -72,6 +73,8 @@ def agent_digest(out) -> str:
 def load_weights(out, device="cpu"):
     """The agent in ``out``, for an evaluation that is not cached; where only its record is here,
     a clear error saying how to get the file back."""
+    from ohpl.proxy.agent import load_agent  # deferred: PyTorch (see write_record)
+
     if not Path(out).is_file() and (record := read_record(out)) is not None:
         raise FileNotFoundError(
             f"{out} (SHA-256 {record['sha256']}) is not on this machine and this evaluation of it is not cached: "
@@ -90,6 +93,8 @@ def set_aside_if_stale(out, config, task: dict | None = None, log=print) -> bool
 
 def stale_reason(out: Path, config, task: dict | None = None) -> tuple[str | None, dict | None]:
     """(why ``out`` or its partial checkpoint must not be reused or None, the checkpoint read)."""
+    from ohpl.proxy.agent import OutdatedCheckpoint, checkpoint_source, read_checkpoint  # deferred: PyTorch
+
     source = checkpoint_source(out)
     if not source.exists():
         return None, None
