@@ -14,7 +14,8 @@ MAX_PARAMETERS = 7  # a public function's, ``self`` and ``cls`` not counted
 
 # The floors, lowest first: a module imports only from its own floor or those below.
 FLOORS = (
-    ("ohpl", "ohpl.threads", "ohpl.provenance", "ohpl.progress"),
+    ("ohpl", "ohpl.threads"),
+    ("ohpl.provenance", "ohpl.progress"),
     ("ohpl.proxy",),
     ("ohpl.robot",),
     ("ohpl.analysis",),
