@@ -194,3 +194,13 @@ def test_imports_inside_functions_say_why():
                 bare.append(f"{where(path, node.lineno)} in {function.name}: import of {names}")
     assert not bare, report(sorted(bare), "imports inside a function without a comment (on that line or the one "
                                           "above) saying why they are deferred")
+
+
+def test_the_rules_see_what_they_check():
+    tree = ast.parse("class A:\n    def f(self, a, /, b=1, *args, c, **kw):\n        import os\n        def g():\n"
+                     "            from x import y  # deferred: x is slow\n")
+    (f, _), (g, enclosing) = functions(tree)
+    assert parameters(f) == ["a", "b", "c", "args", "kw"] and enclosing is f
+    assert sorted((node.lineno, fn.name) for node, fn in function_imports(tree)) == [(3, "f"), (5, "g")]
+    assert circles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
+    assert floor("ohpl.provenance.manifest") == 1 and floor("ohpl.proxy.agent") == 2 and floor("ohpl.cli") == 6
