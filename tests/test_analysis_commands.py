@@ -46,14 +46,15 @@ def test_claims_of_the_paper_run_and_ohpl_aug_are_the_committed_ones(tmp_path):
     assert not (out / "figures").exists()
 
 
-def test_the_paper_runs_tables_are_the_committed_ones(tmp_path):
-    out = claims(tmp_path, "paper")
-    tables = RESULTS / "paper" / "tables"
+@pytest.mark.parametrize("run", ["paper", "paper_aug"])
+def test_a_runs_own_tables_are_the_committed_ones(tmp_path, run):
+    out = claims(tmp_path, run)
+    tables = RESULTS / run / "tables"
     assert_same_files(out, tables, OVER_AGENTS)
     assert_same_files(out / "tables", tables, ["sweep_offset.csv", "sweep_speed.csv"])
     for task, name, make in (("static", "table1_static", report.static_table),
                              ("moving", "table2_moving", report.moving_table)):
-        long, markdown = make(pd.read_csv(RESULTS / "paper" / f"{task}_reach" / "runs.csv"))
+        long, markdown = make(pd.read_csv(RESULTS / run / f"{task}_reach" / "runs.csv"))
         report.write_table(long, markdown, out, name)
         assert_same_files(out, tables, [f"{name}.csv"])
 
