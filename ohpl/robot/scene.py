@@ -78,6 +78,7 @@ MIN_CLEARANCE = 0.05  # m between the region's front and the object's (or platfo
 # Camera rotation in the world: columns x right = -y, y down = -z, z forward = +x.
 CAMERA_ROTATION = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
 
+
 def start_offsets(offset: float = START_OFFSET) -> dict:
     """Start offsets (right, up) in the camera frame, metres, keyed by the start names (M, ML, ...)."""
     return {name: (offset * START_GRID[name][0], offset * START_GRID[name][1]) for name in STARTS}
