@@ -1,18 +1,23 @@
-"""The ``ohpl`` command line. Bad input exits 2 with one line; long work shows a progress bar."""
+"""The ``ohpl`` command line. Bad input exits 2 with one line; long work shows a progress bar.
+
+A command imports what it runs when it runs (each such import says "deferred"): ``main`` sets the
+OpenMP wait policy before anything imports PyTorch, which reads it once."""
 
 from __future__ import annotations
 
 import argparse
 import json
 import sys
+from dataclasses import replace
+from functools import partial
 from pathlib import Path
 
 from ohpl import threads
 
 DEVICES = ("auto", "cpu", "cuda")
 ARCHS = ("base", "full", "aug")  # aug: full, trained with --augment (OHPL-aug)
-EPISODES, CHECKPOINT_EVERY = 500, 50  # DQNConfig's defaults, without importing PyTorch for --help (a test checks)
-SWEEPS = ("offset", "speed")  # ohpl.analysis.sweep_curves.SWEEPS, without importing pandas for --help (a test checks)
+EPISODES, CHECKPOINT_EVERY = 500, 50  # DQNConfig's defaults, without importing PyTorch here (a test checks)
+SWEEPS = ("offset", "speed")  # ohpl.analysis.sweep_curves.SWEEPS' names, without importing it here (a test checks)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -97,8 +102,8 @@ def _fail(message: str) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from ohpl.robot.fetch_ycb import add_command as add_fetch_ycb
-    from ohpl.robot.cli import add_commands as add_robot_commands
+    from ohpl.robot.fetch_ycb import add_command as add_fetch_ycb  # deferred
+    from ohpl.robot.cli import add_commands as add_robot_commands  # deferred
 
     parser = _Parser(prog="ohpl", description="OHPL: One-shot Hand-eye Policy Learner: train a DQN to localise an "
                      "object in one hand-eye image, then reach it with a simulated arm.", formatter_class=_Formatter,
@@ -194,14 +199,12 @@ def add_device_option(parser) -> None:
 
 
 def run_train(args) -> int:
-    from dataclasses import replace
-
-    from ohpl.proxy.agent import DQNConfig, load_agent, train
-    from ohpl.proxy.env import TRAIN_MARGIN
-    from ohpl.proxy.images import check_box, load_image, parse_box
-    from ohpl.provenance.manifest import check_writable_dir
-    from ohpl.proxy.network import parameter_counts
-    from ohpl.provenance.runlock import agent_lock_path, file_lock
+    from ohpl.proxy.agent import DQNConfig, load_agent, train  # deferred
+    from ohpl.proxy.env import TRAIN_MARGIN  # deferred
+    from ohpl.proxy.images import check_box, load_image, parse_box  # deferred
+    from ohpl.provenance.manifest import check_writable_dir  # deferred
+    from ohpl.proxy.network import parameter_counts  # deferred
+    from ohpl.provenance.runlock import agent_lock_path, file_lock  # deferred
 
     image = load_image(args.image)
     box = check_box(parse_box(args.box), image.shape)
@@ -238,11 +241,11 @@ def box_object(box: str) -> dict:
 
 
 def run_localise(args) -> int:
-    from ohpl.proxy.agent import load_agent
-    from ohpl.proxy.env import LocalisationEnv
-    from ohpl.proxy.evaluate import localise, make_policy, start_boxes
-    from ohpl.proxy.images import check_box, load_image, parse_box
-    from ohpl.proxy.viz import check_gif_path
+    from ohpl.proxy.agent import load_agent  # deferred
+    from ohpl.proxy.env import LocalisationEnv  # deferred
+    from ohpl.proxy.evaluate import localise, make_policy, start_boxes  # deferred
+    from ohpl.proxy.images import check_box, load_image, parse_box  # deferred
+    from ohpl.proxy.viz import check_gif_path  # deferred
 
     image = load_image(args.image)
     box = check_box(parse_box(args.box), image.shape)
@@ -254,7 +257,7 @@ def run_localise(args) -> int:
     result = localise(policy, image, box, trials=args.trials, seed=args.seed)
     result["policy"] = args.agent or args.policy
     if args.gif:
-        from ohpl.proxy.viz import localisation_gif_frames, save_gif
+        from ohpl.proxy.viz import localisation_gif_frames, save_gif  # deferred
 
         env = LocalisationEnv(image, box, terminate_on_success=False)
         pol = policy if not isinstance(policy, str) else make_policy(policy, env, args.seed)
@@ -274,7 +277,7 @@ def run_localise(args) -> int:
 
 
 def run_export(args) -> int:
-    from ohpl.proxy.export import export_onnx, parity
+    from ohpl.proxy.export import export_onnx, parity  # deferred
 
     if not Path(args.agent).is_file():
         raise ValueError(f"agent file not found: {args.agent}")
@@ -287,10 +290,10 @@ def run_export(args) -> int:
 
 
 def run_bench(args) -> int:
-    from ohpl.bench import bench
+    from ohpl.bench import bench  # deferred
 
     if args.peer is not None:
-        from ohpl.proxy.peer import check_peer
+        from ohpl.proxy.peer import check_peer  # deferred
 
         if args.peer_episodes < 1:
             raise ValueError(f"--peer-episodes must be a positive integer, got {args.peer_episodes}")
@@ -306,7 +309,7 @@ def run_bench(args) -> int:
 
 
 def add_study_command(sub) -> None:
-    from ohpl.study.runner import STAGES
+    from ohpl.study.runner import STAGES  # deferred
 
     st = sub.add_parser("study", help="run the study's notebooks in order with papermill")
     st.add_argument("--params", required=True, help="YAML parameters (params/quick.yaml, params/paper.yaml)")
@@ -321,7 +324,7 @@ def add_study_command(sub) -> None:
 
 
 def run_study_command(args) -> int:
-    from ohpl.study.runner import StageFailed, run_study
+    from ohpl.study.runner import StageFailed, run_study  # deferred
 
     try:
         report = run_study(args.params, args.stages, args.out, force=args.force, address=args.address,
@@ -373,7 +376,7 @@ def _folders(paths, flag: str) -> list[Path]:
 
 
 def run_claims(args) -> int:
-    from ohpl.analysis.claims_report import write_claims_report
+    from ohpl.analysis.claims_report import write_claims_report  # deferred
 
     runs, paths = write_claims_report(_folders(args.runs, "--runs"), args.out, figures=not args.no_figures)
     counts = runs.groupby(["method", "arch"])["seed"].nunique()
@@ -382,17 +385,17 @@ def run_claims(args) -> int:
 
 
 def run_numbers(args) -> int:
-    from ohpl.analysis.run_numbers import run_numbers as numbers
+    from ohpl.analysis.run_numbers import run_numbers as numbers  # deferred
 
     print("\n".join(numbers(_folders(args.run, "--run")[0])))
     return 0
 
 
 def run_spread(args) -> int:
-    import pandas as pd
+    import pandas as pd  # deferred
 
-    from ohpl.analysis import seed_spread
-    from ohpl.provenance.manifest import atomic_write
+    from ohpl.analysis import seed_spread  # deferred
+    from ohpl.provenance.manifest import atomic_write  # deferred
 
     runs = seed_spread.spread_runs(_folders(args.runs, "--runs"))
     summary = seed_spread.summary(runs)
@@ -412,9 +415,9 @@ def run_spread(args) -> int:
 
 def recompute_sweep_job(scratch_run, model, sweep: str, value: float, key: dict) -> None:
     """One sweep job by the study's own code (``ohpl.study.stages.sweeps``), as its cache key says."""
-    from ohpl.robot.deploy import ReachSpec
-    from ohpl.study.reach import Models
-    from ohpl.study.stages.sweeps import Sweep, sweep_runs
+    from ohpl.robot.deploy import ReachSpec  # deferred
+    from ohpl.study.reach import Models  # deferred
+    from ohpl.study.stages.sweeps import Sweep, sweep_runs  # deferred
 
     method, arch, obj, seed = model
     spec = ReachSpec(key["trials"], key["seed"], key["renderer"], key["robot_urdf"], key["t_max"])
@@ -423,12 +426,10 @@ def recompute_sweep_job(scratch_run, model, sweep: str, value: float, key: dict)
 
 
 def run_recheck(args) -> int:
-    from functools import partial
+    from tqdm import tqdm  # deferred
 
-    from tqdm import tqdm
-
-    from ohpl.analysis import recheck
-    from ohpl.provenance.manifest import atomic_write
+    from ohpl.analysis import recheck  # deferred
+    from ohpl.provenance.manifest import atomic_write  # deferred
 
     run = _folders(args.run, "--run")[0]
     out = Path(args.out) / f"{args.sweep}_{args.value:g}_{recheck.blas_core().lower()}.csv"
@@ -443,7 +444,7 @@ def run_recheck(args) -> int:
 
 
 def run_first_actions(args) -> int:
-    from ohpl.analysis.first_actions import write_first_actions
+    from ohpl.analysis.first_actions import write_first_actions  # deferred
 
     paths, lines = write_first_actions(_folders(args.runs, "--runs"), args.out)
     print("\n".join(lines))
@@ -460,7 +461,7 @@ def main(argv=None) -> int:
         else:
             threads.prepare_environment()
         if hasattr(args, "device"):
-            from ohpl.proxy.agent import resolve_device
+            from ohpl.proxy.agent import resolve_device  # deferred
 
             resolve_device(args.device)  # refuse an absent GPU before any work
         return args.func(args)

@@ -11,9 +11,12 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 
+from ohpl.analysis import stats
 from ohpl.analysis.paper import PAPER_TABLE1, PAPER_TABLE2, TABLE2_OBJECTS
 from ohpl.provenance.layout import object_label
+from ohpl.provenance.manifest import atomic_write, write_text
 from ohpl.proxy.task import STARTS, success_stats
 
 MODELS = (("Scratch", "base"), ("Scratch", "full"), ("OHPL", "base"), ("OHPL", "full"))
@@ -35,8 +38,6 @@ def running_success(success, window: int = 30) -> np.ndarray:
 
 def pooled(df, by):
     """Success ratio, n and SE per group of ``by`` over the rows (one row per run, ``success`` 0/1)."""
-    import pandas as pd
-
     rows = [(*key, *success_stats(g.to_numpy()), len(g)) for key, g in df.groupby(list(by), sort=False)["success"]]
     return pd.DataFrame(rows, columns=[*by, "success", "se", "n"])[[*by, "success", "n", "se"]]
 
@@ -52,14 +53,12 @@ def _cell(p, se):
 def table(runs, column: str, columns, paper: dict):
     """Long table (method, arch, ``column``, n, success %, SE %, paper success %, paper SE %) and its
     Markdown with our row above the paper's for each model."""
-    import pandas as pd
-
-    stats = pooled(runs, ["method", "arch", column])
+    cells = pooled(runs, ["method", "arch", column])
     rows = []
     for method, arch in MODELS:
         for col in columns:
-            hit = stats[(stats["method"].map(lambda m: _model_key(m, arch)[0]) == method)
-                        & (stats["arch"] == arch) & (stats[column] == col)]
+            hit = cells[(cells["method"].map(lambda m: _model_key(m, arch)[0]) == method)
+                        & (cells["arch"] == arch) & (cells[column] == col)]
             ours = (100 * hit["success"].iloc[0], 100 * hit["se"].iloc[0], int(hit["n"].iloc[0])) if len(hit) else (
                 np.nan, np.nan, 0)
             ref = paper.get((method, arch), {}).get(col, (np.nan, np.nan))
@@ -108,8 +107,6 @@ def write_table(long, markdown: str, out_dir, name: str, title: str = "", note: 
                 caption: str | None = None) -> list[Path]:
     """``<out_dir>/<name>.csv`` and ``<name>.md`` (atomic). The Markdown's header: ``title``,
     then ``caption`` (what the cells are; by default ``default_caption(long)``, "" for none)."""
-    from ohpl.provenance.manifest import atomic_write, write_text
-
     out_dir = Path(out_dir)
     csv = atomic_write(out_dir / f"{name}.csv", lambda tmp: long.to_csv(tmp, index=False, float_format="%.2f"))
     caption = default_caption(long) if caption is None else caption
@@ -122,7 +119,7 @@ def write_table(long, markdown: str, out_dir, name: str, title: str = "", note: 
 
 def stamp_text(preset: str, objects, object_set: str | None = None) -> tuple[str, str | None]:
     """The figure's footer: the object set used and, for a smoke preset, a warning label."""
-    from ohpl.robot.objects import object_set as current_set
+    from ohpl.robot.objects import object_set as current_set  # deferred: pybullet
 
     names = ", ".join(object_label(str(o)) for o in objects)
     footer = f"object set: {object_set or current_set()} ({names}) | preset: {preset}"
@@ -132,9 +129,7 @@ def stamp_text(preset: str, objects, object_set: str | None = None) -> tuple[str
 
 def save_figure(fig, run_dir, name: str, preset: str, objects, object_set: str | None = None) -> list[Path]:
     """Stamp ``fig`` and write ``<run_dir>/figures/<name>.png`` and ``.pdf`` atomically."""
-    import matplotlib.pyplot as plt
-
-    from ohpl.provenance.manifest import atomic_write
+    import matplotlib.pyplot as plt  # deferred: matplotlib
 
     footer, warn = stamp_text(preset, objects, object_set)
     fig.text(0.01, 0.005, footer, fontsize=7, color="0.3", ha="left", va="bottom")
@@ -153,9 +148,9 @@ def save_figure(fig, run_dir, name: str, preset: str, objects, object_set: str |
 
 def montage_figure(capture_dirs, titles):
     """Fig. 6: each object's goal view above, its ``I`` below."""
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # deferred: matplotlib
 
-    from ohpl.proxy.images import load_image
+    from ohpl.proxy.images import load_image  # deferred: OpenCV
 
     fig, axes = plt.subplots(2, len(capture_dirs), figsize=(1.9 * len(capture_dirs) + 0.6, 4.2), squeeze=False)
     for col, (d, title) in enumerate(zip(capture_dirs, titles)):
@@ -171,9 +166,9 @@ def montage_figure(capture_dirs, titles):
 
 def views_figure(capture_dirs, titles, starts=("BL", "BR", "TL", "TR"), light="left"):
     """Fig. 7: hand-eye views from the given starts, one row per object."""
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # deferred: matplotlib
 
-    from ohpl.proxy.images import load_image
+    from ohpl.proxy.images import load_image  # deferred: OpenCV
 
     fig, axes = plt.subplots(len(capture_dirs), len(starts), figsize=(2.0 * len(starts), 2.1 * len(capture_dirs) + 0.5),
                              squeeze=False)
@@ -192,7 +187,7 @@ def curves_figure(histories: dict, window: int = 30, ylabel: str = "success rate
     """One panel per object, a line per arch: success averaged over the past ``window`` episodes.
 
     ``histories``: ``{object: {arch: DataFrame with a 'success' column}}``."""
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # deferred: matplotlib
 
     n = len(histories)
     ncols = min(ncols, n)
@@ -226,8 +221,6 @@ def zoomed_ylim(low: float, floor: float = 0.0, step: float = 0.05, min_span: fl
 def corruption_cells(results, resamples: int | None = None):
     """Fig. 5's cells: per (arch, condition, threshold) the mean success over agents with its 95 %
     interval, and the pooled binomial SE (``ohpl.analysis.stats.cell_stats``; a run's success is ``hit``)."""
-    from ohpl.analysis import stats
-
     return stats.cell_stats(results.rename(columns={"hit": "success"}), ["arch", "condition", "threshold"],
                             resamples or stats.RESAMPLES)
 
@@ -236,8 +229,8 @@ def corruption_figure(results, panels=None, floor: float = 0.0, resamples: int |
     """Fig. 5: success against the overlap threshold, one panel per corruption kind, base dashed,
     full solid, a colour per condition, error bars the 95 % interval over agents; the y axis zoomed
     to the data (``zoomed_ylim``, never below ``floor``). ``results``: a frame from ``ohpl.proxy.corruption.run``."""
-    import matplotlib.pyplot as plt
-    from matplotlib.lines import Line2D
+    import matplotlib.pyplot as plt  # deferred: matplotlib
+    from matplotlib.lines import Line2D  # deferred: matplotlib
 
     panels = panels or {"Gaussian blur": ["original", "blur 7", "blur 15"],
                         "Gaussian noise": ["original", "noise 10", "noise 20"],
@@ -272,9 +265,9 @@ def corruption_figure(results, panels=None, floor: float = 0.0, resamples: int |
 def localisation_figure(image, run: dict, n_states: int = 8):
     """Fig. 4: (a) the boxes of one rollout on ``I``, dark blue to yellow, up to the first success
     (plus one step); (b) the input states along it."""
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # deferred: matplotlib
 
-    from ohpl.proxy.viz import plot_episode
+    from ohpl.proxy.viz import plot_episode  # deferred: OpenCV
 
     end = len(run["boxes"]) if run.get("steps_to_success") is None else run["steps_to_success"] + 2
     boxes, states = run["boxes"][:end], run["states"][:end]
@@ -296,10 +289,10 @@ def localisation_figure(image, run: dict, n_states: int = 8):
 def attention_figure(agent, states, titles=None):
     """What the dynamic filter keeps: each state, its attention map (mean over channels) and the
     filtered state that the Q-network sees."""
-    import matplotlib.pyplot as plt
-    import torch
+    import matplotlib.pyplot as plt  # deferred: matplotlib
+    import torch  # deferred: PyTorch
 
-    from ohpl.proxy.network import INPUT_CENTRE, QNetwork
+    from ohpl.proxy.network import INPUT_CENTRE, QNetwork  # deferred: PyTorch
 
     if agent.net.filter is None:
         raise ValueError("the attention figure needs an agent with the dynamic filter (arch full)")

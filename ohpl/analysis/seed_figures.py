@@ -20,7 +20,8 @@ import pandas as pd  # noqa: E402
 
 from ohpl.analysis import stats  # noqa: E402
 from ohpl.analysis.paper import PAPER_TABLE1, PAPER_TABLE2, TABLE2_OBJECTS  # noqa: E402
-from ohpl.analysis.report import METHOD_NAMES, MODELS, STARTS  # noqa: E402
+from ohpl.analysis.report import METHOD_NAMES, MODELS, STARTS, save_figure  # noqa: E402
+from ohpl.provenance.manifest import atomic_write, write_text  # noqa: E402
 
 COLOURS = {m: f"C{i}" for i, m in enumerate(MODELS)}
 
@@ -174,8 +175,6 @@ def save_figures(runs: pd.DataFrame, out_dir, preset: str, object_set: str | Non
     """Write the four figures to ``<out_dir>/figures/`` (png and pdf, stamped with ``object_set``,
     by default the current one); the full-minus-base differences only when the runs have OHPL agents
     of both archs (not OHPL-aug's run on its own)."""
-    from ohpl.analysis.report import save_figure
-
     objects = _objects(runs)
     figures = {"table1_over_agents": table1_figure(runs, **kw), "table2_over_agents": table2_figure(runs, **kw),
                "seed_spread": seed_spread_figure(runs)}
@@ -225,8 +224,6 @@ def table_over_agents(runs: pd.DataFrame, task: str, resamples: int = stats.RESA
 
 def write_tables(runs: pd.DataFrame, out_dir, **kw) -> list:
     """``<out_dir>/table1_over_agents`` and ``table2_over_agents`` (.csv and .md) for the tasks present."""
-    from ohpl.provenance.manifest import atomic_write, write_text
-
     paths = []
     for task, name, title in (("static", "table1_over_agents", "Table I over agents: static reach, per start"),
                               ("moving", "table2_over_agents", "Table II over agents: moving reach, per object")):

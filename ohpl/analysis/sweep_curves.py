@@ -74,7 +74,7 @@ def curve_figure(table, sweep: str, lights: int = 3):
     (runs from the 9 starts under ``lights`` lights); the offset sweep has one panel per start row,
     with the paper's bottom-row range and the default offset marked; the speed sweep marks the
     paper's Scratch moving success."""
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # deferred: matplotlib
 
     panels = list(ROWS) if sweep == "offset" else [None]
     fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels) + 1.5, 3.6), sharey=True, squeeze=False)
