@@ -193,7 +193,8 @@ TABLE_NOTE = ("Cells: mean success % over agents [95 % two-level bootstrap inter
 
 def table_over_agents(runs: pd.DataFrame, task: str, resamples: int = stats.RESAMPLES, seed: int = 0):
     """Table I (``task="static"``, per start) or II (``"moving"``, per object) over agents: the long
-    frame (``ohpl.analysis.stats.cell_stats`` columns in %, plus the paper's) and its Markdown, ours above the paper's."""
+    frame (``ohpl.analysis.stats.cell_stats`` columns in %, plus the paper's) and its Markdown, ours
+    above the paper's."""
     rows = _task(runs, task)
     column, columns, paper = (("start", list(STARTS), PAPER_TABLE1) if task == "static"
                               else ("object", _objects(rows), PAPER_TABLE2))
