@@ -26,7 +26,7 @@ def test_jobs_report_done_of_total_and_the_bar_shows_the_unfinished_sets(tmp_pat
 
     with progress.shown(tmp_path / "progress", bar, every_s=0.05) as folder:
         assert os.environ[progress.ENV] == str(folder)
-        assert jobs.run_jobs(job, [1, 2, 3], workers=1, desc="demo agents") == [1, 2, 3]
+        assert jobs.run_jobs(job, [1, 2, 3], workers=1, job_set=jobs.JobSet("demo agents")) == [1, 2, 3]
         assert progress.summary(folder) == ""  # a finished set is no longer shown
         progress.report("scratch agents", 2, 48)
         assert progress.summary(folder) == "scratch agents 2/48"
@@ -40,7 +40,7 @@ def test_jobs_on_ray_report_too(tmp_path, monkeypatch):
 
     monkeypatch.delenv(jobs.ADDRESS_ENV, raising=False)
     with progress.shown(tmp_path / "progress", Bar()) as folder:
-        assert jobs.run_jobs(abs, [-1, -2, -3], workers=2, desc="ray jobs") == [1, 2, 3]
+        assert jobs.run_jobs(abs, [-1, -2, -3], workers=2, job_set=jobs.JobSet("ray jobs")) == [1, 2, 3]
         assert json.loads((folder / "ray_jobs.json").read_text()) == {"desc": "ray jobs", "done": 3, "total": 3}
 
 
@@ -50,7 +50,7 @@ def test_running_jobs_say_how_far_they_are(tmp_path, monkeypatch):
     monkeypatch.delenv(jobs.ADDRESS_ENV, raising=False)
     bar = Bar()
     with progress.shown(tmp_path / "progress", bar, every_s=0.05) as folder:
-        assert jobs.run_jobs(time.sleep, [2.0, 2.0], workers=2, desc="slow jobs", status=lambda s: f"{s} s") == [None, None]
+        assert jobs.run_jobs(time.sleep, [2.0, 2.0], workers=2, job_set=jobs.JobSet("slow jobs", status=lambda s: f"{s} s")) == [None, None]
         assert progress.summary(folder) == ""
     assert "slow jobs 0/2 (2.0 s, 2.0 s)" in bar.postfixes
 

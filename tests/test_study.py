@@ -22,7 +22,7 @@ import torch
 import yaml
 
 from ohpl.study import params as params_file
-from ohpl.analysis import report
+from ohpl.analysis import paper, report
 from ohpl.proxy import agent_files
 from ohpl.provenance import layout
 from ohpl.provenance.layout import history_csv_path, partial_path
@@ -93,13 +93,13 @@ def test_moving_table_is_per_object_with_paper_numbers():
 
 
 def test_paper_tables_are_transcribed_whole():
-    assert all(len(v) == 9 for v in report.PAPER_TABLE1.values()) and len(report.PAPER_TABLE1) == 4
-    assert all(len(v) == 8 for v in report.PAPER_TABLE2.values()) and len(report.PAPER_TABLE2) == 4
-    assert report.PAPER_TABLE1[("OHPL", "full")]["BL"] == (54.2, 10.2)
-    assert report.PAPER_TABLE2[("Scratch", "full")]["cracker"] == (98.8, 1.2)
+    assert all(len(v) == 9 for v in paper.PAPER_TABLE1.values()) and len(paper.PAPER_TABLE1) == 4
+    assert all(len(v) == 8 for v in paper.PAPER_TABLE2.values()) and len(paper.PAPER_TABLE2) == 4
+    assert paper.PAPER_TABLE1[("OHPL", "full")]["BL"] == (54.2, 10.2)
+    assert paper.PAPER_TABLE2[("Scratch", "full")]["cracker"] == (98.8, 1.2)
     from ohpl.robot.objects import PAPER_OBJECTS
 
-    assert set(report.TABLE2_OBJECTS) == set(PAPER_OBJECTS)
+    assert set(paper.TABLE2_OBJECTS) == set(PAPER_OBJECTS)
 
 
 def test_figures_are_stamped_and_saved_as_png_and_pdf(tmp_path):
@@ -618,11 +618,9 @@ def test_seeds_are_a_checked_list_and_a_single_seed_still_works(notebooks, tmp_p
 
 
 def test_a_stage_key_covers_the_code_it_runs(notebooks, monkeypatch):
-    from ohpl.provenance import code_digest
-
     params = runner.stage_parameters({"value": 1}, notebooks)
     before = runner.stage_hashes(params, notebooks)
-    monkeypatch.setattr(code_digest, "notebook_digest", lambda nb: "other code")
+    monkeypatch.setattr(runner, "notebook_digest", lambda nb: "other code")
     assert all(before[s] != h for s, h in runner.stage_hashes(params, notebooks).items())
 
 
@@ -773,7 +771,7 @@ def test_jobs_wait_for_their_readiness_in_order(monkeypatch):
         asked.append(job)
         return asked.count(job) >= 3  # ready at the third look
 
-    assert jobs.run_jobs(lambda j: 10 * j, [1, 2], ready=ready) == [10, 20]
+    assert jobs.run_jobs(lambda j: 10 * j, [1, 2], job_set=jobs.JobSet(ready=ready)) == [10, 20]
     assert asked == [1, 1, 1, 2, 2, 2]
 
 
@@ -798,7 +796,7 @@ def test_a_deferred_job_set_lets_the_evaluations_beside_it_go_first(tmp_path):
     slots = int(ray.cluster_resources()["CPU"])
     log = tmp_path / "starts.txt"
     train = [(f"train{i}", 5.0, log) for i in range(slots + 1)]
-    trainer = threading.Thread(target=jobs.run, args=(_timed_sleep, train), kwargs={"defer": lambda job: True})
+    trainer = threading.Thread(target=jobs.run, args=(_timed_sleep, train, jobs.JobSet(defer=lambda job: True)))
     trainer.start()
     end = time.monotonic() + 60
     while len(log.read_text().splitlines() if log.exists() else []) < slots and time.monotonic() < end:

@@ -97,7 +97,7 @@ def sweep_frame() -> "pd.DataFrame":
     """Synthetic runs: OHPL-full fails more from the bottom row as the offset grows, two seeds."""
     import pandas as pd
 
-    from ohpl.study import sweeps
+    from ohpl.analysis.sweep_curves import ROW_OF
     from ohpl.proxy.task import STARTS
 
     LIGHTS = ("left", "right", "above")
@@ -107,9 +107,9 @@ def sweep_frame() -> "pd.DataFrame":
         for value in (0.04, 0.12):
             for start in STARTS:
                 for trial in range(4):
-                    fail = sweeps.ROW_OF[start] == "bottom" and value == 0.12 and trial < 2 + seed
+                    fail = ROW_OF[start] == "bottom" and value == 0.12 and trial < 2 + seed
                     rows.append({"sweep": "offset", "value": value, "method": "ohpl", "arch": "full", "seed": seed,
-                                 "object": "mug", "start": start, "row": sweeps.ROW_OF[start], "trial": trial,
+                                 "object": "mug", "start": start, "row": ROW_OF[start], "trial": trial,
                                  "light": LIGHTS[trial % 3], "success": int(not fail), "renderer": "tiny"})
         for value in (0.0, 0.04):
             rows += [{"sweep": "speed", "value": value, "method": "scratch", "arch": "base", "seed": seed,
@@ -119,7 +119,7 @@ def sweep_frame() -> "pd.DataFrame":
 
 
 def test_curve_tables_are_means_over_agents_per_row_and_value(tmp_path):
-    from ohpl.study import sweeps
+    from ohpl.analysis import sweep_curves as sweeps
 
     runs = sweep_frame()
     off = sweeps.curve_table(runs, "offset", resamples=200)
@@ -148,7 +148,7 @@ def test_curve_tables_are_means_over_agents_per_row_and_value(tmp_path):
 
 
 def test_sweep_values_are_checked_against_the_scene():
-    from ohpl.study import sweeps
+    from ohpl.study.stages import sweeps
 
     assert sweeps.check_values([0.12, 0.04], [0.02, 0]) == ([0.04, 0.12], [0.0, 0.02])
     with pytest.raises(ValueError, match=f"start_offset must be in \\[0, {sc.MAX_START_OFFSET}\\]"):
@@ -157,5 +157,5 @@ def test_sweep_values_are_checked_against_the_scene():
         sweeps.check_values([], [0.1])
     with pytest.raises(ValueError, match="repeat"):
         sweeps.check_values([0.04, 0.04], [])
-    jobs = sweeps.sweep_jobs([("ohpl", "full", "mug", 0)], [0.04], [0.0, 0.01])
+    jobs = sweeps.Sweep((0.04,), (0.0, 0.01)).jobs([("ohpl", "full", "mug", 0)])
     assert [j[:2] for j in jobs] == [("offset", 0.04), ("speed", 0.0), ("speed", 0.01)]

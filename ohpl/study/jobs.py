@@ -19,6 +19,7 @@ error stops the run.
 from __future__ import annotations
 
 import atexit
+import ctypes
 import os
 import secrets
 import shutil
@@ -28,17 +29,21 @@ import subprocess
 import sys
 import tempfile
 import time
-from pathlib import Path
-
 from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import psutil
+from tqdm.auto import tqdm
 
 from ohpl import progress as study_progress
+from ohpl.provenance.manifest import neutral_dir
+from ohpl.threads import apply, configured
 
 @dataclass(frozen=True)
 class JobOptions:
     """How a stage runs its jobs: ``workers`` at once (Ray when more than 1), a progress bar or not,
     and the device its agents run on (cpu, cuda or auto)."""
-
     workers: int = 1
     progress: bool = False
     device: str = "cpu"
@@ -160,8 +165,6 @@ def _die_with_parent() -> None:
     """In the child: SIGTERM when the process that started it dies (a kernel killed on interrupt),
     which makes ``ray start --block`` stop its cluster."""
     if sys.platform.startswith("linux"):
-        import ctypes
-
         ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
 
 
@@ -202,8 +205,6 @@ def node_pids(temp: str) -> list[int]:
     """The processes of the Ray node(s) with temp folder ``temp``: those whose command line names it
     and their descendants (the raylet's agents and workers rename themselves ``ray::...`` and name
     no folder; once the raylet is gone they are no longer found, so collect them before)."""
-    import psutil
-
     found = set(_pids_with(temp))
     for pid in list(found):
         try:
@@ -232,7 +233,7 @@ def _kill(pids) -> int:
 def _reload_ray_config() -> None:
     """Ray reads RAY_AUTH_MODE and RAY_AUTH_TOKEN, and ``LOOPBACK``, once per process and caches the
     token: read them again, for a process that joins a second cluster."""
-    from ray._private import ray_constants
+    from ray._private import ray_constants  # Ray loads only where jobs run on a cluster
     from ray._raylet import AuthenticationTokenLoader, Config
 
     Config.initialize("")
@@ -243,7 +244,7 @@ def _reload_ray_config() -> None:
 def connect(address: str | None = None, workers: int = 1) -> str:
     """Join the Ray cluster at ``address`` (else ``$OHPL_RAY_ADDRESS``), or start one here with
     ``workers`` CPU slots; returns the cluster's address."""
-    import ray
+    import ray  # Ray loads only where jobs run on a cluster
 
     if ray.is_initialized():
         return os.environ.get(ADDRESS_ENV, "")
@@ -253,7 +254,6 @@ def connect(address: str | None = None, workers: int = 1) -> str:
         os.environ.setdefault("RAY_AUTH_MODE", "token")  # a cluster's token is at hand: present it
     _reload_ray_config()
     local = {"_node_ip_address": "127.0.0.1"} if address.rpartition(":")[0] in ("127.0.0.1", "localhost") else {}
-    from ohpl.provenance.manifest import neutral_dir
 
     cwd = os.getcwd()
     os.chdir(neutral_dir())  # Ray puts its driver's working directory on its workers' sys.path
@@ -283,7 +283,7 @@ def _init(ray, address: str, local: dict, register_s: float = 60) -> None:
 
 def shutdown() -> None:
     """Leave the cluster (and stop the one ``connect`` started here)."""
-    import ray
+    import ray  # Ray loads only where jobs run on a cluster
 
     if ray.is_initialized():
         ray.shutdown()
@@ -293,7 +293,7 @@ def shutdown() -> None:
 
 def check_resources(num_cpus: float) -> None:
     """A ValueError unless a live node of the connected cluster has ``num_cpus`` CPUs."""
-    import ray
+    import ray  # Ray loads only where jobs run on a cluster
 
     nodes = [n for n in ray.nodes() if n.get("Alive")]
     if not any(n.get("Resources", {}).get("CPU", 0) >= num_cpus for n in nodes):
@@ -303,8 +303,6 @@ def check_resources(num_cpus: float) -> None:
 
 
 def _call(fn, job, threads: int):
-    from ohpl.threads import apply
-
     apply(threads)
     return fn(job)
 
@@ -312,7 +310,7 @@ def _call(fn, job, threads: int):
 def _slot_kept_free(num_cpus: float, since: list) -> bool:
     """For a deferred job set: whether a slot has been free for ``GRACE_S`` (``since[0]``: when it
     was first seen free, or None)."""
-    import ray
+    import ray  # Ray loads only where jobs run on a cluster
 
     if ray.available_resources().get("CPU", 0) < num_cpus:
         since[0] = None
@@ -325,16 +323,25 @@ def _slot_kept_free(num_cpus: float, since: list) -> bool:
     return True
 
 
-def run(fn, jobs: list, *, num_cpus: float = 1, threads: int = 1, desc="jobs", unit="job", progress=False,
-        bar_file=None, ready=None, defer=None, status=None) -> list:
-    """``fn(job)`` for every job as Ray tasks on the connected cluster; the results in the jobs'
-    order. ``fn`` must pickle (a module-level function or a partial of one). With ``ready``, a job
-    is submitted once ``ready(job)`` is true (polled every ``POLL_S``; it may raise to stop the run);
-    a job for which ``defer(job)`` is true, once a slot has stayed free for ``GRACE_S`` (other job
-    sets go first). ``status(job)``: how far a submitted job is (a short text or None), reported
-    beside the count."""
-    import ray
-    from tqdm.auto import tqdm
+@dataclass(frozen=True)
+class JobSet:
+    """A set of jobs as it shows and paces itself: its bar's name and unit; ``ready(job)``: the job
+    is submitted once true (polled every ``POLL_S``; it may raise to stop the run); ``defer(job)``:
+    true for a job that waits for a slot that has stayed free for ``GRACE_S`` (other job sets go
+    first); ``status(job)``: how far a submitted job is (a short text or None), shown beside the count."""
+
+    desc: str = "jobs"
+    unit: str = "job"
+    ready: Callable | None = None
+    defer: Callable | None = None
+    status: Callable | None = None
+
+
+def run(fn, jobs: list, job_set: JobSet = JobSet(), *, num_cpus: float = 1, threads: int = 1, progress=False,
+        bar_file=None) -> list:
+    """``fn(job)`` for every job as Ray tasks on the connected cluster, paced as ``job_set`` says;
+    the results in the jobs' order. ``fn`` must pickle (a module-level function or a partial of one)."""
+    import ray  # Ray loads only where jobs run on a cluster
 
     if not jobs:
         return []
@@ -344,7 +351,8 @@ def run(fn, jobs: list, *, num_cpus: float = 1, threads: int = 1, desc="jobs", u
     task = ray.remote(num_cpus=num_cpus, max_retries=RETRIES, runtime_env={"env_vars": env})(_call)
     refs, waiting, free_since = {}, list(range(len(jobs))), [None]
     results = [None] * len(jobs)
-    with tqdm(total=len(jobs), desc=desc, unit=unit, disable=not progress, file=bar_file) as bar:
+    desc, ready, defer = job_set.desc, job_set.ready, job_set.defer
+    with tqdm(total=len(jobs), desc=desc, unit=job_set.unit, disable=not progress, file=bar_file) as bar:
         finished, pending, running = 0, [], ""
         study_progress.report(desc, finished, len(jobs))
         try:
@@ -363,7 +371,7 @@ def run(fn, jobs: list, *, num_cpus: float = 1, threads: int = 1, desc="jobs", u
                     results[refs[ref]] = _result(ref)
                     bar.update()
                     finished += 1  # not bar.n: a disabled bar does not count
-                now = _running(status, [jobs[refs[ref]] for ref in pending])
+                now = _running(job_set.status, [jobs[refs[ref]] for ref in pending])
                 if done or now != running:
                     running = now
                     study_progress.report(desc, finished, len(jobs), running)
@@ -382,8 +390,8 @@ def _running(status, jobs: list) -> str:
 
 
 def _result(ref):
-    import ray
-    from ray.exceptions import RayTaskError
+    import ray  # Ray loads only where jobs run on a cluster
+    from ray.exceptions import RayTaskError  # as above
 
     try:
         return ray.get(ref)
@@ -392,22 +400,20 @@ def _result(ref):
         raise (cause.cause if getattr(cause, "cause", None) is not None else cause) from None
 
 
-def run_jobs(fn, jobs: list, workers: int = 1, desc="jobs", unit="job", progress=False, threads: int | None = None,
-             ready=None, defer=None, status=None) -> list:
+def run_jobs(fn, jobs: list, workers: int = 1, job_set: JobSet = JobSet(), progress=False,
+             threads: int | None = None) -> list:
     """``fn(job)`` for every job: in this process when ``workers == 1`` and no cluster is set,
-    else as Ray tasks (``connect``, then ``run``). Results in the jobs' order; ``ready``,
-    ``defer`` and ``status`` as in ``run``."""
-    from ohpl.threads import apply, configured
-
+    else as Ray tasks (``connect``, then ``run``), paced as ``job_set`` says. Results in the jobs'
+    order."""
     threads = configured(threads)
     if int(workers) < 1:
         raise ValueError(f"workers must be at least 1, got {workers!r}")
     if int(workers) == 1 and not os.environ.get(ADDRESS_ENV):
-        from tqdm.auto import tqdm
-
         apply(threads)
         results = []
-        with tqdm(total=len(jobs), desc=desc, unit=unit, disable=not progress) as bar, study_progress.set_bar(bar):
+        desc, ready = job_set.desc, job_set.ready
+        with tqdm(total=len(jobs), desc=desc, unit=job_set.unit, disable=not progress) as bar, \
+                study_progress.set_bar(bar):
             for job in jobs:  # one bar for the set: its jobs show how far they are on it
                 study_progress.report(desc, len(results), len(jobs))
                 while ready is not None and not ready(job):
@@ -417,5 +423,4 @@ def run_jobs(fn, jobs: list, workers: int = 1, desc="jobs", unit="job", progress
         study_progress.report(desc, len(results), len(jobs))
         return results
     connect(workers=workers)
-    return run(fn, jobs, threads=threads, desc=desc, unit=unit, progress=progress, ready=ready, defer=defer,
-               status=status)
+    return run(fn, jobs, job_set, threads=threads, progress=progress)

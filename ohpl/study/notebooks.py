@@ -73,7 +73,7 @@ def source_digest(notebook) -> str:
 
 def notebook_parameters(notebook) -> dict:
     """The names and defaults declared by ``notebook``'s one ``parameters`` cell."""
-    import papermill
+    import papermill  # loaded only where a notebook's parameters are read
 
     nb = Path(notebook)
     if not nb.is_file():

@@ -11,9 +11,9 @@ import os
 import threading
 import time
 from functools import lru_cache
-from pathlib import Path
 
 from ohpl.provenance.layout import agent_path, agent_stage, record_path, running_path
+from ohpl.provenance.manifest import neutral_dir
 from ohpl.study.stage import require_agent
 
 KERNELS: dict = {}  # the kernel managers of the stages running now, by thread
@@ -48,9 +48,7 @@ def sandboxed_kernel():
     dependencies: each starts in a fresh empty folder of this process, with ``PYTHONSAFEPATH=1``
     (neither its working directory nor the run folder is put on ``sys.path``) and without relative
     ``PYTHONPATH`` entries, so that a ``pandas.py`` left in a run folder is never imported."""
-    from jupyter_client.manager import AsyncKernelManager
-
-    from ohpl.provenance.manifest import neutral_dir
+    from jupyter_client.manager import AsyncKernelManager  # loaded only when a stage's kernel starts
 
     class SandboxedKernel(AsyncKernelManager):
         async def _async_pre_start_kernel(self, **kw):
@@ -73,7 +71,6 @@ def tracked_kernel():
     """A sandboxed kernel manager class (``sandboxed_kernel``) that registers each instance, so that
     the runner can stop a stage's kernel from another thread when a stage fails or the study is
     interrupted."""
-
     class TrackedKernel(sandboxed_kernel()):
         def __init__(self, **kwargs):
             super().__init__(**kwargs)
@@ -91,7 +88,7 @@ def stop_kernels() -> None:
 
 
 def run_overlapped(run, selected, needs: dict, beside: dict, run_dir, bar) -> dict:
-    """``run(stage, overlap=True)`` for every selected stage, each once ``needs[stage]`` are done and
+    """``run(stage, side_by_side=True)`` for every selected stage, each once ``needs[stage]`` are done and
     ``beside[stage]`` have started; returns their reports. The first failure (or an interrupt)
     stops the running stages' kernels and is raised once their threads have ended."""
     report, running, todo, first_error = {}, {}, list(selected), None
@@ -101,7 +98,7 @@ def run_overlapped(run, selected, needs: dict, beside: dict, run_dir, bar) -> di
             ready = [s for s in todo if all(d in report for d in needs[s]) and not set(beside[s]) & set(todo)]
             for stage in ready if first_error is None else []:
                 todo.remove(stage)
-                running[pool.submit(run, stage, overlap=True)] = stage
+                running[pool.submit(run, stage, side_by_side=True)] = stage
             if not running:
                 break
             done, _ = cf.wait(running, timeout=1.0, return_when=cf.FIRST_COMPLETED)

@@ -7,6 +7,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ohpl.provenance.bounded import load_yaml, read_text
+
 
 MAX_EXTENDS = 16  # params files in one extends: chain
 MAX_SEED = 2**32 - 1  # what every random generator of the study takes
@@ -15,8 +17,6 @@ MAX_SEED = 2**32 - 1  # what every random generator of the study takes
 def load_params(path, _extended_by=()) -> dict:
     """The parameters of a params file, with ``extends:`` resolved (see the module's docstring).
     Each file is read bounded (``ohpl.provenance.bounded``: a regular file, its size, nesting and aliases)."""
-    from ohpl.provenance.bounded import load_yaml, read_text
-
     path = Path(path)
     if len(_extended_by) >= MAX_EXTENDS:
         raise ValueError(f"{_extended_by[0]}: its extends: chain is over {MAX_EXTENDS} files long")

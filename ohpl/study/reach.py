@@ -21,7 +21,7 @@ from ohpl.provenance.run_cache import cached_frame
 from ohpl.proxy.agent_files import agent_digest, load_weights
 from ohpl.robot.deploy import ReachSpec, check_lights, lights_only, reach_runs
 from ohpl.study import overlap
-from ohpl.study.jobs import JobOptions, run_jobs
+from ohpl.study.jobs import JobOptions, JobSet, run_jobs
 
 
 def check(values: dict) -> None:
@@ -74,8 +74,8 @@ def reach_study(run_dir, stage: str, models: Models, spec: ReachSpec, moving: bo
     ``options.workers`` models at a time, each once its agent is ready (``overlap.agent_ready``),
     cached in ``<stage>/runs/``."""
     todo = models.all()
-    frames = run_jobs(partial(_reach_model, run_dir, stage, moving, spec, options.device), todo, options.workers, stage,
-                      "model", options.progress, ready=partial(overlap.agent_ready, run_dir))
+    frames = run_jobs(partial(_reach_model, run_dir, stage, moving, spec, options.device), todo, options.workers,
+                      JobSet(stage, "model", ready=partial(overlap.agent_ready, run_dir)), options.progress)
     return pd.concat([df.assign(method=m, arch=a, seed=s) for df, (m, a, _, s) in zip(frames, todo)],
                      ignore_index=True)
 

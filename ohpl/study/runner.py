@@ -22,17 +22,30 @@ run folder: a second study on it is refused.
 
 from __future__ import annotations
 
+import ast
 import difflib
 import hashlib
 import json
+import math
 import shutil
+import subprocess
 import sys
 import time
+from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
+from typing import Callable
 
-from ohpl.provenance.layout import MARKERS, marker_path
-from ohpl.study.notebooks import notebook_parameters
+from tqdm.auto import tqdm
+
+from ohpl import progress as study_progress
+from ohpl.provenance.bounded import read_json
+from ohpl.provenance.code_digest import notebook_digest
+from ohpl.provenance.layout import MARKERS, marker_path, progress_dir, running_path
+from ohpl.provenance.manifest import check_writable_dir, write_json
+from ohpl.provenance.runlock import run_lock
+from ohpl.study import jobs, overlap
+from ohpl.study.notebooks import notebook_parameters, source_digest
 from ohpl.study.params import MAX_SEED, _short, load_params, seeds_of
 from ohpl.study.stage import NOTEBOOKS, REPO, declared
 
@@ -119,8 +132,6 @@ def _check_values(per_stage: dict, where: str, declared_values: dict | None = No
 
 def _literal(source):
     """A notebook default as papermill gives it (its source text) evaluated; None if not a literal."""
-    import ast
-
     try:
         return ast.literal_eval(source) if isinstance(source, str) else None
     except (ValueError, SyntaxError, MemoryError, RecursionError):
@@ -129,8 +140,6 @@ def _literal(source):
 
 def _bad_value(key: str, value, default) -> str | None:
     """Why ``value`` cannot be parameter ``key`` (whose notebook default is ``default``), or None."""
-    import math
-
     def integer(v):
         return isinstance(v, int) and not isinstance(v, bool)
 
@@ -162,9 +171,6 @@ def stage_hashes(stage_params: dict[str, dict], notebooks_dir=NOTEBOOKS) -> dict
     """Each stage's key: its parameters, its notebook's code cells (``ohpl.study.notebooks.source_digest``:
     not its metadata, outputs or Markdown), the code it runs (the ``ohpl`` modules the notebook
     imports and all they reach) and the keys of the stages it reads."""
-    from ohpl.provenance.code_digest import notebook_digest
-    from ohpl.study.notebooks import source_digest
-
     hashes: dict[str, str] = {}
     for stage, nb in STAGES.items():
         path = Path(notebooks_dir) / f"{nb}.ipynb"
@@ -198,8 +204,6 @@ def stage_workers(stage_params: dict[str, dict], stages) -> int:
 def stage_complete(run_dir, stage, digest) -> bool:
     """True when ``stage`` finished for parameters of key ``digest`` and all its outputs exist, agent
     files aside: those whose SHA-256 the stage recorded may be absent (not every one is in git)."""
-    from ohpl.provenance.bounded import read_json
-
     path = marker_path(run_dir, stage)
     if not path.is_file():
         return False
@@ -325,8 +329,6 @@ def check_run_dir(run_dir: Path, notebooks_dir=NOTEBOOKS) -> None:
 
 def _tracked(folder: Path) -> list[str]:
     """The files of the repository's git index under ``folder``, relative to it ([] outside it)."""
-    import subprocess
-
     if REPO not in folder.parents or not (REPO / ".git").exists():
         return []
     try:
@@ -339,8 +341,6 @@ def _tracked(folder: Path) -> list[str]:
 
 
 def _executed_notebook(path: Path) -> bool:
-    from ohpl.provenance.bounded import read_json
-
     try:
         return isinstance(meta := read_json(path, "notebook", 64 << 20).get("metadata"), dict) and "papermill" in meta
     except (ValueError, AttributeError):
@@ -348,8 +348,6 @@ def _executed_notebook(path: Path) -> bool:
 
 
 def _manifest_outputs(path: Path) -> list[str]:
-    from ohpl.provenance.bounded import read_json
-
     try:
         outputs = read_json(path, "stage manifest").get("outputs", []) if path.is_file() else []
     except (ValueError, AttributeError):
@@ -357,28 +355,39 @@ def _manifest_outputs(path: Path) -> list[str]:
     return [o for o in outputs if isinstance(o, str)] if isinstance(outputs, list) else []
 
 
-def run_study(params_file, stages=None, out=None, notebooks_dir=NOTEBOOKS, force=False, address=None,
-              progress=True, log=print, allow_code=False) -> dict:
-    """Run the selected stages (all by default) of the study described by ``params_file``; the
-    jobs run on the Ray cluster at ``address`` (or the params' ``ray.address``), else on a Ray
-    started here when a stage asks for more than one worker.
+@dataclass(frozen=True)
+class StudyOptions:
+    """How ``run_study`` runs a study: whether stages that are complete run again (``force``), the
+    Ray cluster's address (else the params' ``ray.address``, else a Ray started here when a stage
+    asks for more than one worker), whether the code that parameters such as ``scratch_impl`` name
+    may run (``allow_code``, ``check_code``), the notebooks' folder, the progress bar, and where
+    status lines go."""
+
+    force: bool = False
+    address: str | None = None
+    allow_code: bool = False
+    notebooks_dir: Path = NOTEBOOKS
+    progress: bool = True
+    log: Callable = print
+
+
+def run_study(params_file, stages=None, out=None, **options) -> dict:
+    """Run the selected stages (all by default) of the study described by ``params_file`` into
+    ``out`` (else the params' ``run_dir``); ``options``: ``StudyOptions``' fields.
 
     Returns ``{stage: {"status": "ran"|"skipped", "wall_s", "notebook"}}``; raises ValueError for bad
-    parameters and StageFailed when a notebook fails. ``allow_code``: run the code that parameters
-    such as ``scratch_impl`` name (``check_code``)."""
-    from ohpl.study import jobs
-    from ohpl.provenance.manifest import check_writable_dir
-    from ohpl.provenance.runlock import run_lock
-
+    parameters and StageFailed when a notebook fails."""
+    opts = StudyOptions(**options)
+    notebooks_dir, log = opts.notebooks_dir, opts.log
     params = load_params(params_file)
     check_reserved(params, str(params_file))
     run_dir = Path(out or params.get("run_dir") or f"runs/{params.get('preset', 'custom')}").expanduser().resolve()
     check_run_dir(run_dir, notebooks_dir)
     per_stage = absolute_paths(stage_parameters(params, notebooks_dir, where=str(params_file)))
-    check_code(per_stage, str(params_file), allow_code, log)
+    check_code(per_stage, str(params_file), opts.allow_code, log)
     hashes = stage_hashes(per_stage, notebooks_dir)
     selected = _selected(stages)
-    address = _ray_address(params, address)
+    address = _ray_address(params, opts.address)
     workers = stage_workers(per_stage, selected)
     for s in selected:
         for dep in stage_depends(s, per_stage[s]):
@@ -393,8 +402,8 @@ def run_study(params_file, stages=None, out=None, notebooks_dir=NOTEBOOKS, force
             log(f"ray: {jobs.connect(address, workers)}")
             jobs.check_resources(1)  # every job asks for one CPU
         try:
-            report = _run_stages(run_dir, selected, per_stage, hashes, notebooks_dir, force, progress, log,
-                                 overlap=bool(address or workers > 1))
+            report = _run_stages(run_dir, selected, per_stage, hashes, notebooks_dir, opts.force, opts.progress, log,
+                                 side_by_side=bool(address or workers > 1))
         finally:
             jobs.shutdown()
         if params.get("publish") is True:
@@ -408,21 +417,15 @@ def run_study(params_file, stages=None, out=None, notebooks_dir=NOTEBOOKS, force
     return report
 
 
-def _run_stages(run_dir, selected, per_stage, hashes, notebooks_dir, force, progress, log, overlap=False) -> dict:
-    """Run the selected stages: one after another, or with ``overlap`` (the jobs run on Ray) each as
+def _run_stages(run_dir, selected, per_stage, hashes, notebooks_dir, force, progress, log, side_by_side=False) -> dict:
+    """Run the selected stages: one after another, or ``side_by_side`` (the jobs run on Ray) each as
     soon as the stages it reads are done, or, for those in ``BESIDE``, have started (its jobs then
     wait for their own agents), so that the stages share the cluster's slots and no slot idles
     through a stage's last jobs (Scratch beside training, reach jobs beside the last Scratch agents)."""
-    from tqdm.auto import tqdm
-
-    from ohpl import progress as study_progress
-    from ohpl.study import overlap
-    from ohpl.provenance.manifest import write_json
-
     run = partial(_run_stage, run_dir, per_stage, hashes, Path(notebooks_dir).resolve(), force, log)
     bar = tqdm(total=len(selected), desc="study", unit="stage", disable=not progress, file=sys.stderr)
-    with bar, study_progress.shown(Path(run_dir) / MARKERS / "progress", bar):  # the stages' jobs, done/total
-        if not overlap:
+    with bar, study_progress.shown(progress_dir(run_dir), bar):  # the stages' jobs, done/total
+        if not side_by_side:
             report = {}
             for stage in selected:
                 bar.set_postfix_str(stage)
@@ -434,21 +437,18 @@ def _run_stages(run_dir, selected, per_stage, hashes, notebooks_dir, force, prog
         started = time.time()
         for s in selected:  # before any stage starts: a stage beside it never takes an older agent for new
             if force or not stage_complete(run_dir, s, hashes[s]):
-                write_json(overlap.running_path(run_dir, s), {"started": started})
+                write_json(running_path(run_dir, s), {"started": started})
         try:
             report = overlap.run_overlapped(run, selected, {s: [d for d in reads[s] if d not in beside[s]]
                                                                   for s in selected}, beside, run_dir, bar)
         finally:
             for s in selected:
-                overlap.running_path(run_dir, s).unlink(missing_ok=True)
+                running_path(run_dir, s).unlink(missing_ok=True)
     return {s: report[s] for s in selected}
 
 
-def _run_stage(run_dir, per_stage, hashes, notebooks_dir, force, log, stage, overlap=False) -> dict:
-    import papermill
-
-    from ohpl.study import overlap
-    from ohpl.provenance.manifest import write_json
+def _run_stage(run_dir, per_stage, hashes, notebooks_dir, force, log, stage, side_by_side=False) -> dict:
+    import papermill  # loaded only when a stage runs (the parameter checks need none of it)
 
     notebook = Path(notebooks_dir) / f"{STAGES[stage]}.ipynb"
     executed = run_dir / "notebooks" / notebook.name
@@ -459,7 +459,7 @@ def _run_stage(run_dir, per_stage, hashes, notebooks_dir, force, log, stage, ove
     declared = notebook_parameters(notebook)
     parameters = {k: v for k, v in {**per_stage[stage], "run_dir": str(run_dir), "progress": False}.items()
                   if k in declared}
-    kernel = overlap.tracked_kernel() if overlap else overlap.sandboxed_kernel()
+    kernel = overlap.tracked_kernel() if side_by_side else overlap.sandboxed_kernel()
     t0 = time.perf_counter()
     try:
         papermill.execute_notebook(str(notebook), str(executed), parameters=parameters, kernel_name=KERNEL,
@@ -468,7 +468,7 @@ def _run_stage(run_dir, per_stage, hashes, notebooks_dir, force, log, stage, ove
         raise _failure(err, stage, executed) from None
     finally:
         overlap.forget_kernel()
-        overlap.running_path(run_dir, stage).unlink(missing_ok=True)
+        running_path(run_dir, stage).unlink(missing_ok=True)
     wall = time.perf_counter() - t0
     manifest = _stage_manifest(run_dir, stage)
     write_json(marker_path(run_dir, stage), {"hash": hashes[stage], "params": parameters,
@@ -481,8 +481,6 @@ def _run_stage(run_dir, per_stage, hashes, notebooks_dir, force, log, stage, ove
 
 
 def _stage_manifest(run_dir: Path, stage: str) -> dict:
-    from ohpl.provenance.bounded import read_json
-
     path = Path(run_dir) / stage / "manifest.json"
     if not path.is_file():
         raise StageFailed(f"stage {stage} finished without writing {path} (its notebook must call "
@@ -494,9 +492,6 @@ def _stage_manifest(run_dir: Path, stage: str) -> dict:
 
 
 def _write_timings(run_dir: Path):
-    from ohpl.provenance.bounded import read_json
-    from ohpl.provenance.manifest import write_json
-
     rows = {}
     for stage in STAGES:
         p = marker_path(run_dir, stage)

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ohpl.proxy.agent import history_csv_path, partial_path
-from ohpl.proxy.agent_files import record_path
+from ohpl.provenance.layout import history_csv_path, partial_path, record_path
+from ohpl.study.jobs import JobSet
 
 
 def to_train(job: dict) -> bool:
@@ -27,3 +27,9 @@ def training_status(job: dict) -> str | None:
     except OSError:  # no checkpoint yet, or the agent is finished
         return None
     return f"{max(episodes, 0)}/{config.episodes} episodes"
+
+
+def training_set(desc: str) -> JobSet:
+    """A set of training jobs: the agents still to train wait for a free slot (``to_train``), each
+    shows its episodes (``training_status``)."""
+    return JobSet(desc, "agent", defer=to_train, status=training_status)

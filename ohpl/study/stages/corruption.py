@@ -16,7 +16,7 @@ from ohpl.proxy import corruption
 from ohpl.proxy.agent_files import agent_digest, load_weights
 from ohpl.proxy.task import T_MAX
 from ohpl.robot.deploy import check_lights
-from ohpl.study.jobs import JobOptions, run_jobs
+from ohpl.study.jobs import JobOptions, JobSet, run_jobs
 from ohpl.study.stage import Stage, require_agent
 from ohpl.study.stages.capture import load_capture
 
@@ -60,6 +60,6 @@ def corruption_study(run_dir, objects, archs, seeds, spec: Corruption, options: 
     for obj, seed, arch in [(o, s, a) for o in objects for s in seeds for a in archs]:
         require_agent(agent_path(run_dir, "ohpl", obj, arch, seed), "train")
     run = partial(_pair_job, run_dir, spec, tuple(archs))
-    out = run_jobs(run, [(o, s) for o in objects for s in seeds], options.workers, "corruption", "agent",
+    out = run_jobs(run, [(o, s) for o in objects for s in seeds], options.workers, JobSet("corruption", "agent"),
                    options.progress)
     return pd.concat([f for f, _ in out], ignore_index=True), [p for _, p in out]

@@ -15,7 +15,7 @@ from ohpl.robot.scratch import ScratchSetup, scratch_task
 from ohpl.study.estimate import announce
 from ohpl.study.jobs import JobOptions, run_jobs
 from ohpl.study.stage import Stage
-from ohpl.study.training import to_train, training_status
+from ohpl.study.training import to_train, training_set
 
 SCRATCH_IMPL = "ohpl.robot.scratch:train_scratch"  # the built-in trainer
 
@@ -86,5 +86,5 @@ def train_scratch_agents(jobs: list[dict], options: JobOptions = JobOptions(), s
     to train than full ones (a run that is stopped has finished more agents)."""
     announce("scratch agents", "scratch", jobs, to_train, options.workers)
     ordered = sorted(jobs, key=lambda job: (to_train(job), getattr(job.get("config"), "arch", None) == "full"))
-    run_jobs(partial(_scratch_job, scratch_impl), ordered, options.workers, "scratch agents", "agent", options.progress,
-             defer=to_train, status=training_status)
+    run_jobs(partial(_scratch_job, scratch_impl), ordered, options.workers, training_set("scratch agents"),
+             options.progress)

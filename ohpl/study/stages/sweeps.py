@@ -22,7 +22,6 @@ from functools import partial
 import pandas as pd
 
 from ohpl.analysis.sweep_curves import ROW_OF, SWEEPS, write_outputs
-from ohpl.analysis.sweep_curves import curve_markdown, curve_table  # noqa: F401 (the stage's tables)
 from ohpl.provenance.layout import stage_dir, sweep_runs_path
 from ohpl.provenance.manifest import atomic_write
 from ohpl.provenance.run_cache import cached_frame

@@ -22,7 +22,7 @@ from ohpl.proxy.images import check_box, check_image
 from ohpl.study.estimate import announce
 from ohpl.study.jobs import JobOptions, run_jobs
 from ohpl.study.stage import Stage
-from ohpl.study.training import to_train, training_status
+from ohpl.study.training import to_train, training_set
 
 
 def check(values: dict) -> None:
@@ -48,23 +48,21 @@ class Training:
     tensorboard: bool = False
 
 
-def train_agent(image, box, config, out, margin: int | None = None, augment=None, options=JobOptions(), log=print,
-                **train_kw):
-    """``ohpl.proxy.agent.train`` with ``resume=True``; an agent file made for other parameters (image,
-    box, margin, augmentation, config or code) is moved aside to ``*.stale.pt`` and trained afresh.
-    ``train_kw``: ``extra_metadata`` (the object it learns, ``ohpl.robot.objects.object_record``),
-    ``log_dir`` (TensorBoard event files, ``ohpl.proxy.agent.TensorBoardLog``)."""
-    margin = TRAIN_MARGIN if margin is None else margin
+def train_agent(image, box, config, out, log=print, **train_kw):
+    """``ohpl.proxy.agent.train`` with ``resume=True`` (``train_kw``: its keyword arguments: margin,
+    augment, progress, device, extra_metadata, log_dir...); an agent file made for other parameters
+    (image, box, margin, augmentation, config or code) is moved aside to ``*.stale.pt`` and trained
+    afresh."""
     out = Path(out)
     image = check_image(image)
-    why, ckpt = agent_files.stale_reason(out, config, localisation_task(image, check_box(box, image.shape), margin,
-                                                                         augment))
+    task = localisation_task(image, check_box(box, image.shape), train_kw.get("margin", TRAIN_MARGIN),
+                             train_kw.get("augment"))
+    why, ckpt = agent_files.stale_reason(out, config, task)
     if why:
         agent_files.set_aside(out, why, log)
     elif ckpt and not ckpt["progress"]["complete"]:
         log(f"{out.name}: resuming at episode {ckpt['progress']['episode']} of {config.episodes}")
-    return train(image, box, config, out, resume=True, progress=options.progress, margin=margin, device=options.device,
-                 augment=augment, **train_kw)
+    return train(image, box, config, out, resume=True, **{"progress": False, **train_kw})
 
 
 def _proxy_job(job: dict) -> dict:
@@ -73,9 +71,10 @@ def _proxy_job(job: dict) -> dict:
     out, training = Path(job["out"]), job["training"]
     task = localisation_task(job["image"], job["box"], training.margin, job["augment"])
     if not agent_files.recorded_only(out, job["config"], task):  # else trained, weights elsewhere
-        train_agent(job["image"], job["box"], job["config"], out, training.margin, job["augment"], job["options"],
-                    extra_metadata={"object": job["object"]} if job.get("object") else None,
-                    log_dir=job.get("log_dir"))
+        options = job["options"]
+        train_agent(job["image"], job["box"], job["config"], out, margin=training.margin, augment=job["augment"],
+                    progress=options.progress, device=options.device, log_dir=job.get("log_dir"),
+                    extra_metadata={"object": job["object"]} if job.get("object") else None)
         agent_files.write_record(out)
     hist = pd.read_csv(history_csv_path(out))
 
@@ -118,7 +117,6 @@ def train_agents(run_dir, captures: dict, archs, seeds, training: Training, opti
     # finished agents first (their evaluations then start at once), then the full-arch agents, which
     # take about 1.5x a base agent's time: the workers finish closer together
     ordered = sorted(jobs, key=lambda job: (to_train(job), job["config"].arch != "full"))
-    rows = run_jobs(_proxy_job, ordered, options.workers, "OHPL agents", "agent", options.progress, defer=to_train,
-                    status=training_status)
+    rows = run_jobs(_proxy_job, ordered, options.workers, training_set("OHPL agents"), options.progress)
     files = [p for job in jobs for p in (job["out"], history_csv_path(job["out"]))]
     return pd.DataFrame(rows).sort_values(["object", "arch", "seed"], ignore_index=True), files
