@@ -12,10 +12,11 @@
    reduction over pixels keeps BLOCK (16) partial sums, pixel j in partial j % 16, added in order
    at the end, whatever VW is (with -ffp-contract=off, as fused_filter.py builds it).
 
-   Each image's activations live in a per-thread scratch that stays in cache, as zero-bordered
-   planes (4 rows above and below; 16 columns on the left, so that runs start aligned; rows padded
-   to a multiple of 16 with at least 4 spare), so the inner loops have no edge cases. Backward
-   recomputes them. Images are split over threads; weight gradients are written per image and
+   Each image's activations live in zero-bordered planes (4 rows above and below; 16 columns on
+   the left, so that runs start aligned; rows padded to a multiple of 16 with at least 4 spare), so
+   the inner loops have no edge cases: in a per-thread scratch that stays in cache, which the
+   backward recomputes them in, or in the memory the forward saves them in, which the backward
+   reads in place. Images are split over threads; weight gradients are written per image and
    summed by the caller, so results do not depend on the number of threads. */
 #include <string.h>
 
@@ -278,35 +279,21 @@ typedef struct {
 /* Pixel (i, j) of image n in a channels-last tensor. */
 static size_t pixel(Geometry g, int n, int i, int j) { return (((size_t)n * g.h + i) * g.w + j) * C; }
 
-/* The interiors of slots 1..4 of image n, packed: what a forward saves for its backward. */
-enum { SAVED = (LAYERS + 1) * C };  /* planes saved per image: the four convs' outputs and the attention map */
-static float *saved_image(const Batch *b, int n) { return b->saved + (size_t)n * SAVED * b->g.h * b->g.w; }
+/* What a forward saves for its backward, image n: its slots (x, the four convs' outputs) and the
+   attention map, as the planes they were computed in (no copy either way). */
+enum { SAVED = (SLOTS + 1) * C };  /* planes per image */
+static float *saved_image(const Batch *b, int n) { return b->saved + (size_t)n * SAVED * b->g.plane; }
 
-/* Copies the interiors of planes 0 .. SAVED-1 to packed memory (save) or back (restore). */
-static void pack(float *planes, float *packed, Geometry g, int restore) {
-  for (int p = 0; p < SAVED; p++)
-    for (int i = 0; i < g.h; i++) {
-      float *row = at(planes + p * g.plane, g, i, 0), *packed_row = packed + ((size_t)p * g.h + i) * g.w;
-      if (restore) memcpy(row, packed_row, sizeof(float) * g.w);
-      else memcpy(packed_row, row, sizeof(float) * g.w);
-    }
-}
-
-/* Image n: x into slot 0, the four convs' outputs into slots 1..4 (computed, or restored with the
-   attention map after them from what the forward saved, when `restore`). */
-static void convs(const Batch *b, float *slots, int n, int restore) {
+/* Image n: x into slot 0, the four convs' outputs into slots 1..4. */
+static void convs(const Batch *b, float *slots, int n) {
   const Geometry g = b->g;
-  for (int p = 0; p < (restore ? SLOTS + 1 : SLOTS) * C; p++) zero_border(slots + p * g.plane, g);
+  for (int p = 0; p < SLOTS * C; p++) zero_border(slots + p * g.plane, g);
   for (int i = 0; i < g.h; i++) {
     const float *src = b->x + pixel(g, n, i, 0);
     for (int c = 0; c < C; c++) {
       float *dst = at(slots + c * g.plane, g, i, 0);
       for (int j = 0; j < g.w; j++) dst[j] = src[j * C + c];
     }
-  }
-  if (restore) {
-    pack(slots + C * g.plane, saved_image(b, n), g, 1);
-    return;
   }
   for (int l = 0; l < LAYERS; l++) {
     const float *w = b->params + l * CONV_PARAMS;
@@ -324,9 +311,10 @@ static inline __attribute__((always_inline)) vec attention(const Batch *b, const
 
 static void forward_images(Batch *b, int thread, int begin, int end) {
   const Geometry g = b->g;
-  float *slots = b->scratch + (size_t)thread * (SLOTS + 1) * C * g.plane, *att = slots + SLOTS * C * g.plane;
+  float *scratch = b->scratch + (size_t)thread * (SLOTS + 1) * C * g.plane;
   for (int n = begin; n < end; n++) {
-    convs(b, slots, n, 0);
+    float *slots = b->saved ? saved_image(b, n) : scratch, *att = slots + SLOTS * C * g.plane;
+    convs(b, slots, n);
     for (int i = 0; i < g.h; i++)
       for (int j0 = 0; j0 < g.w; j0 += VW) {
         float y[C][VW];  /* interleaved into channels-last from memory: lane extracts are slower */
@@ -339,7 +327,6 @@ static void forward_images(Batch *b, int thread, int begin, int end) {
         for (int t = 0; t < VW && j0 + t < g.w; t++)
           for (int c = 0; c < C; c++) dst[t * C + c] = y[c][t];
       }
-    if (b->saved) pack(slots + C * g.plane, saved_image(b, n), g, 0);
   }
 }
 
@@ -385,18 +372,19 @@ static void backward_pointwise(const Batch *b, const float *slots, float *gy, fl
     }
 }
 
-/* Goes back through the forward pass of each image: its planes as the forward saved them, or
+/* Goes back through the forward pass of each image: its planes where the forward saved them, or
    recomputed when saved is NULL. */
 static void backward_images(Batch *b, int thread, int begin, int end) {
   const Geometry g = b->g;
   const float *out_w = b->params + LAYERS * CONV_PARAMS;
   float flipped[LAYERS][CONV_WEIGHTS];
   for (int l = 0; l < LAYERS; l++) flip(b->params + l * CONV_PARAMS, flipped[l]);
-  float *slots = b->scratch + (size_t)thread * (SLOTS + 4) * C * g.plane;  /* slots, attention, gz, grad, other */
-  float *gz = slots + (SLOTS + 1) * C * g.plane, *grad = gz + C * g.plane, *other = grad + C * g.plane, *gy = other;
+  float *scratch = b->scratch + (size_t)thread * (SLOTS + 4) * C * g.plane;  /* slots, attention, gz, grad, other */
+  float *gz = scratch + (SLOTS + 1) * C * g.plane, *grad = gz + C * g.plane, *other = grad + C * g.plane, *gy = other;
   memset(gz, 0, sizeof(float) * 3 * C * g.plane);  /* only interiors are written below */
   for (int n = begin; n < end; n++) {
-    convs(b, slots, n, b->saved != NULL);
+    float *slots = b->saved ? saved_image(b, n) : scratch;
+    if (!b->saved) convs(b, slots, n);
     const float *h = slots + LAYERS * C * g.plane;
     float *gp = b->grad_params + (size_t)n * N_PARAMS, *gp_out = gp + LAYERS * CONV_PARAMS;
     backward_pointwise(b, slots, gy, gz, n);  /* gy: `other`, free until the convs */
@@ -452,7 +440,7 @@ static void parallel(void (*run)(Batch *, int, int, int), Batch *batch, int n, i
 
 /* Floats per image that a forward saves for the backward; 0 where recomputing them is faster (with
    AVX-512, measured: 22.8 against 27.6 ms per update; with AVX2 saving is faster). */
-long ohpl_filter_saved(int h, int w) { return VW == 16 ? 0 : (long)SAVED * h * w; }
+long ohpl_filter_saved(int h, int w) { return VW == 16 ? 0 : (long)SAVED * geometry(h, w).plane; }
 
 /* Floats of scratch per thread that forward and backward need. */
 long ohpl_filter_scratch(int h, int w, int backward) {
