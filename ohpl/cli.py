@@ -268,7 +268,7 @@ def run_localise(args) -> int:
         print(json.dumps(result))
     else:
         s = result["success"]
-        print(f"{result['policy']}: " + ", ".join(f"J>={t}: {100 * v['success']:.1f}% (SE {100 * v['se']:.1f})"
+        print(f"{result['policy']}: " + ", ".join(f"J>{t}: {100 * v['success']:.1f}% (SE {100 * v['se']:.1f})"
                                               for t, v in s.items()))
         steps = result["mean_steps_to_success"]
         print(f"mean steps to J>0.8: {'none succeeded' if steps is None else f'{steps:.1f}'}, "

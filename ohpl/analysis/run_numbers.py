@@ -14,6 +14,7 @@ import pandas as pd
 from ohpl.analysis import stats
 from ohpl.analysis.claims import load_reach_runs
 from ohpl.analysis.paper import BOTTOM, TABLE2_OBJECTS
+from ohpl.proxy.task import success_column
 from ohpl.provenance.layout import (history_agent_path, parse_agent_name, parse_corruption_name,
                                     record_path)
 
@@ -29,13 +30,20 @@ def _seeded(frame: pd.DataFrame) -> pd.DataFrame:
     return frame if "seed" in frame.columns else frame.assign(seed=0)
 
 
+def _success(proxy: pd.DataFrame, threshold: float) -> str:
+    """The proxy table's success at ``threshold``, named as its column: tables made before the
+    success test was one (``is_success``, J > t) counted J >= t, in columns ``success J>=<t>``."""
+    name = success_column(threshold)
+    name = name if name in proxy.columns else f"success J>={threshold:g}"
+    return f"{name.removeprefix('success ')} {span(proxy[name], 'g')} % (mean {proxy[name].mean():.1f})"
+
+
 def proxy_lines(run: Path) -> list[str]:
     """The proxy agents' success and steps, their training time per arch, the filter's parameter share."""
     p = _seeded(pd.read_csv(run / "tables" / "proxy_localisation.csv"))
     share = pd.read_csv(run / "tables" / "parameter_share.csv").set_index("arch").loc["full"]
-    lines = [f"Proxy, {len(p)} agents: success J>=0.8 {span(p['success J>=0.8'], 'g')} % (mean "
-             f"{p['success J>=0.8'].mean():.1f}), J>=0.9 {span(p['success J>=0.9'], 'g')} %; mean steps to J>0.8 "
-             f"{span(p['mean_steps_to_J>0.8'], '.2f')}"]
+    lines = [f"Proxy, {len(p)} agents: success {_success(p, 0.8)}, {_success(p, 0.9)}; "
+             f"mean steps to J>0.8 {span(p['mean_steps_to_J>0.8'], '.2f')}"]
     lines += [f"  {arch}: training {a['train_wall_s'].mean():.0f} s per agent ({span(a['train_wall_s'], '.0f')}), "
               f"{a['train_wall_s'].sum():,.0f} s in all" for arch, a in p.groupby("arch")]
     lines.append(f"Dynamic filter: {int(share['filter'])} of {int(share['total']):,} parameters, "

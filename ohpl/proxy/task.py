@@ -30,6 +30,11 @@ def is_success(jaccard, threshold: float = SUCCESS_JACCARD):
     return jaccard > threshold
 
 
+def success_column(threshold: float) -> str:
+    """The name of a table's column of success at ``threshold`` (``is_success``), in %."""
+    return f"success J>{threshold:g}"
+
+
 def reward(jaccard: float, threshold: float = SUCCESS_JACCARD, alpha: float = ALPHA) -> float:
     """+1 on success; ``alpha (J - 1)`` for an overlap short of it; -1 for none (paper, Sec. III)."""
     if is_success(jaccard, threshold):

@@ -19,6 +19,7 @@ from ohpl.proxy.augment import AUG_ARCH
 from ohpl.proxy.env import TRAIN_MARGIN
 from ohpl.proxy.evaluate import localise
 from ohpl.proxy.images import check_box, check_image
+from ohpl.proxy.task import success_column
 from ohpl.study.estimate import announce
 from ohpl.study.jobs import JobOptions, run_jobs
 from ohpl.study.stage import Stage
@@ -81,7 +82,7 @@ def _proxy_job(job: dict) -> dict:
     def evaluate():
         agent = agent_files.load_weights(out, job["options"].device)
         res = localise(agent, job["image"], job["box"], trials=training.eval_trials, seed=training.eval_seed + 12345)
-        return pd.DataFrame([{**{f"success J>={t}": round(100 * v["success"], 1) for t, v in res["success"].items()},
+        return pd.DataFrame([{**{success_column(t): round(100 * v["success"], 1) for t, v in res["success"].items()},
                               "mean_steps_to_J>0.8": res["mean_steps_to_success"]}], dtype=float)  # None: NaN
 
     key = {"agent": agent_files.agent_digest(out), "trials": training.eval_trials, "seed": training.eval_seed,
