@@ -43,7 +43,8 @@ class _StridedConv(torch.autograd.Function):
         if blocks is not None:
             covered = F.pixel_shuffle(blocks, ctx.stride)  # rows and columns the kernel reached
             h, w = x.shape[2:]
-            grad_x = covered if covered.shape[2:] == (h, w) else F.pad(covered, (0, w - covered.shape[3], 0, h - covered.shape[2]))
+            grad_x = covered if covered.shape[2:] == (h, w) else F.pad(
+                covered, (0, w - covered.shape[3], 0, h - covered.shape[2]))
         return grad_x, grad_w, grad_b, None
 
 
