@@ -6,7 +6,9 @@ OpenMP wait policy before anything imports PyTorch, which reads it once."""
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
+import pkgutil
 import sys
 from dataclasses import replace
 from functools import partial
@@ -308,12 +310,17 @@ def run_bench(args) -> int:
     return 0
 
 
-def add_study_command(sub) -> None:
-    from ohpl.study.runner import STAGES  # deferred
+def _stage_names() -> list[str]:
+    """The stages, named by their modules in ohpl/study/stages/, found without importing them (so
+    that ``--help`` loads no PyTorch)."""
+    folder = importlib.util.find_spec("ohpl.study.stages").submodule_search_locations
+    return sorted(m.name for m in pkgutil.iter_modules(folder))
 
+
+def add_study_command(sub) -> None:
     st = sub.add_parser("study", help="run the study's notebooks in order with papermill")
     st.add_argument("--params", required=True, help="YAML parameters (params/quick.yaml, params/paper.yaml)")
-    st.add_argument("--stages", nargs="+", default=None, help=f"stages to run (default all): {', '.join(STAGES)}")
+    st.add_argument("--stages", nargs="+", default=None, help=f"stages to run (default all, in their notebooks' order): {', '.join(_stage_names())}")
     st.add_argument("--out", default=None, help="run folder (default: the params' run_dir, else runs/<preset>)")
     st.add_argument("--address", default=None, help="join the Ray cluster at HOST:PORT (default: the params' "
                                                      "ray.address, else Ray starts here with `workers` slots)")
