@@ -344,8 +344,13 @@ def test_no_fixed_paths_in_the_shared_temp_folder(tmp_path, monkeypatch):
     again, _ = build_urdf()
     assert again == urdf and robot not in urdf.parents and "planted" not in urdf.read_text()
     assert (urdf.parent.stat().st_mode & 0o077) == 0 and urdf.parent.parent == tmp_path / "tmp"
-    sources = "".join(p.read_text() for p in (REPO / "ohpl").rglob("*.py"))
-    assert "gettempdir()) /" not in sources and '"/tmp' not in sources
+    (robot.parent / "kernels").mkdir()
+    (robot.parent / "kernels").chmod(0o777)  # refused too
+    for folder in (manifest.user_cache("robot"), manifest.user_cache("kernels"), manifest.neutral_dir()):
+        assert folder.parent == tmp_path / "tmp" and folder.name.startswith("ohpl-") and folder.is_dir()
+        assert (folder.stat().st_mode & 0o077) == 0, folder  # fresh private folders of this process
+    planted = {f.name: f.read_text() for f in (tmp_path / "tmp").iterdir() if f.is_file()}
+    assert planted == dict.fromkeys(("ohpl-robot", "ohpl_urdf", "ohpl-urdf", "ohpl-kernels"), "planted")
 
 
 # -- 9. one object's archive over another's files ------------------------------------------------

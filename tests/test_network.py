@@ -1,5 +1,3 @@
-from pathlib import Path
-
 import warnings
 
 import pytest
@@ -213,18 +211,28 @@ def test_the_legacy_build_compiles_its_own_source():
     assert "-ffp-contract=off" not in fused_filter.build_flags("legacy")
 
 
-def test_kernel_dilations_come_from_the_network():
+def test_kernel_dilations_come_from_the_network(tmp_path, monkeypatch):
+    import subprocess
+
     from ohpl.proxy.network import FILTER_DILATIONS
 
     assert f"-DOHPL_DILATIONS={','.join(map(str, FILTER_DILATIONS))}" in fused_filter.build_flags("")
-    assert "{1, 2, 4, 1}" not in fused_filter.SOURCE.read_text()
+    monkeypatch.setattr(fused_filter, "FILTER_DILATIONS", (1, 2, 4))  # the kernel is compiled with what it is given
+    with pytest.raises(subprocess.CalledProcessError) as err:
+        fused_filter.build(tmp_path, "")
+    assert "one dilation per layer" in err.value.stderr
 
 
-def test_openmp_is_the_runtime_bundled_with_torch():
+def test_openmp_is_the_runtime_bundled_with_torch(tmp_path, monkeypatch):
     runtime = fused_filter.openmp_runtime()
     if runtime is not None:
         assert runtime.name.startswith(("libgomp", "libiomp")) and "torch" in str(runtime.parent)
-    assert "/proc/self/maps" not in Path(fused_filter.__file__).read_text()
+    fake = tmp_path / "site-packages" / "torch"  # found in torch's files, whatever this process has loaded
+    (fake / "lib").mkdir(parents=True)
+    monkeypatch.setattr(fused_filter.torch, "__file__", str(fake / "__init__.py"))
+    assert fused_filter.openmp_runtime() is None
+    (fake / "lib" / "libgomp-a1b2.so.1").touch()
+    assert fused_filter.openmp_runtime() == fake / "lib" / "libgomp-a1b2.so.1"
 
 
 def test_provenance_records_the_kernel_variant_and_cpu():

@@ -2,7 +2,6 @@
 
 import json
 import os
-from pathlib import Path
 
 import numpy as np
 import pybullet as p
@@ -322,10 +321,25 @@ def test_bullet_client_binds_its_physics_client(env):
             BulletClient(bad)
 
 
-def test_only_the_bullet_client_passes_the_physics_client_id():
-    import ohpl
+def test_every_pybullet_call_of_the_env_goes_to_its_own_client():
+    import subprocess
+    import sys
 
-    package = Path(ohpl.__file__).parent
-    by_hand = [str(f.relative_to(package)) for f in package.rglob("*.py")
-               if f.name != "bullet.py" and "physicsClientId" in f.read_text()]
-    assert by_hand == []
+    script = f"""
+import pybullet as p
+from ohpl import ACTIONS
+from ohpl.robot import ReachEnv
+decoy = p.connect(p.DIRECT)  # client 0, where a call without physicsClientId goes
+e = ReachEnv({OBJECT!r}, mode="moving")
+e.reset(seed=0, options={{"start": "TL"}})
+for a in range(len(ACTIONS)):
+    e.step(a)
+e.hand_eye_view(segmentation=True)
+e.scene.workspace_view(64, 64)
+e.scene.clearance()
+e.close()
+print(decoy, p.getNumBodies(physicsClientId=decoy))
+"""
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.split()[-2:] == ["0", "0"]  # nothing loaded into the decoy, nothing read from it

@@ -52,15 +52,34 @@ def test_a_static_floating_object_stays_where_it_is():
 
 
 def test_defaults_are_the_committed_scene():
-    assert sc.START_OFFSET == 0.08 and sc.MOVE_SPEED == 0.01 and sc.MOVE_RANGE == (0.04, 0.06, 0.06)
-    assert sc.REGION_HALF_WIDTH == 0.14 and sc.start_offsets() == sc.START_OFFSETS
-    assert sc.START_OFFSETS["BL"] == (-0.08, -0.08) and sc.START_OFFSETS["M"] == (0.0, 0.0)
     e = ReachEnv(OBJECT, mode="moving")
     try:
+        camera = {}
+        for start in ("M", "TL", "BR", "B"):  # reached 0.08 m off the goal axis, right and up
+            e.reset(seed=0, options={"start": start})
+            camera[start] = e.scene.arm.camera_pose()[0]
+            assert e.ik_error < 1e-3, start
         s = e.scene
-        assert (s.start_offset, s.move_speed, s.move_range) == (0.08, 0.01, (0.04, 0.06, 0.06))
-        np.testing.assert_array_equal(s.region[0], s.home_goal + np.minimum(
-            sc.camera_offset(-0.14, -0.14, -0.64), sc.camera_offset(0.14, 0.14, 0.04)))
+        right_down = {k: (sc.CAMERA_ROTATION.T @ (v - camera["M"]))[:2] for k, v in camera.items()}
+        np.testing.assert_allclose(right_down["TL"], (-0.08, -0.08), atol=2e-3)
+        np.testing.assert_allclose(right_down["BR"], (0.08, 0.08), atol=2e-3)
+        np.testing.assert_allclose(right_down["B"], (0.0, 0.08), atol=2e-3)
+        goal = s.home_goal + sc.camera_offset(0.0, 0.0, -sc.START_STEPS * sc.STEP)  # the region: +-0.14 m right/up
+        for right, up in ((0.14, 0.14), (-0.14, 0.0), (0.0, -0.14)):
+            assert s.in_region(goal + sc.camera_offset(right, up, 0.0)), (right, up)
+            assert not s.in_region(goal + sc.camera_offset(1.01 * right, 1.01 * up, 0.0)), (right, up)
+        prev, steps = s.object_centre(), []
+        for _ in range(30):  # at most 0.01 m a step on each axis
+            pos = e.step(6)[4]["object_position"]
+            steps.append(np.abs(pos - prev).max())
+            prev = pos
+        assert 0.008 < max(steps) <= 0.01 + 1e-12
+        rng, drift = np.random.default_rng(0), np.zeros(3)
+        for _ in range(3000):
+            s.move_object(rng)
+            drift = np.maximum(drift, np.abs(s.object_centre() - s.home_centre))
+        np.testing.assert_allclose(drift, (0.04, 0.06, 0.06), atol=1e-12)  # kept within this of home
+        s.reset_object()
         rng, ref = np.random.default_rng(5), np.random.default_rng(5)
         for _ in range(3):
             np.testing.assert_array_equal(s.move_object(rng), ref.uniform(-0.01, 0.01, 3))

@@ -2,7 +2,6 @@
 evaluation and reports use it."""
 
 import inspect
-import re
 
 import matplotlib
 import numpy as np
@@ -12,6 +11,7 @@ from conftest import TARGET
 
 from ohpl.analysis import report
 from ohpl.proxy import corruption, env, evaluate, task
+from ohpl.proxy.images import jaccard
 from ohpl.provenance.layout import object_label
 from ohpl.robot import deploy, scene
 from ohpl.robot import env as robot_env
@@ -34,10 +34,12 @@ def test_the_envs_evaluation_and_reports_use_the_one_definition():
     assert task.START_ROWS == {"top": ("T", "TL", "TR"), "middle": ("M", "ML", "MR"), "bottom": ("B", "BL", "BR")}
     assert deploy.success_stats is task.success_stats and report.success_stats is task.success_stats
     assert report.object_label is object_label and deploy.object_label is object_label
+    names = ("SUCCESS_JACCARD", "T_MAX", "STARTS", "START_GRID", "ALPHA", "reward", "is_success", "standard_error",
+             "success_stats")
     for module in (env, scene, robot_env, evaluate, corruption, deploy, report):  # defined in ohpl.proxy.task alone
-        source = inspect.getsource(module)
-        assert not re.search(r"^(SUCCESS_(IOU|JACCARD)|T_MAX|STARTS|START_GRID|ALPHA) *=|^def (reward|is_success|standard_error|"
-                             r"success_stats|object_label)\(", source, re.M), module.__name__
+        for name in names:
+            assert getattr(module, name, getattr(task, name)) is getattr(task, name), (module.__name__, name)
+        assert getattr(module, "object_label", object_label) is object_label, module.__name__
 
 
 @pytest.mark.parametrize("fn,name", [
@@ -46,14 +48,36 @@ def test_the_envs_evaluation_and_reports_use_the_one_definition():
     (deploy.ReachSpec, "t_max"),
 ])
 def test_every_episode_length_defaults_to_t_max(fn, name):
-    assert default(fn, name) == task.T_MAX == 50
+    assert default(fn, name) == task.T_MAX
 
 
-def test_success_threshold_and_margin_defaults():
-    assert default(env.LocalisationEnv.__init__, "success_iou") == task.SUCCESS_JACCARD == 0.8
-    assert default(env.random_box_containing, "success_iou") == task.SUCCESS_JACCARD
-    assert default(env.LocalisationEnv.__init__, "margin") == env.TRAIN_MARGIN == 60  # the trainer's task
-    assert default(evaluate.localise, "margin") == 0  # the paper's proxy evaluation
+def test_an_episode_is_truncated_after_50_steps(scene):
+    e = env.LocalisationEnv(scene, TARGET, terminate_on_success=False)
+    e.reset(seed=0)
+    truncated = [e.step(4)[3] for _ in range(50)]
+    assert truncated == [False] * 49 + [True]
+
+
+def test_success_threshold_and_margin_defaults(scene, monkeypatch):
+    e = env.LocalisationEnv(scene, TARGET)  # J = (80 / w)^2 for a box of side w around the target
+    assert e.reset(options={"box": (146, 126, 89)})[1]["is_success"]  # J = 0.808
+    assert not e.reset(options={"box": (145, 125, 90)})[1]["is_success"]  # J = 0.790
+    rng = np.random.default_rng(0)
+    starts = [env.random_box_containing(TARGET, scene.shape, rng) for _ in range(2000)]
+    assert max(jaccard(b, TARGET) for b in starts) == pytest.approx((80 / 90) ** 2)  # the best start short of success
+    e.reset(options={"box": (-60, -60, 300)})  # the trainer's task: the RoI leaves the image by up to 60 px
+    with pytest.raises(ValueError, match="at least -60"):
+        e.reset(options={"box": (-61, 0, 300)})
+    margins = []
+
+    class Recording(env.LocalisationEnv):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            margins.append(self.margin)
+
+    monkeypatch.setattr(evaluate, "LocalisationEnv", Recording)
+    evaluate.localise("random", scene, TARGET, trials=1, t_max=1)
+    assert margins == [0]  # the paper's proxy evaluation: the RoI stays in the image
 
 
 def test_is_success_and_reward_at_the_threshold():
@@ -101,8 +125,9 @@ def test_a_jaccard_equal_to_a_threshold_is_no_success():
     """Integer boxes can give J exactly 0.5 (a box of half the target's area inside it): no success there."""
     summary = evaluate.summarise([0.5, 0.5, 0.9, 1.0], [None] * 4)
     assert summary["success"]["0.5"]["success"] == 0.5 and summary["success"]["0.9"]["success"] == 0.25
-    source = "\n".join(inspect.getsource(m) for m in (env, evaluate, corruption, scene, robot_env, deploy))
-    assert not re.search(r"jaccard\w* *>=? *(t|threshold|SUCCESS_JACCARD)\b|>= *t\b", source)
+    for t in evaluate.THRESHOLDS:
+        cell = evaluate.summarise([t] * 3 + [np.nextafter(t, 1.0)], [None] * 4)["success"][f"{t:.1f}"]
+        assert cell["success"] == 0.25, t
 
 
 def test_object_label_is_a_file_safe_name():
