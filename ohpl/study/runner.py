@@ -72,7 +72,7 @@ def _unknown(key: str, known, where: str) -> ValueError:
 def stage_parameters(params: dict, notebooks_dir=NOTEBOOKS, where: str = "params") -> dict[str, dict]:
     """Validate ``params`` against every notebook's parameters cell; returns each stage's parameters
     (shared ones it declares, then its own section), without the injected ones."""
-    by_stage = {s: notebook_parameters(Path(notebooks_dir) / f"{nb}.ipynb") for s, nb in STAGES.items()}
+    by_stage = {name: s.parameters(notebooks_dir) for name, s in declared().items()}
     anywhere = set().union(*by_stage.values()) - set(INJECTED)
     shared = seeds_of({k: v for k, v in params.items() if k not in RESERVED}, where)
     for key in shared:

@@ -41,6 +41,10 @@ class Stage:
     beside: tuple[str, ...] = ()
     check: Callable[[dict], None] | None = None
 
+    def parameters(self, notebooks_dir=None) -> dict:
+        """Its parameters and their defaults (as source text), from its notebook's ``parameters`` cell."""
+        return notebook_parameters(Path(notebooks_dir or NOTEBOOKS) / f"{self.notebook}.ipynb")
+
 
 @lru_cache(maxsize=None)
 def declared() -> dict[str, Stage]:
@@ -63,7 +67,7 @@ def recorded(name: str, namespace: dict, **resolved) -> dict:
     cell declares (but where the run goes and whether bars show), valued from ``namespace`` (the
     notebook's ``globals()``), then the ``resolved`` ones (the objects resolved, the conditions
     made of them) over them."""
-    names = notebook_parameters(NOTEBOOKS / f"{declared()[name].notebook}.ipynb")
+    names = declared()[name].parameters()
     return {**{k: namespace[k] for k in names if k not in ("run_dir", "progress")}, **resolved}
 
 
