@@ -8,11 +8,13 @@ import sys
 import time
 from contextlib import contextmanager, nullcontext
 
+import cv2
 import numpy as np
 import torch
 
 from ohpl.proxy import fused_filter
 from ohpl.proxy.agent import DQNConfig, _update
+from ohpl.proxy.env import LocalisationEnv
 from ohpl.proxy.network import FALLBACK, FILTER_IMPLS, QNetwork, default_filter_impl
 
 
@@ -27,10 +29,6 @@ def _per_call_s(fn, seconds: float = 1.0, min_calls: int = 5) -> float:
 
 def env_steps_per_s(seconds: float = 2.0) -> float:
     """Localisation env steps per second on one core, random actions, resets included."""
-    import cv2
-
-    from ohpl.proxy.env import LocalisationEnv
-
     threads = cv2.getNumThreads()
     cv2.setNumThreads(1)
     try:
@@ -156,7 +154,7 @@ def beside_load(rounds: int = 3, seconds: float = 0.4, robot: bool = True) -> di
               "update_ms_full": _timer(_update_fn("full"), seconds)}
     env = None
     if robot:
-        from ohpl.robot.bench import reach_episode_s
+        from ohpl.robot.bench import reach_episode_s  # pybullet loads only for the robot figures
         from ohpl.robot.env import ReachEnv
 
         env = ReachEnv("mug")
@@ -188,6 +186,7 @@ def scratch_parts(object="mug", n: int = 20) -> dict:
     IK move, the render, the observation; and the levers: rendering at 84x84 (its time, and its
     pixel difference on every object's starts and lights), and a render overlapping an update in
     two threads."""
+    # pybullet loads only for the robot figures
     from ohpl.robot.bench import overlap, small_render_difference, step_parts
     from ohpl.robot.env import ReachEnv
 
@@ -222,7 +221,7 @@ def bench(robot: bool = True, beside: bool = False, parts: bool = False, peer: s
     out["act_ms_base"], out["act_ms_full"] = act_ms("base"), act_ms("full")
     out.update(filter_parts())
     if robot:
-        from ohpl.robot.bench import robot_bench
+        from ohpl.robot.bench import robot_bench  # pybullet loads only for the robot figures
 
         out.update(robot_bench())
     if beside:
@@ -230,7 +229,7 @@ def bench(robot: bool = True, beside: bool = False, parts: bool = False, peer: s
     if parts and robot:
         out.update(scratch_parts())
     if peer is not None:
-        from ohpl.proxy.peer import compare
+        from ohpl.proxy.peer import compare  # the peer, with stable-baselines3, only when asked for
 
         out.update(compare(peer, episodes=peer_episodes))
     out["loadavg"] = os.getloadavg()[0]
