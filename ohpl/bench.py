@@ -155,7 +155,7 @@ def beside_load(rounds: int = 3, seconds: float = 0.4, robot: bool = True) -> di
     env = None
     if robot:
         from ohpl.robot.bench import reach_episode_s  # pybullet loads only for the robot figures
-        from ohpl.robot.env import ReachEnv
+        from ohpl.robot.env import ReachEnv  # as above
 
         env = ReachEnv("mug")
         timers["reach_episode_s"] = lambda: reach_episode_s(env)
@@ -188,7 +188,7 @@ def scratch_parts(object="mug", n: int = 20) -> dict:
     two threads."""
     # pybullet loads only for the robot figures
     from ohpl.robot.bench import overlap, small_render_difference, step_parts
-    from ohpl.robot.env import ReachEnv
+    from ohpl.robot.env import ReachEnv  # as above
 
     out = update_ms({"scratch_update_ms_base": ("base", None), "scratch_update_ms_full": ("full", None)}, rounds=3)
     out["scratch_act_ms_full"] = act_ms("full", 0.5)
