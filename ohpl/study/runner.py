@@ -108,7 +108,6 @@ LIMITS = {  # integer parameters: (lowest, highest)
 CHOICES = {"archs": ("base", "full", "aug"), "methods": ("ohpl", "scratch"), "renderer": ("auto", "egl", "tiny")}
 MAX_ITEMS = 10_000  # items of a list parameter
 MAX_CHARS = 4096  # characters of a string parameter
-CODE_PARAMETERS = {"scratch_impl": "ohpl.robot.scratch:train_scratch"}  # parameters that name code to run: default
 
 
 def _check_values(per_stage: dict, where: str, declared_values: dict | None = None) -> None:
@@ -262,11 +261,12 @@ def check_reserved(params: dict, where: str) -> None:
 
 
 def check_code(per_stage: dict, where: str, allow_code: bool, log=print) -> None:
-    """Parameters that name code to run (``CODE_PARAMETERS``), from this file or one it extends,
-    are refused unless ``allow_code``; when allowed, each is printed."""
+    """Parameters that name code to run (a stage's ``code``) set otherwise than their notebook's
+    default, in this file or one it extends, are refused unless ``allow_code``; when allowed, each
+    is printed."""
     for stage, values in per_stage.items():
-        for key, default in CODE_PARAMETERS.items():
-            if key in values and values[key] != default:
+        for key in declared()[stage].code if stage in declared() else ():
+            if key in values and values[key] != _literal(declared()[stage].parameters().get(key)):
                 if not allow_code:
                     raise ValueError(f"{key} of stage {stage} in {where} (or a file it extends) names code to run, "
                                      f"{_short(values[key])}: pass --allow-code to run it")

@@ -33,13 +33,15 @@ class Stage:
     """One stage: ``notebook`` is the stem of its notebook in ``notebooks/``; ``reads`` the stages
     whose outputs it reads; ``beside`` those of them it may start beside (each of its jobs waits for
     its own agent, ``ohpl.study.overlap``); ``check(values)`` raises ValueError for a bad value of its
-    parameters, before any stage runs."""
+    parameters, before any stage runs; ``code``: its parameters that name code to run (a params
+    file that sets one otherwise than the notebook's default needs ``--allow-code``)."""
 
     name: str
     notebook: str
     reads: tuple[str, ...] = ()
     beside: tuple[str, ...] = ()
     check: Callable[[dict], None] | None = None
+    code: tuple[str, ...] = ()
 
     def parameters(self, notebooks_dir=None) -> dict:
         """Its parameters and their defaults (as source text), from its notebook's ``parameters`` cell."""

@@ -25,7 +25,7 @@ def check(values: dict) -> None:
         check_config(values["scratch_config"])
 
 
-STAGE = Stage("scratch", "04_scratch", check=check)
+STAGE = Stage("scratch", "04_scratch", check=check, code=("scratch_impl",))
 
 
 @dataclass(frozen=True)
