@@ -15,10 +15,10 @@ from functools import partial
 from pathlib import Path
 
 from ohpl import threads
+from ohpl.proxy.defaults import CHECKPOINT_EVERY, EPISODES
 
 DEVICES = ("auto", "cpu", "cuda")
 ARCHS = ("base", "full", "aug")  # aug: full, trained with --augment (OHPL-aug)
-EPISODES, CHECKPOINT_EVERY = 500, 50  # DQNConfig's defaults, without importing PyTorch here (a test checks)
 SWEEPS = ("offset", "speed")  # ohpl.analysis.sweep_curves.SWEEPS' names, without importing it here (a test checks)
 
 

@@ -9,27 +9,19 @@ run_dir: results/paper_aug
 objects: [baseball, cup-H, cup-J, rubiks, apple, mug, can, cracker]
 archs: [aug]
 seeds: [100, 101, 102]  # pre-registered: never used before this run
-renderer: auto
 
 stages:
-  capture:
-    fig7_objects: 2
   train:
-    episodes: 500
-    eval_trials: 100
     augment: {}  # ohpl.proxy.augment.DEFAULTS (ohpl-augment/1), as pre-registered
     workers: 2
   static_reach:
     methods: [ohpl]
-    trials: 1
     workers: 2
   moving_reach:
     methods: [ohpl]
-    trials: 3
     workers: 2
   sweeps:
     methods: [ohpl]
     offsets: [0.04, 0.06, 0.08, 0.10, 0.12]
     speeds: [0.0, 0.01, 0.02, 0.03, 0.04]
-    trials: 1
     workers: 2

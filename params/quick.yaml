@@ -5,12 +5,11 @@
 preset: quick
 publish: false  # never overwrites the committed figures/
 run_dir: runs/quick
+# A value not set here is the stage notebook's default (the paper's setting).
 
 # shared by every stage that declares them
 objects: 1  # the first available object (YCB baseball with OHPL_YCB_DIR set, else pybullet_data's duck)
-archs: [base, full]
 seeds: [0, 1]  # two agents per object and arch: intervals over agents need more than one
-renderer: auto
 
 stages:
   capture:
@@ -29,7 +28,6 @@ stages:
     scratch_config: {learning_starts: 100, checkpoint_every: 2}
     workers: 2
   static_reach:
-    trials: 1
     lights: [left]  # the robot's runs are about half the preset's time: one light of three
     workers: 2  # two models at once, one thread each
   moving_reach:
@@ -39,7 +37,6 @@ stages:
   sweeps:  # smoke scale: two values of each sweep, short episodes
     offsets: [0.04, 0.12]
     speeds: [0.0, 0.04]
-    trials: 1
     lights: [left]
     t_max: 10
     workers: 2

@@ -29,7 +29,7 @@ from ohpl.provenance.layout import history_csv_path, partial_path
 from ohpl.proxy.agent import DQNConfig, load_agent
 from ohpl.robot.deploy import ReachSpec, check_lights
 from ohpl.study import reach, runner
-from ohpl.study.stage import REPO, finish_stage, require, resolve_objects, resolve_run_dir
+from ohpl.study.stage import REPO, declared, finish_stage, require, resolve_objects, resolve_run_dir
 from ohpl.study.jobs import JobOptions
 from ohpl.study.stages import scratch, train
 from ohpl.provenance.manifest import write_json
@@ -202,7 +202,10 @@ def test_the_real_presets_validate_against_the_notebooks():
         assert all(v["preset"] == name for v in per_stage.values())
     paper = params_file.load_params(REPO / "params" / "paper.yaml")
     assert paper["publish"] is True and len(paper["objects"]) == 8
-    assert paper["stages"]["corruption"]["trials"] == 10 and paper["stages"]["moving_reach"]["trials"] == 3
+    per_stage = runner.stage_parameters(paper)
+    value = lambda stage, key: {**declared()[stage].defaults(), **per_stage[stage]}[key]  # noqa: E731
+    assert value("corruption", "trials") == 10 and value("moving_reach", "trials") == 3
+    assert value("train", "episodes") == 500 and value("scratch", "episodes") == 1000
     assert params_file.load_params(REPO / "params" / "quick.yaml").get("publish") is False
 
 
@@ -210,7 +213,7 @@ def test_paper_ohpl_is_the_paper_preset_with_only_ohpl_in_the_reach_stages():
     paper = runner.stage_parameters(params_file.load_params(REPO / "params" / "paper.yaml"))
     ohpl_only = runner.stage_parameters(params_file.load_params(REPO / "params" / "paper_ohpl.yaml"))
     for stage in paper:
-        differs = {k for k in paper[stage] if paper[stage][k] != ohpl_only[stage].get(k)}
+        differs = {k for k in {*paper[stage], *ohpl_only[stage]} if paper[stage].get(k) != ohpl_only[stage].get(k)}
         assert differs == ({"methods"} if stage in ("static_reach", "moving_reach", "sweeps") else set()), stage
         assert ohpl_only[stage].get("methods", ["ohpl"]) == ["ohpl"]
     assert params_file.load_params(REPO / "params" / "paper_ohpl.yaml")["publish"] is False

@@ -29,8 +29,10 @@ from ohpl.provenance.code_digest import module_digest
 from ohpl.provenance.layout import history_csv_path, partial_path
 from ohpl.provenance.manifest import atomic_write, provenance, write_text
 from ohpl.proxy.augment import settings as augment_settings
+from ohpl.proxy.defaults import CHECKPOINT_EVERY, EPISODES
 from ohpl.proxy.env import TRAIN_MARGIN, LocalisationEnv
 from ohpl.proxy.network import ARCHS, QNetwork
+from ohpl.proxy.task import T_MAX
 
 FORMAT = "ohpl-agent/2"  # 2: zero-centred inputs (QNetwork.prepare); a format-1 agent must be trained again
 HISTORY_COLUMNS = ("episode", "return", "steps", "success", "final_jaccard", "eps", "lr", "loss", "wall_s")
@@ -39,8 +41,8 @@ HISTORY_COLUMNS = ("episode", "return", "steps", "success", "final_jaccard", "ep
 @dataclass
 class DQNConfig:
     arch: str = "full"
-    episodes: int = 500
-    t_max: int = 50
+    episodes: int = EPISODES
+    t_max: int = T_MAX
     gamma: float = 0.85
     lr: float = 1e-3
     lr_decay: float = 0.999  # per episode (exponential)
@@ -54,7 +56,7 @@ class DQNConfig:
     eps_end: float = 0.05
     eps_anneal: float = 0.5  # fraction of the episodes over which eps decays exponentially to eps_end
     grad_clip: float = 10.0
-    checkpoint_every: int = 50  # episodes
+    checkpoint_every: int = CHECKPOINT_EVERY  # episodes
     seed: int = 0
 
     def __post_init__(self):

@@ -32,7 +32,7 @@ def is_success(jaccard, threshold: float = SUCCESS_JACCARD):
 
 def success_column(threshold: float) -> str:
     """The name of a table's column of success at ``threshold`` (``is_success``), in %."""
-    return f"success J>{threshold:g}"
+    return f"success J>{threshold}"
 
 
 def reward(jaccard: float, threshold: float = SUCCESS_JACCARD, alpha: float = ALPHA) -> float:

@@ -17,7 +17,9 @@ what a stage computes, so
 
 from __future__ import annotations
 
+import ast
 import hashlib
+import importlib
 import json
 import sys
 from pathlib import Path
@@ -82,6 +84,31 @@ def notebook_parameters(notebook) -> dict:
     if len(tagged) != 1:
         raise ValueError(f"{nb} must have exactly one cell tagged 'parameters', it has {len(tagged)}")
     return {name: info["default"] for name, info in papermill.inspect_notebook(str(nb)).items()}
+
+
+def notebook_defaults(notebook) -> dict:
+    """Each parameter's default value: a literal, or a constant the notebook imports from the
+    package (``from ohpl.proxy.task import T_MAX``, then ``t_max = T_MAX``): the package defines
+    each default once. None for a default that is neither."""
+    imported = {}
+    for cell in json.loads(Path(notebook).read_text())["cells"]:
+        if cell["cell_type"] == "code":
+            code = "\n".join(l for l in "".join(_lines(cell["source"])).splitlines() if not l.lstrip().startswith(("%", "!")))
+            for node in ast.walk(ast.parse(code)):
+                if isinstance(node, ast.ImportFrom) and (node.module or "").split(".")[0] == "ohpl":
+                    imported.update({a.asname or a.name: (node.module, a.name) for a in node.names})
+    return {name: _value(source, imported) for name, source in notebook_parameters(notebook).items()}
+
+
+def _value(source: str, imported: dict):
+    try:
+        return ast.literal_eval(source)
+    except (ValueError, SyntaxError, MemoryError, RecursionError):
+        pass
+    if source not in imported:
+        return None
+    module, name = imported[source]
+    return getattr(importlib.import_module(module), name, None)
 
 
 def pre_save_hook(model: dict, path: str, contents_manager=None, **kwargs) -> None:

@@ -22,7 +22,6 @@ run folder: a second study on it is refused.
 
 from __future__ import annotations
 
-import ast
 import difflib
 import hashlib
 import json
@@ -72,7 +71,7 @@ def _unknown(key: str, known, where: str) -> ValueError:
 def stage_parameters(params: dict, notebooks_dir=NOTEBOOKS, where: str = "params") -> dict[str, dict]:
     """Validate ``params`` against every notebook's parameters cell; returns each stage's parameters
     (shared ones it declares, then its own section), without the injected ones."""
-    by_stage = {name: s.parameters(notebooks_dir) for name, s in declared().items()}
+    by_stage = {name: s.defaults(notebooks_dir) for name, s in declared().items()}
     anywhere = set().union(*by_stage.values()) - set(INJECTED)
     shared = seeds_of({k: v for k, v in params.items() if k not in RESERVED}, where)
     for key in shared:
@@ -110,7 +109,7 @@ MAX_ITEMS = 10_000  # items of a list parameter
 MAX_CHARS = 4096  # characters of a string parameter
 
 
-def _check_values(per_stage: dict, where: str, declared_values: dict | None = None) -> None:
+def _check_values(per_stage: dict, where: str, defaults: dict | None = None) -> None:
     """Every parameter of every stage checked before any stage runs: its type (that of the notebook's
     default), range (``LIMITS``), length and choices, then the stage's own check (``Stage.check``:
     the DQN configs, the lights, the sweeps' values)."""
@@ -118,7 +117,7 @@ def _check_values(per_stage: dict, where: str, declared_values: dict | None = No
         for key, value in values.items():
             if key in INJECTED:
                 continue
-            why = _bad_value(key, value, _literal((declared_values or {}).get(stage, {}).get(key)))
+            why = _bad_value(key, value, (defaults or {}).get(stage, {}).get(key))
             if why:
                 raise ValueError(f"{key} of stage {stage} in {where} {why}, got {_short(value)}")
         check = declared()[stage].check if stage in declared() else None
@@ -127,14 +126,6 @@ def _check_values(per_stage: dict, where: str, declared_values: dict | None = No
                 check(values)
         except (TypeError, ValueError) as err:
             raise ValueError(f"{stage} in {where}: {err}") from None
-
-
-def _literal(source):
-    """A notebook default as papermill gives it (its source text) evaluated; None if not a literal."""
-    try:
-        return ast.literal_eval(source) if isinstance(source, str) else None
-    except (ValueError, SyntaxError, MemoryError, RecursionError):
-        return None
 
 
 def _bad_value(key: str, value, default) -> str | None:
@@ -266,7 +257,7 @@ def check_code(per_stage: dict, where: str, allow_code: bool, log=print) -> None
     is printed."""
     for stage, values in per_stage.items():
         for key in declared()[stage].code if stage in declared() else ():
-            if key in values and values[key] != _literal(declared()[stage].parameters().get(key)):
+            if key in values and values[key] != declared()[stage].defaults().get(key):
                 if not allow_code:
                     raise ValueError(f"{key} of stage {stage} in {where} (or a file it extends) names code to run, "
                                      f"{_short(values[key])}: pass --allow-code to run it")

@@ -23,7 +23,7 @@ from ohpl.provenance.manifest import provenance, write_json
 from ohpl.proxy.agent_files import agent_sha256, record_path
 from ohpl.robot.objects import default_objects, object_set
 from ohpl.study.notebooks import FOLDER as NOTEBOOKS
-from ohpl.study.notebooks import notebook_parameters
+from ohpl.study.notebooks import notebook_defaults, notebook_parameters
 
 REPO = NOTEBOOKS.parent
 
@@ -46,6 +46,10 @@ class Stage:
     def parameters(self, notebooks_dir=None) -> dict:
         """Its parameters and their defaults (as source text), from its notebook's ``parameters`` cell."""
         return notebook_parameters(Path(notebooks_dir or NOTEBOOKS) / f"{self.notebook}.ipynb")
+
+    def defaults(self, notebooks_dir=None) -> dict:
+        """Its parameters' default values (``ohpl.study.notebooks.notebook_defaults``)."""
+        return notebook_defaults(Path(notebooks_dir or NOTEBOOKS) / f"{self.notebook}.ipynb")
 
 
 @lru_cache(maxsize=None)

@@ -35,7 +35,7 @@ class Corruption:
     per test image, their seed and the step limit."""
 
     conditions: tuple[str, ...]
-    trials: int = 10
+    trials: int
     eval_seed: int = 0
     t_max: int = T_MAX
 

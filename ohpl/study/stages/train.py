@@ -36,14 +36,15 @@ STAGE = Stage("train", "02_train", reads=("capture",), check=check)
 
 @dataclass(frozen=True)
 class Training:
-    """What every OHPL agent of the stage is trained and evaluated with: ``episodes``, the RoI's
-    ``margin``, the other DQNConfig fields (``config``), the proxy evaluation's trials and seed, the
-    ``aug`` agents' augmentation (None: ``ohpl.proxy.augment.DEFAULTS``), TensorBoard files or not."""
+    """What every OHPL agent of the stage is trained and evaluated with: ``episodes``, the proxy
+    evaluation's trials, the RoI's ``margin``, the other DQNConfig fields (``config``), the proxy
+    evaluation's seed, the ``aug`` agents' augmentation (None: ``ohpl.proxy.augment.DEFAULTS``),
+    TensorBoard files or not."""
 
     episodes: int
+    eval_trials: int
     margin: int = TRAIN_MARGIN
     config: dict = field(default_factory=dict)
-    eval_trials: int = 100
     eval_seed: int = 0
     augment: dict | None = None
     tensorboard: bool = False
