@@ -38,6 +38,7 @@ def test_checkpoint_round_trip(scene, tmp_path):
     assert history[0] == "episode,return,steps,success,final_jaccard,eps,lr,loss,wall_s" and len(history) == 5
 
 
+@pytest.mark.slow
 def test_same_seed_same_numbers(scene, tmp_path):
     a = train(scene, TARGET, DQNConfig(arch="base", seed=7, **TINY), tmp_path / "a.pt", progress=False)
     b = train(scene, TARGET, DQNConfig(arch="base", seed=7, **TINY), tmp_path / "b.pt", progress=False)
@@ -49,6 +50,7 @@ def test_same_seed_same_numbers(scene, tmp_path):
     assert a.config == b.config
 
 
+@pytest.mark.slow
 def test_training_flushes_subnormals_and_restores_them_after(scene, tmp_path):
     def doubled_subnormal():
         return float(torch.tensor(1e-40) * 2)
@@ -66,6 +68,7 @@ def test_training_flushes_subnormals_and_restores_them_after(scene, tmp_path):
     assert doubled_subnormal() == pytest.approx(2e-40)
 
 
+@pytest.mark.slow
 def test_conv1_maps_survive_training(scene, tmp_path):
     """Zero-centred inputs: with [0, 1] inputs 12 of the 16 maps were dead after these 10 episodes."""
     agent = train(scene, TARGET, DQNConfig(arch="base", episodes=10, t_max=20, learning_starts=32), tmp_path / "a.pt",
@@ -77,6 +80,7 @@ def test_conv1_maps_survive_training(scene, tmp_path):
     assert int(maps.flatten(2).any(2).any(0).sum()) >= 12
 
 
+@pytest.mark.slow
 def test_refuses_to_overwrite_and_to_resume_another_task(scene, tmp_path):
     out = tmp_path / "agent.pt"
     train(scene, TARGET, DQNConfig(arch="base", **TINY), out, progress=False)
@@ -88,6 +92,7 @@ def test_refuses_to_overwrite_and_to_resume_another_task(scene, tmp_path):
     assert out.read_bytes() == before
 
 
+@pytest.mark.slow
 def test_resume_after_kill_9_gives_the_uninterrupted_result(scene, tmp_path):
     image = tmp_path / "scene.png"
     save_image(image, scene)
@@ -114,6 +119,7 @@ def test_resume_after_kill_9_gives_the_uninterrupted_result(scene, tmp_path):
     assert not list(Path(tmp_path).glob(".*.tmp")), "a temporary checkpoint was left behind"
 
 
+@pytest.mark.slow
 def test_short_training_beats_random(scene, tmp_path):
     config = DQNConfig(arch="base", episodes=120, learning_starts=200, target_update=200, eps_anneal=0.6)
     agent = train(scene, TARGET, config, tmp_path / "agent.pt", progress=False)
@@ -164,6 +170,7 @@ def tensors(obj):
             yield from tensors(v)
 
 
+@pytest.mark.slow
 def test_checkpoints_hold_cpu_tensors_and_load_on_any_device(scene, tmp_path, monkeypatch):
     import ohpl.proxy.agent
 
@@ -181,6 +188,7 @@ def test_checkpoints_hold_cpu_tensors_and_load_on_any_device(scene, tmp_path, mo
     assert all(p.device.type == "meta" for p in on_meta.net.parameters())
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(torch.cuda.is_available(), reason="checks the refusal on a machine without CUDA")
 def test_cli_refuses_cuda_without_a_gpu(scene, tmp_path):
     from test_cli import assert_one_line_error, ohpl

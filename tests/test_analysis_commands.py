@@ -42,13 +42,14 @@ def test_claims_of_the_one_seed_run_and_the_seed_spread_are_the_committed_ones(t
     assert_same_files(claims(tmp_path, "paper_seed0", "seed_spread"), RESULTS / "claims", OVER_AGENTS)
 
 
+@pytest.mark.slow
 def test_claims_of_the_paper_run_and_ohpl_aug_are_the_committed_ones(tmp_path):
     out = claims(tmp_path, "paper", "paper_aug")
     assert_same_files(out, RESULTS / "claims_with_aug", OVER_AGENTS + SWEEP_TABLES)
     assert not (out / "figures").exists()
 
 
-@pytest.mark.parametrize("run", ["paper", "paper_aug"])
+@pytest.mark.parametrize("run", [pytest.param("paper", marks=pytest.mark.slow), "paper_aug"])
 def test_a_runs_own_tables_are_the_committed_ones(tmp_path, run):
     out = claims(tmp_path, run)
     tables = RESULTS / run / "tables"
@@ -145,6 +146,7 @@ def test_recheck_samples_the_seed0_agents_and_compares_a_job(tmp_path):
     assert row["same_key"] and row["same_file"] and row["runs_differing"] == 0 and row["runs"] == 27
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(platform.machine() != "x86_64", reason="OpenBLAS kernel names are x86-64's here")
 def test_recheck_names_the_blas_kernels_numpy_runs():
     code = "from ohpl.analysis import recheck; print(recheck.blas_core())"

@@ -74,6 +74,7 @@ def test_episode_images_are_seeded_and_plain_training_draws_nothing(scene):
     assert sum(not np.array_equal(p, f) for p, f in zip(states, first)) >= 1  # some episodes augmented
 
 
+@pytest.mark.slow
 def test_an_augmented_agent_has_its_own_task_and_the_same_seed_gives_the_same_agent(scene, tmp_path):
     plain_task = localisation_task(scene, TARGET, 60)
     aug_task = localisation_task(scene, TARGET, 60, True)

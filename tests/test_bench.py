@@ -22,6 +22,7 @@ def test_busy_core_is_killed_when_the_block_raises():
     assert proc.poll() is not None
 
 
+@pytest.mark.slow
 def test_beside_load_keys(ycb_dir):
     figures = bench.beside_load(rounds=1, seconds=0.05)
     for name in ("update_ms_base", "update_ms_full", "reach_episode_s"):
@@ -39,6 +40,7 @@ def test_cli_passes_the_optional_groups(monkeypatch, capsys):
     assert json.loads(capsys.readouterr().out) == {"loadavg": 1.0}
 
 
+@pytest.mark.slow
 def test_scratch_step_parts(ycb_dir):
     from ohpl.robot.bench import step_parts
     from ohpl.robot.env import ReachEnv
@@ -54,6 +56,7 @@ def test_scratch_step_parts(ycb_dir):
     assert parts["scratch_ik_solves_per_move"] >= 1
 
 
+@pytest.mark.slow
 def test_small_render_difference_covers_every_start_and_light(ycb_dir):
     from ohpl.robot.bench import small_render_difference
 
@@ -79,6 +82,7 @@ def test_peer_needs_its_library(monkeypatch):
         peer.check_peer("sb3")
 
 
+@pytest.mark.slow
 def test_peer_cli_guards():
     assert_one_line_error(ohpl("bench", "--peer", "rllib"), "unknown peer 'rllib'; valid: sb3")
     assert_one_line_error(ohpl("bench", "--peer", "sb3", "--peer-episodes", "0"), "--peer-episodes")

@@ -173,6 +173,7 @@ def test_load_reach_runs_refuses_what_it_cannot_place(tmp_path):
 
 # -- figures ----------------------------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_seed_figures_are_written(tmp_path):
     paths = seed_figures.save_figures(synth(paper_like, objects=("o1", "o2")), tmp_path, "quick", resamples=200)
     names = sorted(p.name for p in paths)

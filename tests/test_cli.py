@@ -37,15 +37,15 @@ BOX = ",".join(map(str, TARGET))
 
 @pytest.mark.parametrize("image,box,fragments", [
     ("missing.png", BOX, ["not found"]),
-    ("gray.png", BOX, ["grayscale"]),
-    ("rgba.png", BOX, ["RGBA"]),
-    ("garbage.png", BOX, ["cannot read"]),
-    ("scene.png", "300,300,100", ["leaves"]),
-    ("scene.png", "10,10,19", ["at least 20"]),
-    ("scene.png", "1.5,2,30", ["integer"]),
-    ("scene.png", "-1,2,30", ["non-negative"]),
+    pytest.param("gray.png", BOX, ["grayscale"], marks=pytest.mark.slow),
+    pytest.param("rgba.png", BOX, ["RGBA"], marks=pytest.mark.slow),
+    pytest.param("garbage.png", BOX, ["cannot read"], marks=pytest.mark.slow),
+    pytest.param("scene.png", "300,300,100", ["leaves"], marks=pytest.mark.slow),
+    pytest.param("scene.png", "10,10,19", ["at least 20"], marks=pytest.mark.slow),
+    pytest.param("scene.png", "1.5,2,30", ["integer"], marks=pytest.mark.slow),
+    pytest.param("scene.png", "-1,2,30", ["non-negative"], marks=pytest.mark.slow),
     ("scene.png", "1,2", ["x,y,w"]),
-    ("scene.png", "a,b,c", ["three numbers"]),
+    pytest.param("scene.png", "a,b,c", ["three numbers"], marks=pytest.mark.slow),
 ])
 def test_train_refuses_bad_input(files, image, box, fragments):
     out = files / "never.pt"
@@ -53,6 +53,7 @@ def test_train_refuses_bad_input(files, image, box, fragments):
     assert not out.exists()
 
 
+@pytest.mark.slow
 def test_bad_arguments_are_one_line(files):
     assert_one_line_error(ohpl("train", "--image", files / "scene.png", "--box", BOX, "--out", files / "x.pt",
                                "--arch", "huge"), "invalid choice: 'huge'", "'aug'")
@@ -63,6 +64,7 @@ def test_bad_arguments_are_one_line(files):
                                "--margin", "-3"), "margin must be an integer in [0, 359] pixels")
 
 
+@pytest.mark.slow
 def test_missing_or_bad_checkpoint(files):
     assert_one_line_error(ohpl("localise", "--agent", files / "none.pt", "--image", files / "scene.png", "--box", BOX),
                           "not found")
@@ -72,6 +74,7 @@ def test_missing_or_bad_checkpoint(files):
                           "oracle, random")
 
 
+@pytest.mark.slow
 def test_existing_agent_is_never_overwritten(files):
     out = files / "agent.pt"
     args = ("train", "--image", files / "scene.png", "--box", BOX, "--arch", "base", "--episodes", "1", "--out", out)
@@ -87,11 +90,13 @@ def test_existing_agent_is_never_overwritten(files):
     assert (files / "episode.gif").stat().st_size > 1000
 
 
+@pytest.mark.slow
 def test_oracle_json(files):
     res = ohpl("localise", "--policy", "oracle", "--image", files / "scene.png", "--box", BOX, "--trials", 20, "--json")
     assert res.returncode == 0 and json.loads(res.stdout)["success"]["0.8"]["success"] == 1.0
 
 
+@pytest.mark.slow
 def test_bench_json_is_one_object():
     res = ohpl("bench", "--json", "--no-robot")
     assert res.returncode == 0, res.stderr

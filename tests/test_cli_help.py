@@ -86,6 +86,7 @@ def test_the_flags_the_docs_use_are_the_parsers(doc):
         assert flag in everywhere, f"{doc.name}: {flag} is no option of any subcommand"
 
 
+@pytest.mark.slow
 def test_the_readme_try_a_trained_agent_commands_run_within_a_minute_each(tmp_path):
     """The README's first commands use a committed agent; reaching needs the YCB mug."""
     import os

@@ -21,6 +21,7 @@ def test_export_base_through_the_api(tmp_path):
     assert parity(AGENTS / "mug_base_s0.pt", tmp_path / "base.onnx") <= 1e-4
 
 
+@pytest.mark.slow
 def test_export_full_with_the_filter_through_the_cli(tmp_path):
     import onnx
 
@@ -35,6 +36,7 @@ def test_export_full_with_the_filter_through_the_cli(tmp_path):
     assert "Sigmoid" in ops and not [op for op in ops if op.startswith("ohpl")]  # the filter, as plain ops
 
 
+@pytest.mark.slow
 def test_export_refuses_bad_paths(tmp_path):
     assert_one_line_error(ohpl("export", "--agent", tmp_path / "none.pt", "--onnx", tmp_path / "p.onnx"), "not found")
     assert_one_line_error(ohpl("export", "--agent", AGENTS / "mug_base_s0.pt", "--onnx", tmp_path / "p.txt"),

@@ -1,6 +1,7 @@
 """The episode GIFs: boxes, step, J and action drawn; they stop at success unless told; small files."""
 
 import numpy as np
+import pytest
 from conftest import TARGET
 from PIL import Image
 from test_cli import ohpl
@@ -21,6 +22,7 @@ def frames_of(path):
     return out
 
 
+@pytest.mark.slow
 def test_localise_gif_stops_at_success_and_draws_the_boxes_and_a_caption(tmp_path, scene):
     save_image(tmp_path / "scene.png", scene)
     args = ("localise", "--policy", "oracle", "--image", tmp_path / "scene.png", "--box", BOX, "--trials", "2")

@@ -90,7 +90,8 @@ envs.close()
 """
 
 
-@pytest.mark.parametrize("env_id, kwargs", [("ohpl/Reach-v0", {"object": "mug", "mode": "moving"}),
+@pytest.mark.parametrize("env_id, kwargs", [pytest.param("ohpl/Reach-v0", {"object": "mug", "mode": "moving"},
+                                                         marks=pytest.mark.slow),
                                             ("ohpl/Localisation-v0", {"target_box": [150, 130, 80]})])
 def test_make_vec_async_resets_and_steps_within_a_minute(env_id, kwargs):
     import json

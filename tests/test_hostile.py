@@ -565,6 +565,7 @@ def _no_stage_runs(monkeypatch):
 
 # -- class 1: a Python file in the run folder or the working directory never runs in a notebook --------
 
+@pytest.mark.slow
 def test_kernels_import_nothing_from_the_run_folder_or_the_working_directory(tmp_path, monkeypatch):
     from ohpl.study import runner
 
@@ -706,6 +707,7 @@ def test_a_yaml_alias_bomb_is_refused_before_expansion(tmp_path, capsys):
 
 # -- class 7: bounded reads of the files the user names ----------------------------------------------------
 
+@pytest.mark.slow
 def test_box_files_that_are_fifos_or_devices_are_refused(tmp_path, small_task):
     image, _ = small_task
     fifo = tmp_path / "box.json"
@@ -734,6 +736,7 @@ def test_an_object_whose_mesh_is_a_fifo_is_refused(tmp_path):
 
 # -- class 8: --address to anything but a Ray cluster: one line within 30 s ------------------------------
 
+@pytest.mark.slow
 def test_an_address_that_is_not_a_ray_cluster_gives_one_line_fast(tmp_path, site):
     import time
 
@@ -974,6 +977,7 @@ def test_damaged_markers_records_and_a_full_disk_give_no_traceback(tmp_path, mon
 
 # -- class 16: one ohpl train per --out ------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_two_trains_on_one_out_cannot_both_write(tmp_path, small_task):
     image, target = small_task
     out = tmp_path / "agent.pt"

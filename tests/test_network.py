@@ -163,6 +163,7 @@ def _builds():
     return [("", ()), *((m, ()) for m in levels), ("native", ()), ("", ("-DVW=16",)), ("", ("-DVW=8",))]
 
 
+@pytest.mark.slow
 def test_every_build_gives_the_same_bits(tmp_path, monkeypatch):
     """The portable build (no -march), the levels this CPU has (default: the best), a build for
     this CPU (maybe FMA units) and the other vector widths compute the same forward and backward
@@ -187,6 +188,7 @@ def test_every_build_gives_the_same_bits(tmp_path, monkeypatch):
             assert all(torch.equal(a, b) for a, b in zip(gp, gp2)), build
 
 
+@pytest.mark.slow
 def test_every_build_matches_the_reference_gradients(tmp_path, monkeypatch):
     """Relative error of the fused forward and gradients against PyTorch's convs at most 1e-5, at
     every build level this CPU runs, the forced portable baseline included."""

@@ -4,6 +4,7 @@ import json
 import os
 from pathlib import Path
 
+import pytest
 from conftest import TARGET, synthetic_scene
 from test_cli import assert_one_line_error, ohpl
 
@@ -19,6 +20,7 @@ def tiny_agent(path, metadata):
     return path
 
 
+@pytest.mark.slow
 def test_reach_refuses_a_ycb_agent_on_the_fallback_mug_unless_told(tmp_path, ycb_dir, monkeypatch):
     monkeypatch.setenv("OHPL_YCB_DIR", str(ycb_dir))
     ycb_mug = object_record(resolve_object("mug"))
@@ -31,6 +33,7 @@ def test_reach_refuses_a_ycb_agent_on_the_fallback_mug_unless_told(tmp_path, ycb
     assert res.returncode == 0 and res.stdout.startswith("mug (pybullet_data) static"), res.stderr
 
 
+@pytest.mark.slow
 def test_an_agent_trained_on_a_capture_records_its_object(tmp_path):
     from ohpl.cli import box_object
     from ohpl.proxy.images import save_image

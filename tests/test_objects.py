@@ -58,6 +58,7 @@ def saturation(client, body) -> float:
     return float(((rgb.max(axis=1) - rgb.min(axis=1)) / np.maximum(rgb.max(axis=1), 1)).mean())
 
 
+@pytest.mark.slow
 @needs_ycb
 def test_ycb_with_root_urdfs(monkeypatch, client):
     monkeypatch.setenv("OHPL_YCB_DIR", str(SHARED_YCB))

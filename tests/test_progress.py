@@ -3,6 +3,7 @@
 import os
 import time
 
+import pytest
 from ohpl import progress
 from ohpl.study import jobs, runner
 from test_study import write_notebooks, write_params
@@ -35,6 +36,7 @@ def test_jobs_report_done_of_total_and_the_bar_shows_the_unfinished_sets(tmp_pat
     assert progress.ENV not in os.environ and not (tmp_path / "progress").exists()
 
 
+@pytest.mark.slow
 def test_jobs_on_ray_report_too(tmp_path, monkeypatch):
     import json
 
@@ -44,6 +46,7 @@ def test_jobs_on_ray_report_too(tmp_path, monkeypatch):
         assert json.loads((folder / "ray_jobs.json").read_text()) == {"desc": "ray jobs", "done": 3, "total": 3}
 
 
+@pytest.mark.slow
 def test_running_jobs_say_how_far_they_are(tmp_path, monkeypatch):
     """A job set's ``status`` of its submitted jobs shows in brackets while they run, and goes once
     they are done."""

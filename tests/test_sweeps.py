@@ -137,6 +137,7 @@ def sweep_frame() -> "pd.DataFrame":
     return pd.DataFrame(rows)
 
 
+@pytest.mark.slow
 def test_curve_tables_are_means_over_agents_per_row_and_value(tmp_path):
     from ohpl.analysis import sweep_curves as sweeps
 

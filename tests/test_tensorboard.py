@@ -10,6 +10,7 @@ from ohpl.proxy.images import save_image
 pytest.importorskip("tensorboard")
 
 
+@pytest.mark.slow
 def test_train_writes_tensorboard_scalars_for_every_episode(tmp_path, scene):
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 

@@ -74,6 +74,7 @@ def test_cli_threads_option_and_bad_values():
                           "$OHPL_THREADS must be a positive integer")
 
 
+@pytest.mark.slow
 def test_import_ohpl_applies_the_policy_and_records_it():
     env = {k: v for k, v in os.environ.items() if not k.startswith("OMP_") and k != threads.ENV}
     code = ("import ohpl, torch, cv2\nfrom ohpl.provenance import manifest\n"
