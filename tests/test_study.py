@@ -29,8 +29,9 @@ from ohpl.provenance.layout import history_csv_path, partial_path
 from ohpl.proxy.agent import DQNConfig, load_agent
 from ohpl.robot.deploy import ReachSpec, check_lights
 from ohpl.study import reach, runner
-from ohpl.study.stage import REPO, declared, finish_stage, require, resolve_objects, resolve_run_dir
+from ohpl.study.stage import REPO, finish_stage, require, resolve_objects, resolve_run_dir
 from ohpl.study.jobs import JobOptions
+from ohpl.study.stages import declared
 from ohpl.study.stages import scratch, train
 from ohpl.provenance.manifest import write_json
 from ohpl.proxy.task import standard_error

@@ -46,7 +46,8 @@ from ohpl.provenance.runlock import run_lock
 from ohpl.study import jobs, overlap
 from ohpl.study.notebooks import notebook_parameters, source_digest
 from ohpl.study.params import MAX_SEED, _short, load_params, seeds_of
-from ohpl.study.stage import NOTEBOOKS, REPO, declared
+from ohpl.study.stage import NOTEBOOKS, REPO
+from ohpl.study.stages import declared
 
 KERNEL = "python3"
 STAGES = {name: s.notebook for name, s in declared().items()}  # stage name -> notebook stem, in running order

@@ -3,18 +3,15 @@
 A stage is one module in ``ohpl/study/stages/`` that defines ``STAGE = Stage(...)``: its name, its
 notebook (whose ``parameters`` cell declares its parameters and their defaults), the stages whose
 outputs it reads, those of them it may run beside, and a check of its parameters' values. The
-runner finds the declarations (``declared``) and names no stage: adding a stage is one module and
-one notebook. Stages run in the order of their notebooks' names.
+runner finds the declarations (``ohpl.study.stages.declared``) and names no stage: adding a stage
+is one module and one notebook.
 """
 
 from __future__ import annotations
 
-import importlib
 import json
-import pkgutil
 import warnings
 from dataclasses import dataclass
-from functools import lru_cache
 from pathlib import Path
 from typing import Callable
 
@@ -51,30 +48,13 @@ class Stage:
         """Its parameters' default values (``ohpl.study.notebooks.notebook_defaults``)."""
         return notebook_defaults(Path(notebooks_dir or NOTEBOOKS) / f"{self.notebook}.ipynb")
 
-
-@lru_cache(maxsize=None)
-def declared() -> dict[str, Stage]:
-    """Every stage of ``ohpl.study.stages``, by name, in running order (their notebooks' order)."""
-    package = importlib.import_module("ohpl.study.stages")  # the stage modules, found by name: a plug-in folder
-    found = [getattr(importlib.import_module(f"{package.__name__}.{m.name}"), "STAGE", None)
-             for m in pkgutil.iter_modules(package.__path__)]
-    stages = sorted((s for s in found if isinstance(s, Stage)), key=lambda s: s.notebook)
-    order = [s.name for s in stages]
-    for s in stages:
-        early = order[:order.index(s.name)]
-        late = [r for r in s.reads if r not in early]
-        if late or not set(s.beside) <= set(s.reads):
-            raise ValueError(f"stage {s.name} reads {late or list(s.beside)}, which is not a stage before it")
-    return {s.name: s for s in stages}
-
-
-def recorded(name: str, namespace: dict, **resolved) -> dict:
-    """The parameters stage ``name``'s manifest records: every one its notebook's ``parameters``
-    cell declares (but where the run goes and whether bars show), valued from ``namespace`` (the
-    notebook's ``globals()``), then the ``resolved`` ones (the objects resolved, the conditions
-    made of them) over them."""
-    names = declared()[name].parameters()
-    return {**{k: namespace[k] for k in names if k not in ("run_dir", "progress")}, **resolved}
+    def recorded(self, namespace: dict, **resolved) -> dict:
+        """The parameters its manifest records: every one its notebook's ``parameters`` cell
+        declares (but where the run goes and whether bars show), valued from ``namespace`` (the
+        notebook's ``globals()``), then the ``resolved`` ones (the objects resolved, the conditions
+        made of them) over them."""
+        names = self.parameters()
+        return {**{k: namespace[k] for k in names if k not in ("run_dir", "progress")}, **resolved}
 
 
 def resolve_run_dir(run_dir) -> Path:
@@ -111,8 +91,7 @@ def require(path, stage: str) -> Path:
         raise FileNotFoundError(f"{path} is not here (agent weights beyond the reference agents are kept out of "
                                 f"git; {manifest} records its SHA-256): run the {stage} stage again with --force "
                                 f"to retrain the missing agents")
-    notebook = declared()[stage].notebook if stage in declared() else stage
-    raise FileNotFoundError(f"{path} is missing: run the {stage} stage ({notebook}) first")
+    raise FileNotFoundError(f"{path} is missing: run the {stage} stage first")
 
 
 def require_agent(path, stage: str) -> Path:
