@@ -286,6 +286,7 @@ def test_agent_weights_may_be_absent_when_their_sha256_is_recorded(tmp_path):
         finish_stage(run, "train", {"episodes": 2}, [agent, log])  # other parameters: other agents
 
 
+@pytest.mark.slow
 def test_skip_rerun_on_change_and_failure_report(notebooks, tmp_path):
     run = tmp_path / "run"
     p = write_params(tmp_path / "p.yaml", preset="t", value=1)
@@ -320,6 +321,7 @@ def test_skip_rerun_on_change_and_failure_report(notebooks, tmp_path):
         runner.run_study(p, stages=["corruption"], notebooks_dir=notebooks, out=run, progress=False)
 
 
+@pytest.mark.slow
 def test_publish_copies_figures_and_tables_only_when_asked_and_the_run_is_complete(notebooks, tmp_path):
     run = tmp_path / "run"
     (run / layout.MARKERS).mkdir(parents=True)  # a study's run folder: the stages' figures and tables are its own
@@ -487,6 +489,7 @@ def test_the_committed_reach_runs_keep_their_cache_keys(monkeypatch):
     assert keys[-1][1] == {**keys[0][1], "lights": ["left"]}
 
 
+@pytest.mark.slow
 def test_scratch_agents_train_and_reach_in_worker_processes(tmp_path):
     training = scratch.ScratchTraining(episodes=2, config={"t_max": 4, "learning_starts": 4, "batch_size": 4,
                                                            "checkpoint_every": 1}, setup=ScratchSetup(random_steps=4))
@@ -540,6 +543,7 @@ def test_scratch_agents_train_and_reach_in_worker_processes(tmp_path):
     assert load_agent(jobs[1]["out"]).config.episodes == 3  # recorded for other parameters: trained
 
 
+@pytest.mark.slow
 def test_an_error_stops_the_other_scratch_worker_at_once(tmp_path):
     import time
 
@@ -567,6 +571,7 @@ def _gone(pid: int, within_s: float) -> bool:
     return False
 
 
+@pytest.mark.slow
 def test_ctrl_c_stops_the_study_its_kernel_and_scratch_workers(tmp_path):
     import os
     import signal
@@ -604,6 +609,7 @@ def test_ctrl_c_stops_the_study_its_kernel_and_scratch_workers(tmp_path):
 
 # -- seeds, code keys, run folders ------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_seeds_are_a_checked_list_and_a_single_seed_still_works(notebooks, tmp_path):
     nbs = write_notebooks(tmp_path / "seeded", 'run_dir = "."\npreset = "dev"\nseeds = [0]\nscratch_seeds = None', {})
     per_stage = runner.stage_parameters({"seed": 3}, nbs)
@@ -670,6 +676,7 @@ def test_a_relative_run_dir_is_the_repositorys_and_reach_stages_read_only_their_
     assert layout.agent_path("r", "ohpl", "mug", "full", 3) == Path("r/train/mug_full_s3.pt")
 
 
+@pytest.mark.slow
 def test_a_second_study_on_a_run_folder_is_refused_before_any_stage(notebooks, tmp_path):
     import os
 
@@ -788,6 +795,7 @@ def _timed_sleep(job):
     time.sleep(seconds)
 
 
+@pytest.mark.slow
 def test_a_deferred_job_set_lets_the_evaluations_beside_it_go_first(tmp_path):
     """Training jobs wait for a slot that stays free; an evaluation submitted meanwhile takes it."""
     import threading
