@@ -715,7 +715,7 @@ def overlapped(tmp_path, **stages):
     run = tmp_path / "run"
     (run / "notebooks").mkdir(parents=True)
     return lambda: runner._run_stages(run, list(runner.STAGES), per_stage, runner.stage_hashes(per_stage, nbs),
-                                      nbs, False, False, lambda *_: None, overlap=True), run
+                                      nbs, False, False, lambda *_: None, side_by_side=True), run
 
 
 def test_independent_stages_run_side_by_side_and_a_stage_waits_for_what_it_reads(tmp_path):

@@ -112,7 +112,7 @@ def test_cli_refuses_bad_offsets_and_speeds_with_exit_2(tmp_path, capsys, option
     assert len(err) == 1 and limit in err[0] and option[2:].replace("-", "_") in err[0]
 
 
-def sweep_frame() -> "pd.DataFrame":
+def sweep_frame():
     """Synthetic runs: OHPL-full fails more from the bottom row as the offset grows, two seeds."""
     import pandas as pd
 
