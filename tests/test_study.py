@@ -677,6 +677,13 @@ def test_a_relative_run_dir_is_the_repositorys_and_reach_stages_read_only_their_
 
 
 @pytest.mark.slow
+def test_a_stage_kernel_logs_only_its_errors(notebooks, tmp_path, capfd):
+    p = write_params(tmp_path / "p.yaml", preset="t")
+    assert runner.run_study(p, stages=["capture"], notebooks_dir=notebooks, out=tmp_path / "run",
+                            progress=False)["capture"]["status"] == "ran"
+    assert "running over TCP without encryption" not in capfd.readouterr().err
+
+
 def test_a_second_study_on_a_run_folder_is_refused_before_any_stage(notebooks, tmp_path):
     import os
 

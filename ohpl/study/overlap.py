@@ -47,13 +47,16 @@ def sandboxed_kernel():
     """A kernel manager class whose kernels import only the installed package and its
     dependencies: each starts in a fresh empty folder of this process, with ``PYTHONSAFEPATH=1``
     (neither its working directory nor the run folder is put on ``sys.path``) and without relative
-    ``PYTHONPATH`` entries, so that a ``pandas.py`` left in a run folder is never imported."""
+    ``PYTHONPATH`` entries, so that a ``pandas.py`` left in a run folder is never imported. The
+    kernel logs only its errors (not the warning, one per kernel, that its local TCP sockets are
+    unencrypted: they listen on 127.0.0.1 with a random key)."""
     from jupyter_client.manager import AsyncKernelManager  # loaded only when a stage's kernel starts
 
     class SandboxedKernel(AsyncKernelManager):
         async def _async_pre_start_kernel(self, **kw):
             kw["cwd"] = str(neutral_dir())
             kw["env"] = kernel_env(kw.get("env") or os.environ)
+            kw["extra_arguments"] = [*(kw.get("extra_arguments") or []), "--IPKernelApp.log_level=ERROR"]
             return await super()._async_pre_start_kernel(**kw)
 
     return SandboxedKernel
