@@ -15,7 +15,7 @@ from functools import partial
 from pathlib import Path
 
 from ohpl import threads
-from ohpl.proxy.defaults import CHECKPOINT_EVERY, EPISODES
+from ohpl.proxy.defaults import CHECKPOINT_EVERY, DEFAULT_START_BOX, EPISODES, START_BOXES
 
 DEVICES = ("auto", "cpu", "cuda")
 ARCHS = ("base", "full", "aug")  # aug: full, trained with --augment (OHPL-aug)
@@ -139,6 +139,7 @@ def add_train_command(sub) -> None:
     tr.add_argument("--seed", type=int, default=0, help="seed of the network, exploration and episodes (default 0)")
     tr.add_argument("--margin", type=int, default=None,
                     help="pixels the RoI may leave the image, mirrored there (default 60; 0: the paper's proxy)")
+    add_start_box_option(tr, "training's")
     tr.add_argument("--checkpoint-every", type=int, default=None,
                     help=f"episodes between checkpoints (default {CHECKPOINT_EVERY})")
     tr.add_argument("--out", required=True, help="agent file to write (agent.pt)")
@@ -151,6 +152,12 @@ def add_train_command(sub) -> None:
     tr.set_defaults(func=run_train)
 
 
+def add_start_box_option(parser, whose: str) -> None:
+    parser.add_argument("--start-box", default=DEFAULT_START_BOX, choices=START_BOXES,
+                        help=f"the {whose} start boxes: far (7-15 oracle steps from the goal, the paper's "
+                             f"Sec. III-D) or any (every box containing the target, about 6; default {DEFAULT_START_BOX})")
+
+
 def add_localise_command(sub) -> None:
     lo = sub.add_parser("localise", help="evaluate a policy on the localisation task")
     who = lo.add_mutually_exclusive_group(required=True)
@@ -160,6 +167,7 @@ def add_localise_command(sub) -> None:
     lo.add_argument("--box", required=True, help="target box 'x,y,w' or a target.json")
     lo.add_argument("--trials", type=int, default=100, help="seeded start boxes (default 100)")
     lo.add_argument("--seed", type=int, default=0, help="seed of the start boxes and the steps (default 0)")
+    add_start_box_option(lo, "evaluation's")
     lo.add_argument("--json", action="store_true", help="print one JSON object")
     lo.add_argument("--gif", default=None, help="write the first episode as a GIF (boxes, step, J, action)")
     lo.add_argument("--full-episode", action="store_true",
@@ -215,7 +223,7 @@ def run_train(args) -> int:
         raise ValueError(f"--out {out} is a folder: give the agent file to write (e.g. {out / 'agent.pt'})")
     check_writable_dir(out.parent, "--out folder")
     augment = args.augment or args.arch == "aug"
-    config = DQNConfig(arch="full" if args.arch == "aug" else args.arch, seed=args.seed)
+    config = DQNConfig(arch="full" if args.arch == "aug" else args.arch, seed=args.seed, start_box=args.start_box)
     if args.episodes is not None:
         config = replace(config, episodes=args.episodes)
     if args.checkpoint_every is not None:
@@ -256,14 +264,14 @@ def run_localise(args) -> int:
     policy = load_agent(args.agent) if args.agent else args.policy
     if args.policy is not None:
         make_policy(args.policy, LocalisationEnv(image, box), args.seed)  # validates the name
-    result = localise(policy, image, box, trials=args.trials, seed=args.seed)
+    result = localise(policy, image, box, trials=args.trials, seed=args.seed, start_box=args.start_box)
     result["policy"] = args.agent or args.policy
     if args.gif:
         from ohpl.proxy.viz import localisation_gif_frames, save_gif  # deferred
 
         env = LocalisationEnv(image, box, terminate_on_success=False)
         pol = policy if not isinstance(policy, str) else make_policy(policy, env, args.seed)
-        save_gif(args.gif, localisation_gif_frames(env, pol, start_boxes(image.shape, box, 1, args.seed)[0], args.seed,
+        save_gif(args.gif, localisation_gif_frames(env, pol, start_boxes(image.shape, box, 1, args.seed, args.start_box)[0], args.seed,
                                                    args.full_episode))
         result["gif"] = args.gif
     if args.json:

@@ -21,7 +21,7 @@ from ohpl.analysis import first_actions, paper, recheck, report, run_numbers, sw
 
 REPO = Path(__file__).resolve().parent.parent
 RESULTS = REPO / "results"
-OVER_AGENTS = ["claims.csv", "claims.md", "table1_over_agents.csv", "table1_over_agents.md",
+OVER_AGENTS = ["claims.csv", "claims.md", "oracle_steps.csv", "oracle_steps.md", "table1_over_agents.csv", "table1_over_agents.md",
                "table2_over_agents.csv", "table2_over_agents.md"]
 SWEEP_TABLES = ["tables/sweep_offset.csv", "tables/sweep_offset.md", "tables/sweep_speed.csv",
                 "tables/sweep_speed.md"]

@@ -11,7 +11,7 @@ from ohpl.analysis.report import STARTS
 
 B = 2000
 BOTTOM = ("B", "BL", "BR")
-DIFFERENCE_CLAIMS = ["a", "a'", "b", "c", "d", "e"]
+DIFFERENCE_CLAIMS = ["a", "a'", "b", "c", "d", "d'", "e"]
 
 
 def synth(rule, objects=("o1", "o2", "o3", "o4"), seeds=(0, 1, 2), scratch_seeds=(0, 1, 2)) -> pd.DataFrame:
@@ -49,7 +49,8 @@ def test_paper_like_runs_support_every_claim():
     assert t.loc["a", "ours"] == pytest.approx(100 * 3 / 9)
     assert t.loc["a'", "ours"] == pytest.approx(100.0)
     assert t.loc["c", "ours"] == pytest.approx(100 * (3 / 9 + 0) / 2)
-    assert t.loc["a", "units"] == 12 and t.loc["c", "units"] == 24 and t.loc["e", "units"] == 24
+    assert t.loc["a", "units"] == 12 and t.loc["e", "units"] == 24
+    assert t.loc["c", "units"] == 48 and t.loc["c", "flag"] == "unpaired: 24 agents against 24 in 8 strata"
     assert t.loc["f", "verdict"] == "supported"
 
 
@@ -61,20 +62,22 @@ def test_opposite_runs_contradict_every_claim():
 
 def test_equal_runs_support_no_difference_but_are_competitive():
     t = table(synth(lambda *a: True))
-    assert (t.loc[["a", "a'", "b", "d", "e"], "verdict"] == "not supported").all()
+    assert (t.loc[["a", "a'", "b", "d", "e"], "verdict"] == "excludes the paper's effect").all()
+    assert (t.loc[["a", "a'", "b", "d", "e"], "verdict_objects"] == "excludes the paper's effect").all()
     assert (t.loc[["a", "b"], ["ours", "low", "high"]] == 0).all().all()
     assert t.loc["c", "verdict"] == "supported"
 
 
 @pytest.mark.parametrize("kind, low, high, paper, expected", [
     ("difference", 1, 5, 4.7, "supported"), ("difference", -5, -1, 4.7, "contradicted"),
-    ("difference", -1, 5, 4.7, "not supported"), ("difference", -5, -1, -3.0, "supported"),
-    ("difference", 0, 5, 4.7, "not supported"),
-    ("competitive", -9, 3, 8.6, "supported"), ("competitive", -15, -5, 8.6, "not supported"),
+    ("difference", -1, 5, 4.7, "inconclusive"), ("difference", -5, -1, -3.0, "supported"),
+    ("difference", 0, 5, 4.7, "inconclusive"), ("difference", -1, 3, 4.7, "excludes the paper's effect"),
+    ("difference", -2, 1, -3.0, "excludes the paper's effect"), ("difference", -4, 1, -3.0, "inconclusive"),
+    ("competitive", -9, 3, 8.6, "supported"), ("competitive", -15, -5, 8.6, "inconclusive"),
     ("competitive", -20, -11, 8.6, "contradicted"),
     ("share", 0.012, 0.012, 0.01, "supported"), ("share", 0.051, 0.051, 0.01, "contradicted"),
     ("band", 8, 12, (7, 15), "supported"), ("band", 5.4, 5.6, (7, 15), "contradicted"),
-    ("band", 6, 9, (7, 15), "not supported"),
+    ("band", 6, 9, (7, 15), "inconclusive"),
 ])
 def test_verdict_rules(kind, low, high, paper, expected):
     assert claims.verdict(kind, low, high, paper) == expected
@@ -82,8 +85,9 @@ def test_verdict_rules(kind, low, high, paper, expected):
 
 def test_one_scratch_seed_pairs_only_seed_zero_and_is_flagged():
     t = table(synth(paper_like, scratch_seeds=(0,)))
-    assert t.loc["c", "units"] == 8 and t.loc["c", "unpaired"] == 16 and t.loc["c", "seeds"] == 1
-    assert "one seed" in t.loc["c", "flag"] and "one seed" in t.loc["d", "flag"]
+    assert t.loc["d", "units"] == 8 and "one seed" in t.loc["d", "flag"]
+    # (c) is not paired: every OHPL agent against every Scratch agent of its object and arch
+    assert t.loc["c", "units"] == 24 + 8 and t.loc["c", "unpaired"] == 0 and t.loc["c", "seeds"] == 3
     assert t.loc["a", "seeds"] == 3 and t.loc["a", "flag"] == ""
 
 
@@ -111,15 +115,15 @@ def test_filter_share_is_measured_from_the_network():
 
 
 @pytest.mark.parametrize("steps, expected", [([8, 10, 12, 9], "supported"), ([5.4, 5.5, 5.6], "contradicted"),
-                                             ([3, 12, 3, 12], "not supported")])
+                                             ([3, 12, 3, 12], "inconclusive")])
 def test_proxy_steps_claim(steps, expected):
     proxy = pd.DataFrame({"object": "o", "arch": "full", claims.PROXY_STEPS: steps})
     t = table(synth(paper_like), proxy=proxy)
-    assert t.loc["g", "verdict"] == expected
-    assert t.loc["g", "ours"] == pytest.approx(sum(steps) / len(steps)) and t.loc["g", "units"] == len(steps)
+    assert t.loc["g'", "verdict"] == expected
+    assert t.loc["g'", "ours"] == pytest.approx(sum(steps) / len(steps)) and t.loc["g'", "units"] == len(steps)
     aug = pd.DataFrame({"object": "o", "arch": "aug", claims.PROXY_STEPS: [20.0, 30.0]})  # not the paper's method
-    assert table(synth(paper_like), proxy=pd.concat([proxy, aug])).loc["g", "units"] == len(steps)
-    assert table(synth(paper_like), proxy=aug).loc["g", "flag"] == "not measured: no OHPL base or full proxy agents"
+    assert table(synth(paper_like), proxy=pd.concat([proxy, aug])).loc["g'", "units"] == len(steps)
+    assert table(synth(paper_like), proxy=aug).loc["g'", "flag"] == "not measured: no OHPL base or full proxy agents"
     with pytest.raises(ValueError, match="lacks column"):
         claims.claims_table(synth(paper_like), proxy=proxy.rename(columns={claims.PROXY_STEPS: "x"}),
                             filter_share=0.0001, resamples=B)
@@ -242,3 +246,24 @@ def test_a_smoke_runs_claims_are_labelled(tmp_path):
     paper = claims.write_claims(t, tmp_path / "paper", resamples=B)[1].read_text()
     assert "QUICK SMOKE RUN — not paper scale: these verdicts test the pipeline" in smoke
     assert "SMOKE" not in paper
+
+
+def test_d_without_the_baseball_leaves_its_runs_out():
+    runs = synth(paper_like, objects=("baseball", "o2", "o3"))
+    lost = (runs["object"] == "baseball") & (runs["method"] == "scratch") & (runs["task"] == "moving")
+    runs.loc[lost, "success"] = 0  # Scratch never reaches the floating baseball
+    t = table(runs)
+    assert t.loc["d", "units"] == 18 and t.loc["d'", "units"] == 12
+    assert t.loc["d", "ours"] == pytest.approx(100 * (1 - (2 * 6 / 9) / 3))
+    assert t.loc["d'", "ours"] == pytest.approx(100 * (1 - 6 / 9))
+    assert t.loc["d'", "paper"].startswith("+24.1")  # Table II's Scratch mean without its baseball column
+
+
+def test_the_goal_distance_claim_is_the_oracles_mean_over_captures():
+    oracle = pd.DataFrame({"object": ["o1"] * 3 + ["o2"] * 3, "steps": [7, 8, 9, 9, 10, 11]})
+    t = table(synth(paper_like), oracle=oracle)
+    assert t.loc["g", "ours"] == pytest.approx(9.0) and t.loc["g", "units"] == 2
+    assert t.loc["g", "verdict"] == "supported" and (t.loc["g", "low"], t.loc["g", "high"]) == (8.0, 10.0)
+    near = table(synth(paper_like), oracle=oracle.assign(steps=[5, 6, 5, 6, 6, 5]))
+    assert near.loc["g", "verdict"] == "contradicted"
+    assert "g" not in table(synth(paper_like)).index  # no captures: no row

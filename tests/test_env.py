@@ -3,7 +3,8 @@ import pytest
 from conftest import TARGET
 from gymnasium.utils.env_checker import check_env
 
-from ohpl.proxy.env import LocalisationEnv, random_box_containing, reward, transition
+from ohpl.proxy.boxes import random_box_containing, transition
+from ohpl.proxy.env import LocalisationEnv, reward
 from ohpl.proxy.images import check_box, jaccard, to_state
 
 SHAPE = (360, 360, 3)

@@ -192,3 +192,39 @@ def test_unpaired_difference_by_hand():
     assert certain["mean"] == certain["low"] == certain["high"] == 1.0
     with pytest.raises(ValueError, match="both sides"):
         stats.unpaired_difference(([], []), ([1], [2]))
+
+
+def scores(rows) -> pd.DataFrame:
+    """``[(object, arch, seed, k, n)]`` -> agent scores."""
+    frame = pd.DataFrame(rows, columns=["object", "arch", "seed", "k", "n"])
+    return frame.assign(score=frame["k"] / frame["n"])
+
+
+def test_stratified_difference_by_hand():
+    # stratum (o1, full): a 1.0 and 0.5 against b 0.0 -> +0.75; stratum (o1, base): a 0.5 against b 0.5 -> 0
+    a = scores([("o1", "full", 0, 4, 4), ("o1", "full", 1, 2, 4), ("o1", "base", 0, 2, 4), ("o2", "full", 0, 1, 4)])
+    b = scores([("o1", "full", 7, 0, 4), ("o1", "base", 7, 2, 4), ("o1", "base", 8, 2, 4)])
+    d = stats.stratified_difference(a, b, resamples=B)
+    assert d["mean"] == pytest.approx(0.375) and d["strata"] == 2 and d["unmatched"] == 1
+    assert d["agents"] == (3, 3) and d["low"] < 0.375 < d["high"]
+    certain = stats.stratified_difference(scores([("o1", "full", 0, 3, 3)]), scores([("o1", "full", 9, 0, 3)]),
+                                          resamples=B)
+    assert certain["mean"] == certain["low"] == certain["high"] == 1.0
+    with pytest.raises(ValueError, match="share no stratum"):
+        stats.stratified_difference(a[a["object"] == "o2"], b, resamples=B)
+
+
+def test_resampling_objects_widens_the_interval_by_what_objects_differ():
+    # every pair of o1 differs by +1 for sure, every pair of o2 by 0: over pairs the mean is close to
+    # 0.5; over objects a resample holds o1 twice, o2 twice or one each: 1, 0 or 0.5
+    rows = {(o, s): [1] * 5 for o in ("o1", "o2") for s in range(10)}
+    runs = pd.concat([runs_of(rows, arch="full"),
+                      runs_of({(o, s): [0 if o == "o1" else 1] * 5 for o, s in rows}, arch="base")])
+    paired, _ = stats.pair_scores(runs, [(1.0, {"arch": "full"}), (-1.0, {"arch": "base"})])
+    within = stats.bootstrap_contrast(paired, [1.0, -1.0], resamples=B)
+    over = stats.bootstrap_contrast(paired, [1.0, -1.0], resamples=B, objects=True)
+    assert within["mean"] == over["mean"] == 0.5
+    assert 0.25 <= within["low"] < 0.5 < within["high"] <= 0.75
+    assert over["low"] == 0.0 and over["high"] == 1.0
+    assert stats.mean_interval([1.0, 1.0, 3.0, 3.0], ["o1", "o1", "o2", "o2"], resamples=B) == (1.0, 3.0)
+    assert stats.mean_interval([2.0, 2.0], None, resamples=B) == (2.0, 2.0)

@@ -10,7 +10,7 @@ import pytest
 from conftest import TARGET
 
 from ohpl.analysis import report
-from ohpl.proxy import corruption, env, evaluate, task
+from ohpl.proxy import boxes, corruption, env, evaluate, task
 from ohpl.proxy.images import jaccard
 from ohpl.provenance.layout import object_label
 from ohpl.robot import deploy, scene
@@ -44,7 +44,7 @@ def test_the_envs_evaluation_and_reports_use_the_one_definition():
 
 @pytest.mark.parametrize("fn,name", [
     (env.LocalisationEnv.__init__, "t_max"), (robot_env.ReachEnv.__init__, "max_steps"),
-    (evaluate.localise, "t_max"), (corruption.max_jaccards, "t_max"), (corruption.run, "t_max"),
+    (evaluate.localise, "t_max"), (corruption.max_jaccards, "t_max"),
     (deploy.ReachSpec, "t_max"),
 ])
 def test_every_episode_length_defaults_to_t_max(fn, name):
@@ -63,7 +63,7 @@ def test_success_threshold_and_margin_defaults(scene, monkeypatch):
     assert e.reset(options={"box": (146, 126, 89)})[1]["is_success"]  # J = 0.808
     assert not e.reset(options={"box": (145, 125, 90)})[1]["is_success"]  # J = 0.790
     rng = np.random.default_rng(0)
-    starts = [env.random_box_containing(TARGET, scene.shape, rng) for _ in range(2000)]
+    starts = [boxes.random_box_containing(TARGET, scene.shape, rng) for _ in range(2000)]
     assert max(jaccard(b, TARGET) for b in starts) == pytest.approx((80 / 90) ** 2)  # the best start short of success
     e.reset(options={"box": (-60, -60, 300)})  # the trainer's task: the RoI leaves the image by up to 60 px
     with pytest.raises(ValueError, match="at least -60"):

@@ -8,6 +8,7 @@ of its kind (``RULES``). ``load_reach_runs`` reads the reach runs of one or more
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -25,15 +26,16 @@ SHARE_FACTOR = 2.0  # "about X %": within a factor of this of X
 PROXY_STEPS = "mean_steps_to_J>0.8"
 
 RULES = {
-    "difference": "supported when the paired 95 % interval excludes 0 in the paper's direction, "
-                  "contradicted when it excludes 0 in the other, otherwise not supported",
+    "difference": "supported when the 95 % interval excludes 0 in the paper's direction, contradicted when it "
+                  "excludes 0 the other way; an interval that contains 0 excludes the paper's effect when it "
+                  "also excludes the paper's number, otherwise it is inconclusive",
     "competitive": f"non-inferiority with a {COMPETITIVE_MARGIN:g} pp margin: supported when the interval's "
                    f"low end is above -{COMPETITIVE_MARGIN:g} pp, contradicted when its high end is below it, "
-                   "otherwise not supported",
+                   "otherwise inconclusive",
     "share": f"a parameter count has no sampling error: supported when within a factor {SHARE_FACTOR:g} of the "
              "paper's share, otherwise contradicted",
-    "band": "supported when the 95 % interval over agents lies inside the paper's range, contradicted when "
-            "it lies wholly outside, otherwise not supported",
+    "band": "supported when the 95 % interval lies inside the paper's range, contradicted when it lies wholly "
+            "outside, otherwise inconclusive",
     "pre-registered": "OHPL-aug's criteria as committed before its first run (docs/OHPL_AUG_PREREGISTRATION.md): "
                       "met when the mean over agents reaches the criterion, otherwise not met (not measured "
                       "without the runs it compares); the interval is reported beside it",
@@ -49,12 +51,15 @@ COLUMNS = {
     "seeds": "distinct seeds among them", "unpaired": "units left out for want of a partner",
     "verdict": "by the rule of the claim's kind", "kind": "the rule applied (see the note)",
     "flag": "what limits the interval",
+    "low_objects": "95 % interval with the objects resampled too (a third level), low",
+    "high_objects": "the same, high", "verdict_objects": "the verdict that interval gives",
 }
 
 
 # -- loading ---------------------------------------------------------------------------------------------
 
-NOT_MEASURED = {"ours": np.nan, "low": np.nan, "high": np.nan, "units": 0, "seeds": 0, "unpaired": 0}
+NOT_MEASURED = {"ours": np.nan, "low": np.nan, "high": np.nan, "units": 0, "seeds": 0, "unpaired": 0,
+                "low_objects": np.nan, "high_objects": np.nan}
 RUN_KEY = ["task", "method", "arch", "object", "seed", "start", "light", "trial"]
 
 
@@ -121,18 +126,22 @@ def load_reach_runs(run_dirs) -> pd.DataFrame:
 
 # -- the paper's numbers -------------------------------------------------------------------------------
 
+WITHOUT_BASEBALL = ("baseball",)  # (d'): the one object floating on a small platform in I
+
+
 def _paper_mean(table, models, keys) -> float:
     return float(np.mean([table[m][k][0] for m in models for k in keys]))
 
 
 def paper_sides() -> dict:
     """Each claim's two sides from the paper's Tables I and II (means of success %): the claim's
-    number is the first minus the second, in percentage points."""
+    number is the first minus the second, in percentage points. Table I has no objects: (d')
+    leaves the baseball out of Table II's side only."""
     ohpl = [("OHPL", "base"), ("OHPL", "full")]
     scratch = [("Scratch", "base"), ("Scratch", "full")]
     starts, objects = MIDDLE_TOP + BOTTOM, list(PAPER_TABLE2[ohpl[0]])
     t1 = lambda models, keys=starts: _paper_mean(PAPER_TABLE1, models, keys)  # noqa: E731
-    t2 = lambda models: _paper_mean(PAPER_TABLE2, models, objects)  # noqa: E731
+    t2 = lambda models, keys=objects: _paper_mean(PAPER_TABLE2, models, keys)  # noqa: E731
     full, base = [ohpl[1]], [ohpl[0]]
     return {
         "a": (t1(full), t1(base)),
@@ -140,6 +149,7 @@ def paper_sides() -> dict:
         "b": (t2(full), t2(base)),
         "c": (t2(ohpl), t2(scratch)),
         "d": (t1(scratch), t2(scratch)),
+        "d'": (t1(scratch), t2(scratch, [o for o in objects if o not in WITHOUT_BASEBALL])),
         "e": (t1(ohpl, MIDDLE_TOP), t1(ohpl, BOTTOM)),
     }
 
@@ -154,32 +164,61 @@ def paper_numbers() -> dict:
 PAPER_ARCHS = {"arch": ("base", "full")}  # the paper's claims are about its two archs, never OHPL-aug
 OHPL, STATIC, MOVING = {"method": "ohpl", **PAPER_ARCHS}, {"task": "static"}, {"task": "moving"}
 PAIR_ARCH = ("object", "arch", "seed")
+STRATA = ("object", "arch")
+
+
+@dataclass(frozen=True)
+class Claim:
+    """A claim's row heading: its id, the paper's words and where, what is measured, the rule's kind."""
+
+    claim: str
+    statement: str
+    source: str
+    contrast: str
+    kind: str
+
+
+@dataclass(frozen=True)
+class Contrast(Claim):
+    """A claim measured as a contrast: ``terms`` (weight, selection) paired by ``pair_on``, or with
+    ``pair_on=None`` the first term's agents against the second's, stratified by ``STRATA``
+    (methods whose seed numbers mean nothing across them); ``drop_objects`` left out."""
+
+    pair_on: tuple | None
+    terms: tuple
+    drop_objects: tuple = ()
+
+
+_D_TERMS = ((1, {**STATIC, "method": "scratch"}), (-1, {**MOVING, "method": "scratch"}))
+_D_STATEMENT = "Scratch models show significant performance decrease when they are deployed to the moving object " \
+               "reaching task"
 CONTRASTS = [
-    ("a", "OHPL-full, with the additional dynamic filter, records better success rates than OHPL-base on average",
-     "Sec. IV-C, Table I", "OHPL static success, full - base (pp)", "difference", stats.PAIR_ON,
-     [(1, {**OHPL, **STATIC, "arch": "full"}), (-1, {**OHPL, **STATIC, "arch": "base"})]),
-    ("a'", "... by achieving better performance in bottom cases",
-     "Sec. IV-C, Table I", "OHPL static full - base at B/BL/BR minus at the middle and top starts (pp)",
-     "difference", stats.PAIR_ON,
-     [(1, {**OHPL, **STATIC, "arch": "full", "start": BOTTOM}),
-      (-1, {**OHPL, **STATIC, "arch": "base", "start": BOTTOM}),
-            (-1, {**OHPL, **STATIC, "arch": "full", "start": MIDDLE_TOP}),
-            (1, {**OHPL, **STATIC, "arch": "base", "start": MIDDLE_TOP})]),
-    ("b", "the network has better generalisation when the agent is deployed to perform static and moving "
-          "object reaching task", "Sec. V, Table II", "OHPL moving success, full - base (pp)", "difference",
-     stats.PAIR_ON, [(1, {**OHPL, **MOVING, "arch": "full"}), (-1, {**OHPL, **MOVING, "arch": "base"})]),
-    ("c", "OHPL agents ... generally show good performance and are competitive to the Scratch agents",
-     "Sec. IV-C, Table II", "moving success, OHPL - Scratch, both archs, paired by object, arch, seed (pp)",
-     "competitive", PAIR_ARCH, [(1, {**MOVING, **OHPL}), (-1, {**MOVING, "method": "scratch"})]),
-    ("d", "Scratch models show significant performance decrease when they are deployed to the moving object "
-          "reaching task", "Sec. IV-C, Tables I-II",
-     "Scratch success, static - moving, both archs, paired by object, arch, seed (pp)",
-     "difference", PAIR_ARCH, [(1, {**STATIC, "method": "scratch"}), (-1, {**MOVING, "method": "scratch"})]),
-    ("e", "The OHPL agents ... show good results when the initial position is top ... or middle ..., while "
-          "showing low success rates in bottom cases", "Sec. IV-C, Table I",
-     "OHPL static success, middle and top starts - bottom starts, both archs, paired by object, arch, seed (pp)",
-     "difference", PAIR_ARCH,
-     [(1, {**OHPL, **STATIC, "start": MIDDLE_TOP}), (-1, {**OHPL, **STATIC, "start": BOTTOM})]),
+    Contrast("a", "OHPL-full, with the additional dynamic filter, records better success rates than OHPL-base on "
+             "average", "Sec. IV-C, Table I", "OHPL static success, full - base (pp)", "difference", stats.PAIR_ON,
+             ((1, {**OHPL, **STATIC, "arch": "full"}), (-1, {**OHPL, **STATIC, "arch": "base"}))),
+    Contrast("a'", "... by achieving better performance in bottom cases", "Sec. IV-C, Table I",
+             "OHPL static full - base at B/BL/BR minus at the middle and top starts (pp)", "difference",
+             stats.PAIR_ON, ((1, {**OHPL, **STATIC, "arch": "full", "start": BOTTOM}),
+                             (-1, {**OHPL, **STATIC, "arch": "base", "start": BOTTOM}),
+                             (-1, {**OHPL, **STATIC, "arch": "full", "start": MIDDLE_TOP}),
+                             (1, {**OHPL, **STATIC, "arch": "base", "start": MIDDLE_TOP}))),
+    Contrast("b", "the network has better generalisation when the agent is deployed to perform static and moving "
+             "object reaching task", "Sec. V, Table II", "OHPL moving success, full - base (pp)", "difference",
+             stats.PAIR_ON, ((1, {**OHPL, **MOVING, "arch": "full"}), (-1, {**OHPL, **MOVING, "arch": "base"}))),
+    Contrast("c", "OHPL agents ... generally show good performance and are competitive to the Scratch agents",
+             "Sec. IV-C, Table II", "moving success, OHPL - Scratch, every agent of both archs against every "
+             "agent of the other method, stratified by object and arch (pp)", "competitive", None,
+             ((1, {**MOVING, **OHPL}), (-1, {**MOVING, "method": "scratch"}))),
+    Contrast("d", _D_STATEMENT, "Sec. IV-C, Tables I-II",
+             "Scratch success, static - moving, both archs, paired by object, arch, seed (pp)", "difference",
+             PAIR_ARCH, _D_TERMS),
+    Contrast("d'", _D_STATEMENT, "Sec. IV-C, Tables I-II", "(d) on the objects other than the baseball (pp)",
+             "difference", PAIR_ARCH, _D_TERMS, WITHOUT_BASEBALL),
+    Contrast("e", "The OHPL agents ... show good results when the initial position is top ... or middle ..., "
+             "while showing low success rates in bottom cases", "Sec. IV-C, Table I",
+             "OHPL static success, middle and top starts - bottom starts, both archs, paired by object, arch, "
+             "seed (pp)", "difference", PAIR_ARCH,
+             ((1, {**OHPL, **STATIC, "start": MIDDLE_TOP}), (-1, {**OHPL, **STATIC, "start": BOTTOM}))),
 ]
 
 
@@ -188,81 +227,129 @@ def verdict(kind: str, low: float, high: float, paper: float | tuple) -> str:
     if kind == "difference":
         sign = 1.0 if paper >= 0 else -1.0
         lo, hi = sorted((sign * low, sign * high))
-        return "supported" if lo > 0 else "contradicted" if hi < 0 else "not supported"
+        if lo > 0 or hi < 0:
+            return "supported" if lo > 0 else "contradicted"
+        return "inconclusive" if lo <= abs(paper) <= hi else "excludes the paper's effect"
     if kind == "competitive":
         return ("supported" if low > -COMPETITIVE_MARGIN else "contradicted" if high < -COMPETITIVE_MARGIN
-                else "not supported")
+                else "inconclusive")
     if kind == "share":
         return "supported" if paper / SHARE_FACTOR <= low and high <= paper * SHARE_FACTOR else "contradicted"
     lo_p, hi_p = paper
     return "supported" if lo_p <= low and high <= hi_p else "contradicted" if high < lo_p or low > hi_p \
-        else "not supported"
+        else "inconclusive"
 
 
-def _row(claim, statement, source, contrast, kind, paper, paper_text, ours: dict, flag: str) -> dict:
-    result = verdict(kind, ours["low"], ours["high"], paper) if ours["units"] else "not measured"
-    return {"claim": claim, "statement": statement, "source": source, "contrast": contrast, "paper": paper_text,
-            **{k: ours[k] for k in ("ours", "low", "high", "units", "seeds", "unpaired")},
-            "verdict": result, "kind": kind, "flag": flag}
+def _row(spec: Claim, paper, paper_text, ours: dict, flag: str) -> dict:
+    measured = bool(ours["units"])
+    result = verdict(spec.kind, ours["low"], ours["high"], paper) if measured else "not measured"
+    robust = (verdict(spec.kind, ours["low_objects"], ours["high_objects"], paper)
+              if measured and not np.isnan(ours["low_objects"]) else "not measured")
+    return {"claim": spec.claim, "statement": spec.statement, "source": spec.source, "contrast": spec.contrast,
+            "paper": paper_text, **{k: ours[k] for k in ("ours", "low", "high", "units", "seeds", "unpaired")},
+            "verdict": result, "kind": spec.kind, "flag": flag,
+            **{k: ours[k] for k in ("low_objects", "high_objects")}, "verdict_objects": robust}
 
 
-def _contrast_row(runs, spec, sides, resamples, seed):
-    claim, statement, source, contrast, kind, pair_on, terms = spec
-    paper = sides[0] - sides[1]
-    text = f"{paper:+.1f} = {sides[0]:.1f} - {sides[1]:.1f}" if claim != "a'" else \
-        f"{paper:+.1f} = ({sides[0]:+.1f}) - ({sides[1]:+.1f})"
-    absent = [where for _, where in terms if not stats.selects(runs, where)]
-    if absent:  # a claim whose runs the study lacks is reported as not measured
-        return _row(claim, statement, source, contrast, kind, paper, text, NOT_MEASURED,
-                    f"not measured: no runs with {absent[0]}")
-    res = stats.paired_contrast(runs, terms, pair_on=pair_on, resamples=resamples, seed=seed).iloc[0]
+def _paired(runs, spec: Contrast, resamples, seed) -> tuple[dict, str]:
+    paired, unpaired = stats.pair_scores(runs, spec.terms, spec.pair_on)
+    weights = [w for w, _ in spec.terms]
+    res = stats.bootstrap_contrast(paired, weights, resamples, seed)
+    wide = stats.bootstrap_contrast(paired, weights, resamples, seed, objects=True)
+    seeds = int(paired["seed"].nunique()) if "seed" in paired else 1
+    ours = {"ours": 100 * res["mean"], "low": 100 * res["low"], "high": 100 * res["high"], "units": res["pairs"],
+            "seeds": seeds, "unpaired": len(unpaired), "low_objects": 100 * wide["low"],
+            "high_objects": 100 * wide["high"]}
+    return ours, stats.interval_flag(res["pairs"], seeds, "pair")
+
+
+def _stratified(runs, spec: Contrast, resamples, seed) -> tuple[dict, str]:
+    sides = [stats.agent_scores(runs[stats.select(runs, where)]) for _, where in spec.terms]
+    res = stats.stratified_difference(*sides, STRATA, resamples, seed)
+    wide = stats.stratified_difference(*sides, STRATA, resamples, seed, objects=True)
+    seeds = int(pd.concat(sides)["seed"].nunique())
     ours = {"ours": 100 * res["mean"], "low": 100 * res["low"], "high": 100 * res["high"],
-            "units": int(res["pairs"]), "seeds": int(res["seeds"]), "unpaired": int(res["unpaired"])}
-    return _row(claim, statement, source, contrast, kind, paper, text, ours, res["flag"])
+            "units": sum(res["agents"]), "seeds": seeds, "unpaired": res["unmatched"],
+            "low_objects": 100 * wide["low"], "high_objects": 100 * wide["high"]}
+    return ours, f"unpaired: {res['agents'][0]} agents against {res['agents'][1]} in {res['strata']} strata"
+
+
+def _contrast_row(runs, spec: Contrast, sides, resamples, seed):
+    paper = sides[0] - sides[1]
+    text = f"{paper:+.1f} = {sides[0]:.1f} - {sides[1]:.1f}" if spec.claim != "a'" else \
+        f"{paper:+.1f} = ({sides[0]:+.1f}) - ({sides[1]:+.1f})"
+    if spec.drop_objects and "object" in runs.columns:
+        runs = runs[~runs["object"].isin(spec.drop_objects)]
+    absent = [where for _, where in spec.terms if not stats.selects(runs, where)]
+    if absent:  # a claim whose runs the study lacks is reported as not measured
+        return _row(spec, paper, text, NOT_MEASURED, f"not measured: no runs with {absent[0]}")
+    ours, flag = (_paired if spec.pair_on else _stratified)(runs, spec, resamples, seed)
+    return _row(spec, paper, text, ours, flag)
+
+
+SHARE = Claim("f", "the dynamic filter makes 0.01% parameter increase to the total number of parameters",
+              "Sec. IV-B, Sec. V", "dynamic filter's share of the full network's parameters (%)", "share")
+STEPS_BAND = f"{PAPER_STEPS[0]:g}-{PAPER_STEPS[1]:g}"
 
 
 def _share_row(share_pct: float):
-    ours = {"ours": share_pct, "low": share_pct, "high": share_pct, "units": 1, "seeds": 0, "unpaired": 0}
-    return _row("f", "the dynamic filter makes 0.01% parameter increase to the total number of parameters",
-                "Sec. IV-B, Sec. V", "dynamic filter's share of the full network's parameters (%)", "share",
-                PAPER_SHARE, f"{PAPER_SHARE:g}", ours, "exact count")
+    ours = {"ours": share_pct, "low": share_pct, "high": share_pct, "units": 1, "seeds": 0, "unpaired": 0,
+            "low_objects": share_pct, "high_objects": share_pct}  # no sampling error at any level
+    return _row(SHARE, PAPER_SHARE, f"{PAPER_SHARE:g}", ours, "exact count")
+
+
+def _band_row(spec: Claim, values: pd.DataFrame, column: str, resamples: int, seed: int, flag: str):
+    """Mean of ``column`` over ``values``' rows (agents or captures), resampled over them, and over
+    objects then them; ``units``: rows, ``seeds``: distinct seeds."""
+    x = values[column].to_numpy(dtype=float)
+    low, high = stats.mean_interval(x, None, resamples, seed)
+    low_o, high_o = stats.mean_interval(x, values["object"].to_numpy(), resamples, seed)
+    seeds = int(values["seed"].nunique()) if "seed" in values.columns else 0  # 0: not agents
+    ours = {"ours": float(x.mean()), "low": low, "high": high, "units": len(x), "seeds": seeds, "unpaired": 0,
+            "low_objects": low_o, "high_objects": high_o}
+    return _row(spec, PAPER_STEPS, STEPS_BAND, ours, flag + ("; one seed" if seeds == 1 else ""))
 
 
 def _steps_row(proxy: pd.DataFrame, column: str, resamples: int, seed: int):
     if column not in proxy.columns:
         raise ValueError(f"the proxy table lacks column {column!r}")
-    steps = proxy[column].dropna().to_numpy(dtype=float)
-    statement, source = "the localisation can be achieved in 7-15 steps", "Sec. III-D, IV-A"
-    contrast, band = f"proxy agents' mean steps to success ({column})", f"{PAPER_STEPS[0]:g}-{PAPER_STEPS[1]:g}"
-    if steps.size == 0:  # no agent ever succeeded on the proxy (e.g. a smoke run), or only OHPL-aug's
+    spec = Claim("g'", "the localisation can be achieved in 7-15 steps", "Sec. IV-A",
+                 f"proxy agents' mean steps to success ({column})", "band")
+    done = proxy.dropna(subset=[column])
+    if done.empty:  # no agent ever succeeded on the proxy (e.g. a smoke run), or only OHPL-aug's
         why = "no proxy agent succeeded" if len(proxy) else "no OHPL base or full proxy agents"
-        return _row("g", statement, source, contrast, "band", PAPER_STEPS, band, NOT_MEASURED,
-                    f"not measured: {why}")
-    rng = np.random.default_rng(seed)
-    boot = steps[rng.integers(steps.size, size=(resamples, steps.size))].mean(axis=1)
-    low, high = np.quantile(boot, [(1 - stats.LEVEL) / 2, (1 + stats.LEVEL) / 2])
-    seeds = int(proxy["seed"].nunique()) if "seed" in proxy.columns else 1
-    ours = {"ours": float(steps.mean()), "low": float(low), "high": float(high), "units": int(steps.size),
-            "seeds": seeds, "unpaired": 0}
-    flag = "agents' mean steps resampled over agents (one level)" + ("; one seed" if seeds == 1 else "")
-    return _row("g", statement, source, contrast, "band", PAPER_STEPS, band, ours, flag)
+        return _row(spec, PAPER_STEPS, STEPS_BAND, NOT_MEASURED, f"not measured: {why}")
+    return _band_row(spec, done, column, resamples, seed, "agents' mean steps resampled over agents")
+
+
+def _distance_row(oracle: pd.DataFrame, resamples: int, seed: int):
+    """(g): how far the proxy's starts lie from the goal, as the oracle policy walks it."""
+    spec = Claim("g", "the goal in our environment is around 7-15 steps far away", "Sec. III-D",
+                 "the oracle policy's mean steps to success from the proxy's start boxes, per capture", "band")
+    per_capture = oracle.groupby("object", sort=True)["steps"].mean().reset_index()
+    return _band_row(spec, per_capture, "steps", resamples, seed,
+                     f"captures' means over {len(oracle) // max(len(per_capture), 1)} starts each, resampled "
+                     "over captures; a property of the protocol, not of agents")
 
 
 def claims_table(runs: pd.DataFrame, proxy: pd.DataFrame | None = None, filter_share: float | None = None,
-                 steps_column: str = PROXY_STEPS, resamples: int = stats.RESAMPLES, seed: int = 0) -> pd.DataFrame:
+                 oracle: pd.DataFrame | None = None, resamples: int = stats.RESAMPLES, seed: int = 0) -> pd.DataFrame:
     """One row per claim (columns: ``COLUMNS``). ``runs``: reach runs of both tasks (``load_reach_runs``);
-    ``proxy``: one row per proxy agent with ``steps_column``; ``filter_share``: the filter's share of
-    the full network's parameters (a fraction), measured from ``ohpl.proxy.network`` when not given."""
+    ``proxy``: one row per proxy agent with ``PROXY_STEPS``; ``filter_share``: the filter's share of
+    the full network's parameters (a fraction), measured from ``ohpl.proxy.network`` when not given;
+    ``oracle``: the oracle's steps to success (``object``, ``steps``) from the run's proxy starts."""
     if filter_share is None:
         from ohpl.proxy.network import QNetwork, parameter_counts  # deferred: PyTorch
 
         filter_share = parameter_counts(QNetwork("full"))["filter_share"]
     sides = paper_sides()
-    rows = [_contrast_row(runs, spec, sides[spec[0]], resamples, seed) for spec in CONTRASTS]
+    rows = [_contrast_row(runs, spec, sides[spec.claim], resamples, seed) for spec in CONTRASTS]
     rows.append(_share_row(100 * filter_share))
+    if oracle is not None:
+        rows.append(_distance_row(oracle, resamples, seed))
     if proxy is not None:  # the paper's claim, of OHPL base and full: OHPL-aug's agents have rows of their own
         paper_archs = proxy[proxy["arch"] != AUG_ARCH] if "arch" in proxy.columns else proxy
-        rows.append(_steps_row(paper_archs, steps_column, resamples, seed))
+        rows.append(_steps_row(paper_archs, PROXY_STEPS, resamples, seed))
     if stats.selects(runs, {"method": "ohpl", "arch": AUG_ARCH}):
         rows += preregistered_aug_rows(runs, resamples, seed)
     return pd.DataFrame(rows, columns=list(COLUMNS))
@@ -318,7 +405,7 @@ def _pre_row(claim, statement, contrast, ours: dict, ok: bool, flag: str) -> dic
     return {"claim": claim, "statement": statement, "source": PREREGISTRATION, "contrast": contrast,
             "paper": "— (beyond the paper)", **ours,
             "verdict": ("met" if ok else "not met") if ours["units"] else "not measured",
-            "kind": "pre-registered", "flag": flag}
+            "kind": "pre-registered", "flag": flag, "verdict_objects": "— (criteria as registered)"}
 
 
 def claims_note(resamples: int = stats.RESAMPLES) -> str:

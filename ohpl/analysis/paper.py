@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from statistics import fmean
 
-from ohpl.proxy.task import START_ROWS, STARTS
+from ohpl.proxy.task import START_ROWS, START_STEPS, STARTS
 
 MIDDLE_TOP = START_ROWS["middle"] + START_ROWS["top"]
 BOTTOM = START_ROWS["bottom"]
@@ -38,7 +38,7 @@ _TABLE2_ROWS = {
 PAPER_TABLE2 = {m: dict(zip(TABLE2_OBJECTS, v)) for m, v in _TABLE2_ROWS.items()}
 
 PAPER_SHARE = 0.01  # %: the dynamic filter's share of the full network's parameters (Sec. IV-B and V)
-PAPER_STEPS = (7.0, 15.0)  # steps to localise the object (Sec. III-D and IV-A)
+PAPER_STEPS = tuple(map(float, START_STEPS))  # steps to localise the object (Sec. III-D and IV-A)
 
 # The range of OHPL-full's success from the bottom starts B, BL, BR (Table I).
 PAPER_BOTTOM = (min(PAPER_TABLE1["OHPL", "full"][s][0] for s in BOTTOM),

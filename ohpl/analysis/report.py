@@ -184,9 +184,10 @@ def views_figure(capture_dirs, titles, starts=("BL", "BR", "TL", "TR"), light="l
 
 
 def curves_figure(histories: dict, window: int = 30, ylabel: str = "success rate", ncols: int = 4):
-    """One panel per object, a line per arch: success averaged over the past ``window`` episodes.
+    """One panel per object, a line per arch: success averaged over the past ``window`` episodes;
+    with several seeds, the mean over seeds and a band from the lowest to the highest seed.
 
-    ``histories``: ``{object: {arch: DataFrame with a 'success' column}}``."""
+    ``histories``: ``{object: {arch: DataFrame with a 'success' column, or a list of them (one a seed)}}``."""
     import matplotlib.pyplot as plt  # deferred: matplotlib
 
     n = len(histories)
@@ -194,8 +195,15 @@ def curves_figure(histories: dict, window: int = 30, ylabel: str = "success rate
     nrows = int(np.ceil(n / ncols))
     fig, axes = plt.subplots(nrows, ncols, figsize=(2.6 * ncols + 0.4, 2.2 * nrows + 0.7), squeeze=False, sharey=True)
     for ax, (obj, per_arch) in zip(axes.flat, histories.items()):
-        for arch, hist in per_arch.items():
-            ax.plot(np.arange(len(hist)), running_success(hist["success"], window), label=arch)
+        for arch, hists in per_arch.items():
+            hists = [hists] if isinstance(hists, pd.DataFrame) else list(hists)
+            length = min(len(h) for h in hists)
+            curves = np.stack([running_success(h["success"], window)[:length] for h in hists])
+            label = arch if len(hists) == 1 else f"{arch} ({len(hists)} seeds)"
+            line, = ax.plot(np.arange(length), curves.mean(axis=0), label=label)
+            if len(hists) > 1:
+                ax.fill_between(np.arange(length), curves.min(axis=0), curves.max(axis=0), color=line.get_color(),
+                                alpha=0.2, lw=0)
         ax.set_title(obj, fontsize=9)
         ax.set_ylim(0, 1.02)
         ax.set_xlabel("episode", fontsize=8)

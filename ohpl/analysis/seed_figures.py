@@ -22,8 +22,9 @@ from ohpl.analysis import stats  # noqa: E402
 from ohpl.analysis.paper import PAPER_TABLE1, PAPER_TABLE2, TABLE2_OBJECTS  # noqa: E402
 from ohpl.analysis.report import METHOD_NAMES, MODELS, STARTS, save_figure  # noqa: E402
 from ohpl.provenance.manifest import atomic_write, write_text  # noqa: E402
+from ohpl.proxy.augment import AUG_ARCH  # noqa: E402
 
-COLOURS = {m: f"C{i}" for i, m in enumerate(MODELS)}
+COLOURS = {m: f"C{i}" for i, m in enumerate(MODELS + ((METHOD_NAMES["ohpl"], AUG_ARCH),))}  # as the sweeps' lines
 
 
 def _objects(runs: pd.DataFrame) -> list[str]:
@@ -72,7 +73,8 @@ def _task(runs: pd.DataFrame, task: str) -> pd.DataFrame:
 def table_figure(runs: pd.DataFrame, column: str, columns, paper: dict, title: str,
                  resamples: int = stats.RESAMPLES, seed: int = 0):
     """Success % per ``column`` value and model: mean over agents with its 95 % interval (filled
-    marker and bar), the paper's value (open marker just right of it); the agents a cell in the legend."""
+    marker and bar; an open circle where every agent scored the same, so the bootstrap has no
+    spread to show), the paper's value (open diamond just right of it); the agents a cell in the legend."""
     cells = stats.cell_stats(runs, ["method", "arch", column], resamples, seed)
     models = _models(runs)
     fig, ax = plt.subplots(figsize=(1.0 * len(columns) + 2.5, 3.8))
@@ -85,9 +87,12 @@ def table_figure(runs: pd.DataFrame, column: str, columns, paper: dict, title: s
         count = f"{hi} agent{'s' * (hi > 1)}" if lo == hi else f"{lo}-{hi} agents"
         ax.errorbar(x, 100 * c["mean"], yerr=err, fmt="o", ms=4, capsize=2, color=COLOURS.get(model),
                     label=f"{model[0]}-{model[1]} ({count} a cell)")
+        alike = (c["low"] == c["high"]).to_numpy()  # every agent scored the same: no spread to resample
+        ax.plot(x[alike], 100 * c["mean"][alike], "o", ms=7, mfc="white", color=COLOURS.get(model), zorder=3)
         ref = [paper.get(model, {}).get(col, (np.nan,))[0] for col in columns]
         ax.plot(x + width / 3, ref, "D", ms=5, mfc="none", color=COLOURS.get(model))
     ax.plot([], [], "D", ms=5, mfc="none", color="0.3", label="paper")
+    ax.plot([], [], "o", ms=7, mfc="white", color="0.3", label="every agent alike: an interval of no\nwidth, not certainty")
     ax.set_xticks(np.arange(len(columns)), [str(c) for c in columns])
     ax.set_ylim(-3, 103)
     ax.set_ylabel("success % (mean over agents, 95 % CI)")
@@ -123,7 +128,7 @@ def seed_spread_figure(runs: pd.DataFrame):
             s = _model_rows(scores, model)
             pos = _by_seed(s, objects, (i - (len(models) - 1) / 2) * width, width)
             ax.scatter(pos, 100 * s["score"], s=14, color=COLOURS.get(model), alpha=0.8,
-                       label=f"{model[0]}-{model[1]}", zorder=3)
+                       label=f"{model[0]}-{model[1]} ({len(s)} agents, {s['seed'].nunique()} seeds)", zorder=3)
             for obj, mean in s.groupby("object", sort=False)["score"].mean().items():
                 x = objects.index(obj) + (i - (len(models) - 1) / 2) * width
                 ax.hlines(100 * mean, x - width / 2, x + width / 2, color=COLOURS.get(model), lw=1)

@@ -19,6 +19,13 @@ Input: a runs frame, one row an episode, with ``success`` (0/1) and the agent's 
   interval.
 - Paired contrasts pair agents by ``pair_on`` (default object and seed): only units present in every
   term are paired, the others are counted in ``unpaired`` and left out.
+- A difference between methods whose seeds mean nothing across them (OHPL and Scratch) is not
+  paired: ``stratified_difference`` compares every agent of one side with every agent of the
+  other within strata (object and arch) and averages the strata.
+- Every interval above conditions on the objects. With ``objects=True`` the objects are resampled
+  too, as a third level above the agents (or pairs): each resample draws the objects with
+  replacement, and for each drawn object its own agents and runs afresh. The number is then a
+  mean over objects, equal to the mean over agents when every object has as many.
 """
 
 from __future__ import annotations
@@ -200,20 +207,99 @@ def pair_scores(runs: pd.DataFrame, terms, pair_on=PAIR_ON, by=()) -> tuple[pd.D
     return paired, unpaired
 
 
+def _contrast_draws(paired: pd.DataFrame, weights, draws: int, rng) -> np.ndarray:
+    """``draws`` resampled mean contrasts over ``paired``'s units (units, then runs in every term)."""
+    idx = rng.integers(len(paired), size=(draws, len(paired)))
+    boot = sum(w * _resample(paired[f"k{i}"].to_numpy(), paired[f"n{i}"].to_numpy(), idx, rng)
+               for i, w in enumerate(weights))
+    return boot.mean(axis=1)
+
+
+def _over_objects(frame: pd.DataFrame, draw_object, resamples: int, rng) -> np.ndarray:
+    """The objects as a third level: ``resamples`` means over objects drawn with replacement, each
+    drawn object's number resampled afresh by ``draw_object(rows_of_the_object, draws, rng)``."""
+    if "object" not in frame.columns:
+        raise ValueError("resampling objects needs an object column")
+    groups = [g for _, g in frame.groupby("object", sort=True)]
+    m = len(groups)
+    inner = np.stack([draw_object(g, m * resamples, rng).reshape(m, resamples) for g in groups])  # object, slot, resample
+    picked = rng.integers(m, size=(resamples, m))
+    return inner[picked, np.arange(m)[None, :], np.arange(resamples)[:, None]].mean(axis=1)
+
+
 def bootstrap_contrast(paired: pd.DataFrame, weights, resamples: int = RESAMPLES, seed: int = 0,
-                       level: float = LEVEL) -> dict:
+                       level: float = LEVEL, objects: bool = False) -> dict:
     """Mean contrast over paired units (from ``pair_scores``) and its two-level bootstrap interval:
-    resample units, then each unit's runs within every term."""
+    resample units, then each unit's runs within every term; ``objects``: objects first (three levels)."""
     if len(paired) == 0:
         raise ValueError("no unit has runs in every term of the contrast")
     if resamples < 1:
         raise ValueError(f"resamples must be at least 1, got {resamples}")
     rng = np.random.default_rng(seed)
-    idx = rng.integers(len(paired), size=(resamples, len(paired)))
-    boot = sum(w * _resample(paired[f"k{i}"].to_numpy(), paired[f"n{i}"].to_numpy(), idx, rng)
-               for i, w in enumerate(weights))
-    low, high = _interval(boot.mean(axis=1), level)
+    if objects:
+        boot = _over_objects(paired, lambda g, draws, r: _contrast_draws(g, weights, draws, r), resamples, rng)
+    else:
+        boot = _contrast_draws(paired, weights, resamples, rng)
+    low, high = _interval(boot, level)
     return {"pairs": len(paired), "mean": round(float(paired["diff"].mean()), 12), "low": low, "high": high}
+
+
+def mean_interval(values, objects=None, resamples: int = RESAMPLES, seed: int = 0,
+                  level: float = LEVEL) -> tuple[float, float]:
+    """Interval of the mean of per-unit ``values`` (one number per agent or capture, no runs below
+    them): the units resampled, or with ``objects`` (each unit's object) the objects, then their units."""
+    x = np.asarray(values, dtype=float)
+    if x.size == 0:
+        raise ValueError("mean_interval needs at least one value")
+    rng = np.random.default_rng(seed)
+    if objects is None:
+        return _interval(x[rng.integers(x.size, size=(resamples, x.size))].mean(axis=1), level)
+    frame = pd.DataFrame({"object": objects, "x": x})
+
+    def draw_object(g, draws, r):
+        v = g["x"].to_numpy()
+        return v[r.integers(v.size, size=(draws, v.size))].mean(axis=1)
+    return _interval(_over_objects(frame, draw_object, resamples, rng), level)
+
+
+def _stratum_draws(a: pd.DataFrame, b: pd.DataFrame, draws: int, rng) -> np.ndarray:
+    """Resampled (mean over ``a``'s agents) - (mean over ``b``'s), two-level on each side."""
+    sides = []
+    for g in (a, b):
+        k, n = g["k"].to_numpy(), g["n"].to_numpy()
+        sides.append(_resample(k, n, rng.integers(len(g), size=(draws, len(g))), rng).mean(axis=1))
+    return sides[0] - sides[1]
+
+
+def stratified_difference(a: pd.DataFrame, b: pd.DataFrame, strata=("object", "arch"), resamples: int = RESAMPLES,
+                          seed: int = 0, level: float = LEVEL, objects: bool = False) -> dict:
+    """Mean over strata of (mean over ``a``'s agents - mean over ``b``'s), for two sets of agents
+    (``agent_scores`` frames with ``k``, ``n`` and the ``strata`` columns) that share no agent and
+    whose seeds are not comparable: every agent of one side against every agent of the other in
+    its stratum. Strata that only one side has are counted in ``unmatched`` and left out. Each side
+    of a stratum is resampled on its own (agents, then runs); ``objects``: objects first."""
+    strata = list(strata)
+    if resamples < 1:
+        raise ValueError(f"resamples must be at least 1, got {resamples}")
+    keys = [set(map(tuple, g[strata].to_numpy())) for g in (a, b)]
+    common = sorted(keys[0] & keys[1])
+    if not common:
+        raise ValueError(f"the two sides share no stratum of {', '.join(strata)}")
+    cells = [tuple(g[(g[strata] == pd.Series(key, index=strata)).all(axis=1)] for g in (a, b)) for key in common]
+    point = float(np.mean([ga["score"].mean() - gb["score"].mean() for ga, gb in cells]))
+    rng = np.random.default_rng(seed)
+    if objects:
+        frame = pd.DataFrame({"object": [dict(zip(strata, key))["object"] for key in common], "cell": range(len(common))})
+
+        def draw_object(g, draws, r):
+            return np.mean([_stratum_draws(*cells[c], draws, r) for c in g["cell"]], axis=0)
+        boot = _over_objects(frame, draw_object, resamples, rng)
+    else:
+        boot = np.mean([_stratum_draws(ga, gb, resamples, rng) for ga, gb in cells], axis=0)
+    low, high = _interval(boot, level)
+    return {"mean": round(point, 12), "low": low, "high": high, "strata": len(common),
+            "agents": (int(sum(len(ga) for ga, _ in cells)), int(sum(len(gb) for _, gb in cells))),
+            "unmatched": len(keys[0] ^ keys[1])}
 
 
 def paired_contrast(runs: pd.DataFrame, terms, pair_on=PAIR_ON, by=(), resamples: int = RESAMPLES,

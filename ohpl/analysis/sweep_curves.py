@@ -6,6 +6,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
+
 from ohpl.analysis import report, stats
 from ohpl.analysis.paper import PAPER_BOTTOM, PAPER_SCRATCH_MOVING
 from ohpl.provenance.layout import object_label
@@ -70,19 +72,25 @@ def scratch_note(frame) -> str:
 
 
 def curve_figure(table, sweep: str, lights: int = 3):
-    """Success against the sweep's value, one line per model with its interval band over agents
-    (runs from the 9 starts under ``lights`` lights); the offset sweep has one panel per start row,
+    """Success against the sweep's value, one line per model with its 95 % interval over agents
+    (runs from the 9 starts under ``lights`` lights), the models side by side at each value, the
+    agents of each in the legend; the offset sweep has one panel per start row,
     with the paper's bottom-row range and the default offset marked; the speed sweep marks the
     paper's Scratch moving success."""
     import matplotlib.pyplot as plt  # deferred: matplotlib
 
     panels = list(ROWS) if sweep == "offset" else [None]
     fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels) + 1.5, 3.6), sharey=True, squeeze=False)
+    values = sorted(table["value"].unique())
+    dodge = 0.6 * (min(np.diff(values)) if len(values) > 1 else 1.0) / max(table.groupby(["method", "arch"]).ngroups, 1)
     for ax, row in zip(axes[0], panels):
         cells = table if row is None else table[table["row"] == row]
-        for (method, arch), g in cells.groupby(["method", "arch"], sort=False):
-            line, = ax.plot(g["value"], g["mean"], "o-", label=_label(method, arch), lw=1.5, ms=4)
-            ax.fill_between(g["value"], g["low"], g["high"], color=line.get_color(), alpha=0.15)
+        models = list(cells.groupby(["method", "arch"], sort=False))
+        for i, ((method, arch), g) in enumerate(models):
+            x = g["value"] + (i - (len(models) - 1) / 2) * dodge  # side by side: no interval hides another
+            agents = int(g["agents"].max())
+            ax.errorbar(x, g["mean"], yerr=[g["mean"] - g["low"], g["high"] - g["mean"]], fmt="o-", lw=1.2, ms=4,
+                        capsize=2, elinewidth=1, label=f"{_label(method, arch)} ({agents} agents)")
         if row == "bottom":
             ax.axhspan(*PAPER_BOTTOM, color="0.5", alpha=0.12, label="paper OHPL-full, B/BL/BR")
         if sweep == "speed":

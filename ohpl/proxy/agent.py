@@ -29,12 +29,14 @@ from ohpl.provenance.code_digest import module_digest
 from ohpl.provenance.layout import history_csv_path, partial_path
 from ohpl.provenance.manifest import atomic_write, provenance, write_text
 from ohpl.proxy.augment import settings as augment_settings
-from ohpl.proxy.defaults import CHECKPOINT_EVERY, EPISODES
+from ohpl.proxy.defaults import CHECKPOINT_EVERY, DEFAULT_START_BOX, EPISODES
 from ohpl.proxy.env import TRAIN_MARGIN, LocalisationEnv
 from ohpl.proxy.network import ARCHS, QNetwork
+from ohpl.proxy.starts import check_start_box
 from ohpl.proxy.task import T_MAX
 
 FORMAT = "ohpl-agent/2"  # 2: zero-centred inputs (QNetwork.prepare); a format-1 agent must be trained again
+LEGACY_START_BOX = "any"  # an agent whose config names no start boxes was trained from any box (ohpl.proxy.starts)
 HISTORY_COLUMNS = ("episode", "return", "steps", "success", "final_jaccard", "eps", "lr", "loss", "wall_s")
 
 
@@ -52,6 +54,7 @@ class DQNConfig:
     replay_size: int = 5000
     learning_starts: int = 200  # transitions stored before the first update (the paper gives none)
     target_update: int = 200  # steps between target-network syncs (the paper gives none)
+    start_box: str = DEFAULT_START_BOX  # the proxy episodes' start boxes (ohpl.proxy.starts; Scratch has none)
     eps_start: float = 0.95
     eps_end: float = 0.05
     eps_anneal: float = 0.5  # fraction of the episodes over which eps decays exponentially to eps_end
@@ -62,6 +65,7 @@ class DQNConfig:
     def __post_init__(self):
         if self.arch not in ARCHS:
             raise ValueError(f"arch must be one of {', '.join(ARCHS)}, got {self.arch!r}")
+        check_start_box(self.start_box)
         for name in ("episodes", "t_max", "batch_size", "replay_size", "target_update", "checkpoint_every"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
@@ -275,7 +279,7 @@ def load_agent(path, device="cpu") -> Agent:
     """The agent in ``path`` (saved with CPU tensors), its network on ``device``."""
     ckpt = read_checkpoint(path)
     try:
-        config = DQNConfig.from_dict(ckpt["config"])
+        config = DQNConfig.from_dict({"start_box": LEGACY_START_BOX, **ckpt["config"]})
     except (TypeError, ValueError) as err:
         raise ValueError(f"{path} holds an invalid DQN config: {err}") from None
     net = QNetwork(config.arch)
@@ -336,7 +340,8 @@ def train(image: np.ndarray, target_box, config: DQNConfig, out, *, margin: int 
     ``margin``: how far (px) the RoI may leave the image (``ohpl.proxy.env``); 0 is the paper's proxy.
     ``augment``: OHPL-aug's settings (``ohpl.proxy.augment.settings``: True for the defaults), None
     for plain training. ``options``: ``RunOptions``' fields (``resume``, ``progress``, ``device``...)."""
-    env = LocalisationEnv(image, target_box, t_max=config.t_max, margin=margin, augment=augment)
+    env = LocalisationEnv(image, target_box, t_max=config.t_max, margin=margin, augment=augment,
+                          start_box=config.start_box)
     task = localisation_task(env.image, env.target, env.margin, env.augment)
     return run_dqn(env, task, config, out, RunOptions(**options))
 

@@ -16,6 +16,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from ohpl.proxy.defaults import DEFAULT_START_BOX
 from ohpl.proxy.env import LocalisationEnv
 from ohpl.proxy.evaluate import THRESHOLDS, start_boxes
 from ohpl.proxy.images import gaussian_blur, gaussian_noise, load_image
@@ -43,10 +44,12 @@ def condition_image(test: dict, condition: str, start: str, rng: np.random.Gener
     return image, box
 
 
-def max_jaccards(agent, image, box, trials: int, seed: int, t_max: int = T_MAX) -> np.ndarray:
-    """Max Jaccard of each of ``trials`` full-length rollouts (seeded start boxes), run in lockstep."""
+def max_jaccards(agent, image, box, trials: int, seed: int, t_max: int = T_MAX,
+                 start_box: str = DEFAULT_START_BOX) -> np.ndarray:
+    """Max Jaccard of each of ``trials`` full-length rollouts (seeded start boxes of ``start_box``'s
+    distribution, ``ohpl.proxy.starts``), run in lockstep."""
     envs = [LocalisationEnv(image, box, t_max=t_max, terminate_on_success=False, margin=0) for _ in range(trials)]
-    starts = start_boxes(envs[0].image.shape, envs[0].target, trials, seed)
+    starts = start_boxes(envs[0].image.shape, envs[0].target, trials, seed, start_box)
     obs, best = [], np.zeros(trials)
     for i, (env, b) in enumerate(zip(envs, starts)):
         o, info = env.reset(seed=seed + i, options={"box": b})
@@ -64,12 +67,12 @@ def max_jaccards(agent, image, box, trials: int, seed: int, t_max: int = T_MAX) 
     return best
 
 
-def run(agents: dict, test: dict, object_name: str, conds=None, trials: int = 10, seed: int = 0,
-        t_max: int = T_MAX):
+def run(agents: dict, test: dict, object_name: str, conds=None, trials: int = 10, seed: int = 0, **rollout):
     """One row per (arch, condition, start, trial, threshold of ``THRESHOLDS``) with ``hit``: the
     trial's max J is above the threshold.
 
-    ``agents``: ``{arch: Agent}``; ``test``: the capture's test images (``load_capture()["test"]``)."""
+    ``agents``: ``{arch: Agent}``; ``test``: the capture's test images (``load_capture()["test"]``);
+    ``rollout``: ``max_jaccards``' ``t_max`` and ``start_box``."""
     import pandas as pd  # deferred: pandas is slow to import, and only the study's runs need it
 
     rows = []
@@ -78,7 +81,7 @@ def run(agents: dict, test: dict, object_name: str, conds=None, trials: int = 10
             rng = np.random.default_rng([seed, ci, si])  # the same noise for every arch
             image, box = condition_image(test, cond, start, rng)
             for arch, agent in agents.items():
-                best = max_jaccards(agent, image, box, trials, seed + 1000 * si, t_max)
+                best = max_jaccards(agent, image, box, trials, seed + 1000 * si, **rollout)
                 cell = {"object": object_name, "arch": arch, "condition": cond, "start": start}
                 rows += [{**cell, "trial": k, "threshold": float(t), "max_jaccard": float(j),
                           "hit": int(is_success(j, t))} for k, j in enumerate(best) for t in THRESHOLDS]

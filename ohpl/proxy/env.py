@@ -22,64 +22,21 @@ from gymnasium import spaces
 
 from ohpl import IMAGE_SIZE, N_ACTIONS, STATE_SIZE
 from ohpl.proxy.augment import episode_image, settings
-from ohpl.proxy.images import MIN_BOX, check_box, check_image, jaccard, to_state
+from ohpl.proxy.boxes import SIGMA_RANGE, transition
+from ohpl.proxy.defaults import DEFAULT_START_BOX
+from ohpl.proxy.images import check_box, check_image, jaccard, to_state
+from ohpl.proxy.starts import check_start_box, draw_start
 from ohpl.proxy.task import SUCCESS_JACCARD, T_MAX, is_success, reward
 
-SIGMA_RANGE = (0.05, 0.15)
 TRAIN_MARGIN = 60  # px: the task's margin (trainer and env default), the robot's views beyond I
-
-
-def transition(box, action: int, sigma: float, image_shape, max_w: int = IMAGE_SIZE, margin: int = 0):
-    """Next box after ``action`` with step ratio ``sigma``; the same box if the move is refused
-    (it would leave the image grown by ``margin`` on each side)."""
-    x, y, w = box
-    if action == 4:  # zoom in, centred
-        d = max(1, round(sigma * w))
-        new = (x + d, y + d, w - 2 * d)
-    elif action == 5:  # zoom out: the inverse of zoom in with the same sigma
-        d = max(1, round(sigma * w / (1 - 2 * sigma)))
-        new = (x - d, y - d, w + 2 * d)
-    elif action < 4:
-        d = max(1, round(sigma * w))
-        dx, dy = ((-d, 0), (d, 0), (0, -d), (0, d))[action]
-        new = (x + dx, y + dy, w)
-    else:  # no-op
-        return box
-    nx, ny, nw = new
-    h_img, w_img = image_shape[:2]
-    outside = nx < -margin or ny < -margin or nx + nw > w_img + margin or ny + nw > h_img + margin
-    if outside or nw < MIN_BOX or nw > max_w:
-        return box
-    return new
-
-
-def random_box_containing(target, image_shape, rng: np.random.Generator, success_iou: float = SUCCESS_JACCARD,
-                          margin: int = 0):
-    """A random square box (position and size) inside the image (grown by ``margin`` on each
-    side) that contains ``target`` and is
-    not already a success (J = (tw / w)^2 <= ``success_iou``), where the image leaves room for one.
-
-    A start that is already a success teaches nothing about localising, and it teaches the no-op
-    a +1: an agent trained so stops wherever the view nearly matches, which on the robot is two
-    steps short of the target area.
-    """
-    m = margin
-    tx, ty, tw = target[0] + m, target[1] + m, target[2]  # in the grown image
-    h_img, w_img = image_shape[0] + 2 * m, image_shape[1] + 2 * m
-    side = min(h_img, w_img)
-    w_min = int(np.ceil(tw / np.sqrt(success_iou) - 1e-9))
-    w_min = w_min if w_min <= side else tw  # a target too large for an unsolved start
-    w = int(rng.integers(w_min, side + 1))
-    x = int(rng.integers(max(0, tx + tw - w), min(tx, w_img - w) + 1))
-    y = int(rng.integers(max(0, ty + tw - w), min(ty, h_img - w) + 1))
-    return x - m, y - m, w
 
 
 class LocalisationEnv(gym.Env):
     """Gymnasium env over one HxWx3 uint8 image and a target box ``(x, y, w)``.
 
-    ``reset(options={"box": (x, y, w)})`` starts from a given box; otherwise the start box is random
-    and contains the target. ``terminate_on_success=False`` runs full ``t_max`` rollouts (evaluation).
+    ``reset(options={"box": (x, y, w)})`` starts from a given box; otherwise the start box is drawn
+    from ``start_box``'s distribution (``ohpl.proxy.starts``: "far", 7-15 oracle steps from the
+    goal, the default; "any", every box containing the target). ``terminate_on_success=False`` runs full ``t_max`` rollouts (evaluation).
     ``margin``: how far (pixels) the RoI may leave the image, see the module's docstring; the
     default is the trainer's (``TRAIN_MARGIN``), so a hand-built env is the task ``ohpl train``
     learns; 0 is the paper's proxy (the RoI stays inside ``I``), which evaluation uses.
@@ -90,13 +47,15 @@ class LocalisationEnv(gym.Env):
 
     def __init__(self, image, target_box, t_max: int = T_MAX, sigma_range=SIGMA_RANGE,
                  success_iou: float = SUCCESS_JACCARD, terminate_on_success: bool = True,
-                 render_mode: str | None = None, margin: int = TRAIN_MARGIN, augment=None):
+                 render_mode: str | None = None, margin: int = TRAIN_MARGIN, augment=None,
+                 start_box: str = DEFAULT_START_BOX):
         self.image = check_image(image)
         self.target = check_box(target_box, self.image.shape)
         if isinstance(margin, bool) or not float(margin).is_integer() or not 0 <= margin <= min(self.image.shape[:2]) - 1:
             raise ValueError(f"margin must be an integer in [0, {min(self.image.shape[:2]) - 1}] pixels, got {margin!r}")
         self.margin = int(margin)
         self.augment = settings(augment)
+        self.start_box = check_start_box(start_box)
         self._use(self.image)
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"unknown render_mode {render_mode!r}; valid: rgb_array")
@@ -139,8 +98,8 @@ class LocalisationEnv(gym.Env):
         if self.augment is not None:
             self._use(episode_image(self.image, self.target, self.augment, self.np_random))
         box, m = (options or {}).get("box"), self.margin
-        self.box = check_box(box, self.image.shape, m) if box is not None else random_box_containing(
-            self.target, self.image.shape, self.np_random, self.success_iou, m)
+        self.box = check_box(box, self.image.shape, m) if box is not None else draw_start(
+            self.target, self.image.shape, self.np_random, self.start_box, self.max_w, m)
         self.t = 0
         return self.state(), self._info(jaccard(self.box, self.target))
 

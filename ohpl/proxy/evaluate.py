@@ -12,18 +12,23 @@ from __future__ import annotations
 import numpy as np
 
 from ohpl import N_ACTIONS
-from ohpl.proxy.env import SIGMA_RANGE, LocalisationEnv, random_box_containing, transition
-from ohpl.proxy.images import jaccard
+from ohpl.proxy.defaults import DEFAULT_START_BOX
+from ohpl.proxy.env import LocalisationEnv
+from ohpl.proxy.starts import check_start_box, draw_start, oracle_action
 from ohpl.proxy.task import T_MAX, is_success, success_stats
 
 THRESHOLDS = (0.5, 0.6, 0.7, 0.8, 0.9)
 POLICIES = ("oracle", "random")
 
 
-def start_boxes(image_shape, target_box, n: int, seed: int) -> list[tuple[int, int, int]]:
-    """``n`` seeded start boxes drawn like the env's own resets (random, containing the target)."""
+def start_boxes(image_shape, target_box, n: int, seed: int, start_box: str = DEFAULT_START_BOX,
+                margin: int = 0) -> list[tuple[int, int, int]]:
+    """``n`` seeded start boxes of ``start_box``'s distribution (``ohpl.proxy.starts``), drawn as the
+    env's own resets draw them."""
+    check_start_box(start_box)
     rng = np.random.default_rng(seed)
-    return [random_box_containing(target_box, image_shape, rng) for _ in range(n)]
+    max_w = min(image_shape[:2]) + 2 * margin
+    return [draw_start(target_box, image_shape, rng, start_box, max_w, margin) for _ in range(n)]
 
 
 class OraclePolicy:
@@ -31,12 +36,10 @@ class OraclePolicy:
 
     def __init__(self, env: LocalisationEnv):
         self.env = env
-        self.sigma = float(np.mean(SIGMA_RANGE))
 
     def __call__(self, obs, info) -> int:
-        box, env = info["box"], self.env
-        scores = [jaccard(transition(box, a, self.sigma, env.image.shape, env.max_w, env.margin), env.target) for a in range(N_ACTIONS)]
-        return int(np.argmax(scores))  # ties go to the lowest index; no-op (6) only when nothing helps
+        env = self.env
+        return oracle_action(info["box"], env.target, env.image.shape, env.max_w, env.margin)
 
 
 class RandomPolicy:
@@ -74,15 +77,16 @@ def rollout(env: LocalisationEnv, policy, start_box, seed: int, keep_states: boo
 
 
 def localise(policy, image, target_box, trials: int = 100, seed: int = 0, t_max: int = T_MAX,
-             margin: int = 0) -> dict:
-    """Success at each of ``THRESHOLDS`` (with SE) over ``trials`` seeded start boxes; ``margin``
-    as in ``LocalisationEnv`` (0: the paper's proxy)."""
+             start_box: str = DEFAULT_START_BOX) -> dict:
+    """Success at each of ``THRESHOLDS`` (with SE) over ``trials`` seeded start boxes of ``start_box``'s
+    distribution, on the paper's proxy (the RoI inside ``I``: ``margin=0``)."""
     if trials < 1:
         raise ValueError(f"trials must be at least 1, got {trials}")
-    env = LocalisationEnv(image, target_box, t_max=t_max, terminate_on_success=False, margin=margin)
+    env = LocalisationEnv(image, target_box, t_max=t_max, terminate_on_success=False, margin=0, start_box=start_box)
     if isinstance(policy, str):
         policy = make_policy(policy, env, seed)
-    runs = [rollout(env, policy, box, seed + i) for i, box in enumerate(start_boxes(env.image.shape, env.target, trials, seed))]
+    starts = start_boxes(env.image.shape, env.target, trials, seed, start_box)
+    runs = [rollout(env, policy, box, seed + i) for i, box in enumerate(starts)]
     return summarise([r["max_jaccard"] for r in runs], [r["steps_to_success"] for r in runs])
 
 

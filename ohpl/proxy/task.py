@@ -15,6 +15,7 @@ import numpy as np
 T_MAX = 50  # steps per episode
 SUCCESS_JACCARD = 0.8  # success: J above this
 ALPHA = 0.5  # the reward's slope below success
+START_STEPS = (7, 15)  # the goal's distance from a start, in steps: "around 7-15 steps far away" (Sec. III-D)
 STARTS = ("M", "ML", "MR", "T", "TL", "TR", "B", "BL", "BR")  # the 9 start poses, in the paper's order
 # Each start's place on the 3x3 grid, (right, up) in units of the start offset (ohpl.robot.scene).
 START_GRID = {"M": (0.0, 0.0), "ML": (-1.0, 0.0), "MR": (1.0, 0.0), "T": (0.0, 1.0), "TL": (-1.0, 1.0),

@@ -14,6 +14,8 @@ from ohpl.provenance.layout import agent_path, corruption_path, object_label
 from ohpl.provenance.run_cache import cached_frame
 from ohpl.proxy import corruption
 from ohpl.proxy.agent_files import agent_digest, load_weights
+from ohpl.proxy.defaults import DEFAULT_START_BOX
+from ohpl.proxy.starts import check_start_box
 from ohpl.proxy.task import T_MAX
 from ohpl.robot.deploy import check_lights
 from ohpl.study.jobs import JobOptions, JobSet, run_jobs
@@ -24,6 +26,8 @@ from ohpl.study.stages.capture import load_capture
 
 def check(values: dict) -> None:
     check_lights(values.get("lights"))
+    if "start_box" in values:
+        check_start_box(values["start_box"])
 
 
 STAGE = Stage("corruption", "03_corruption", reads=("capture", "train"), check=check)
@@ -32,12 +36,13 @@ STAGE = Stage("corruption", "03_corruption", reads=("capture", "train"), check=c
 @dataclass(frozen=True)
 class Corruption:
     """The runs of each agent pair: the conditions (``ohpl.proxy.corruption.conditions``), rollouts
-    per test image, their seed and the step limit."""
+    per test image, their seed, the step limit and the start boxes' distribution (``ohpl.proxy.starts``)."""
 
     conditions: tuple[str, ...]
     trials: int
     eval_seed: int = 0
     t_max: int = T_MAX
+    start_box: str = DEFAULT_START_BOX
 
 
 def _pair_job(run_dir, spec: Corruption, archs, job):
@@ -46,11 +51,11 @@ def _pair_job(run_dir, spec: Corruption, archs, job):
     paths = {a: require_agent(agent_path(run_dir, "ohpl", obj, a, seed), "train") for a in archs}
     key = {"agents": {a: agent_digest(p) for a, p in paths.items()}, "conditions": list(spec.conditions),
            "trials": spec.trials, "seed": spec.eval_seed, "t_max": spec.t_max,
-           "code": module_digest("ohpl.proxy.corruption", "ohpl.proxy.agent")}
+           "start_box": spec.start_box, "code": module_digest("ohpl.proxy.corruption", "ohpl.proxy.agent")}
     path = corruption_path(run_dir, obj, seed)
     frame = cached_frame(path, key, lambda: corruption.run(
         {a: load_weights(p) for a, p in paths.items()}, cap["test"], object_label(obj), list(spec.conditions),
-        spec.trials, spec.eval_seed, t_max=spec.t_max))
+        spec.trials, spec.eval_seed, t_max=spec.t_max, start_box=spec.start_box))
     return frame.assign(seed=seed), path
 
 

@@ -16,9 +16,11 @@ from ohpl.provenance.run_cache import cached_frame
 from ohpl.proxy import agent_files
 from ohpl.proxy.agent import DQNConfig, check_config, localisation_task, train
 from ohpl.proxy.augment import AUG_ARCH
+from ohpl.proxy.defaults import DEFAULT_START_BOX
 from ohpl.proxy.env import TRAIN_MARGIN
 from ohpl.proxy.evaluate import localise
 from ohpl.proxy.images import check_box, check_image
+from ohpl.proxy.starts import check_start_box
 from ohpl.proxy.task import success_column
 from ohpl.study.estimate import announce
 from ohpl.study.jobs import JobOptions, run_jobs
@@ -29,6 +31,10 @@ from ohpl.study.training import to_train, training_set
 def check(values: dict) -> None:
     if values.get("train_config"):
         check_config(values["train_config"])
+        if "start_box" in values["train_config"]:
+            raise ValueError("train_config must not set start_box: set the stage's start_box parameter")
+    if "start_box" in values:
+        check_start_box(values["start_box"])
 
 
 STAGE = Stage("train", "02_train", reads=("capture",), check=check)
@@ -39,7 +45,8 @@ class Training:
     """What every OHPL agent of the stage is trained and evaluated with: ``episodes``, the proxy
     evaluation's trials, the RoI's ``margin``, the other DQNConfig fields (``config``), the proxy
     evaluation's seed, the ``aug`` agents' augmentation (None: ``ohpl.proxy.augment.DEFAULTS``),
-    TensorBoard files or not."""
+    TensorBoard files or not, and the start boxes' distribution in training and evaluation
+    (``ohpl.proxy.starts``)."""
 
     episodes: int
     eval_trials: int
@@ -48,6 +55,7 @@ class Training:
     eval_seed: int = 0
     augment: dict | None = None
     tensorboard: bool = False
+    start_box: str = DEFAULT_START_BOX
 
 
 def train_agent(image, box, config, out, log=print, **train_kw):
@@ -82,12 +90,13 @@ def _proxy_job(job: dict) -> dict:
 
     def evaluate():
         agent = agent_files.load_weights(out, job["options"].device)
-        res = localise(agent, job["image"], job["box"], trials=training.eval_trials, seed=training.eval_seed + 12345)
+        res = localise(agent, job["image"], job["box"], trials=training.eval_trials, seed=training.eval_seed + 12345,
+                       start_box=training.start_box)
         return pd.DataFrame([{**{success_column(t): round(100 * v["success"], 1) for t, v in res["success"].items()},
                               "mean_steps_to_J>0.8": res["mean_steps_to_success"]}], dtype=float)  # None: NaN
 
     key = {"agent": agent_files.agent_digest(out), "trials": training.eval_trials, "seed": training.eval_seed,
-           "code": module_digest("ohpl.proxy.evaluate", "ohpl.proxy.agent")}
+           "start_box": training.start_box, "code": module_digest("ohpl.proxy.evaluate", "ohpl.proxy.agent")}
     proxy = cached_frame(out.parent / "runs" / f"{out.stem}.proxy.csv", key, evaluate)
     return {"object": job["label"], "arch": job["arch"], "seed": job["config"].seed, "episodes": len(hist),
             "train_steps": int(hist["steps"].sum()), "train_wall_s": round(float(hist["wall_s"].iloc[-1]), 1),
@@ -99,7 +108,8 @@ def _jobs(run_dir, captures: dict, archs, seeds, training: Training, options: Jo
     for obj, cap in captures.items():
         for arch, seed in [(a, s) for a in archs for s in seeds]:
             net = "full" if arch == AUG_ARCH else arch
-            config = DQNConfig.from_dict({**training.config, "arch": net, "episodes": training.episodes, "seed": seed})
+            config = DQNConfig.from_dict({**training.config, "arch": net, "episodes": training.episodes, "seed": seed,
+                                          "start_box": training.start_box})
             out = agent_path(run_dir, "ohpl", obj, arch, seed)
             one = JobOptions(options.workers, options.progress and options.workers == 1, options.device)
             jobs.append({"image": cap["image"], "box": cap["box"], "config": config, "training": training,
