@@ -14,6 +14,7 @@ import torch
 
 from ohpl.proxy import fused_filter
 from ohpl.proxy.agent import DQNConfig, _update
+from ohpl.proxy.batch_augment import BATCH_AUGMENTS, BatchAugment
 from ohpl.proxy.env import LocalisationEnv
 from ohpl.proxy.network import FALLBACK, FILTER_IMPLS, QNetwork, default_filter_impl
 
@@ -46,21 +47,24 @@ def env_steps_per_s(seconds: float = 2.0) -> float:
         cv2.setNumThreads(threads)
 
 
-def _update_fn(arch: str, filter_impl: str | None = None):
-    """One DQN update (batch 32: online forward + backward, target forward, RMSprop step)."""
+def _update_fn(arch: str, filter_impl: str | None = None, batch_augment: str | None = None):
+    """One DQN update (batch 32: online forward + backward, target forward, RMSprop step), with
+    ``batch_augment``'s views of the batch (``ohpl.proxy.batch_augment``) where given."""
     torch.manual_seed(0)
     q, q_target = QNetwork(arch, filter_impl=filter_impl), QNetwork(arch, filter_impl=filter_impl)
-    config = DQNConfig(arch=arch)
+    config = DQNConfig(arch=arch, batch_augment=batch_augment)
     optimiser = torch.optim.RMSprop(q.parameters(), lr=config.lr)
     g = torch.Generator().manual_seed(0)
     obs = torch.randint(0, 256, (32, 84, 84, 3), dtype=torch.uint8, generator=g)
     batch = (obs, torch.randint(0, 7, (32,), generator=g), torch.rand(32, generator=g), obs.flip(0), torch.zeros(32))
-    return lambda: _update(q, q_target, optimiser, batch, config)
+    image = np.random.default_rng(0).integers(0, 256, (360, 360, 3), dtype=np.uint8)
+    augment = BatchAugment(batch_augment, image, (120, 120, 120), 0) if batch_augment else None
+    return lambda: _update(q, q_target, optimiser, batch, config, augment)
 
 
-def update_ms(variants: dict[str, tuple[str, str | None]], rounds: int = 5, seconds: float = 0.4) -> dict[str, float]:
-    """Median ms per update of each (arch, filter_impl), measured in interleaved rounds so that
-    the machine's drift hits every variant alike."""
+def update_ms(variants: dict[str, tuple], rounds: int = 5, seconds: float = 0.4) -> dict[str, float]:
+    """Median ms per update of each (arch, filter_impl[, batch_augment]), measured in interleaved
+    rounds so that the machine's drift hits every variant alike."""
     fns = {name: _update_fn(*variant) for name, variant in variants.items()}
     times = {name: [] for name in fns}
     for _ in range(rounds):
@@ -205,6 +209,15 @@ def scratch_parts(object="mug", n: int = 20) -> dict:
     return out | small_render_difference()
 
 
+def baseline_parts() -> dict:
+    """The field's baselines' update beside OHPL-full's, in the same interleaved rounds: DrQ's
+    random shift and SVEA's clean-plus-overlaid batch (``ohpl.proxy.batch_augment``)."""
+    variants = {"update_ms_full": ("full", None)} | {f"update_ms_{b}": ("full", None, b) for b in BATCH_AUGMENTS}
+    times = update_ms(variants, rounds=3)
+    return {**{k: v for k, v in times.items() if k != "update_ms_full"},
+            **{f"{b}_over_full": times[f"update_ms_{b}"] / times["update_ms_full"] for b in BATCH_AUGMENTS}}
+
+
 def bench(robot: bool = True, beside: bool = False, parts: bool = False, peer: str | None = None,
           peer_episodes: int = 200) -> dict:
     """The figures of ``ohpl bench``; ``beside``, ``parts`` and ``peer`` add the optional groups."""
@@ -226,6 +239,8 @@ def bench(robot: bool = True, beside: bool = False, parts: bool = False, peer: s
         out.update(robot_bench())
     if beside:
         out.update(beside_load(robot=robot))
+    if parts:
+        out.update(baseline_parts())
     if parts and robot:
         out.update(scratch_parts())
     if peer is not None:

@@ -15,10 +15,10 @@ from functools import partial
 from pathlib import Path
 
 from ohpl import threads
-from ohpl.proxy.defaults import CHECKPOINT_EVERY, DEFAULT_START_BOX, EPISODES, START_BOXES
+from ohpl.proxy.defaults import AUGMENTED_ARCHS, AUGMENTS, CHECKPOINT_EVERY, DEFAULT_START_BOX, EPISODES, START_BOXES
 
 DEVICES = ("auto", "cpu", "cuda")
-ARCHS = ("base", "full", "aug")  # aug: full, trained with --augment (OHPL-aug)
+ARCHS = ("base", "full", *AUGMENTED_ARCHS)  # aug, drq, svea: full, trained with that --augment
 SWEEPS = ("offset", "speed")  # ohpl.analysis.sweep_curves.SWEEPS' names, without importing it here (a test checks)
 
 
@@ -133,8 +133,8 @@ def add_train_command(sub) -> None:
     tr.add_argument("--image", required=True, help="RGB image file (I)")
     tr.add_argument("--box", required=True, help="target box 'x,y,w' or a target.json")
     tr.add_argument("--arch", default="full", choices=ARCHS,
-                    help="base (plain DQN), full (with the dynamic filter) or aug (full, trained with --augment; "
-                         "default full)")
+                    help="base (plain DQN), full (with the dynamic filter; the default), or aug, drq, svea: full "
+                         "trained with --augment ohpl, drq or svea")
     tr.add_argument("--episodes", type=int, default=None, help=f"training episodes (default {EPISODES})")
     tr.add_argument("--seed", type=int, default=0, help="seed of the network, exploration and episodes (default 0)")
     tr.add_argument("--margin", type=int, default=None,
@@ -146,8 +146,10 @@ def add_train_command(sub) -> None:
     tr.add_argument("--resume", action="store_true", help="go on from the last checkpoint (--out's .partial.pt)")
     tr.add_argument("--log-dir", default=None,
                     help="also write TensorBoard event files there (return, success, loss, epsilon, learning rate)")
-    tr.add_argument("--augment", action="store_true",
-                    help="OHPL-aug: paint the surround of the box in I during training (ohpl.proxy.augment)")
+    tr.add_argument("--augment", nargs="?", const="ohpl", default=None, choices=AUGMENTS,
+                    help="ohpl (the default with no name: OHPL-aug, the surround of the box in I painted over, "
+                         "ohpl.proxy.augment), drq (random shift of every sampled batch) or svea (random overlay, "
+                         "targets on the clean states) (ohpl.proxy.batch_augment)")
     add_device_option(tr)
     tr.set_defaults(func=run_train)
 
@@ -181,7 +183,8 @@ def add_bench_command(sub) -> None:
     be.add_argument("--no-robot", action="store_true", help="skip the robot workspace figures")
     be.add_argument("--beside-load", action="store_true",
                     help="also time the update and a reach episode beside a busy process holding one core")
-    be.add_argument("--parts", action="store_true", help="also time one Scratch step part by part, and its levers")
+    be.add_argument("--parts", action="store_true", help="also time one Scratch step part by part, and its levers, and the field's "
+                                                          "baselines' update (drq, svea) beside OHPL-full's")
     be.add_argument("--peer", default=None, help="sb3: also train stable-baselines3's DQN beside ohpl's on the "
                     "same env and budget")
     be.add_argument("--peer-episodes", type=int, default=200,
@@ -222,8 +225,11 @@ def run_train(args) -> int:
     if out.is_dir():
         raise ValueError(f"--out {out} is a folder: give the agent file to write (e.g. {out / 'agent.pt'})")
     check_writable_dir(out.parent, "--out folder")
-    augment = args.augment or args.arch == "aug"
-    config = DQNConfig(arch="full" if args.arch == "aug" else args.arch, seed=args.seed, start_box=args.start_box)
+    augment = AUGMENTED_ARCHS.get(args.arch, args.augment)
+    if args.augment is not None and args.augment != augment:
+        raise ValueError(f"--arch {args.arch} trains with --augment {augment}, not {args.augment}")
+    config = DQNConfig(arch="full" if args.arch in AUGMENTED_ARCHS else args.arch, seed=args.seed,
+                       start_box=args.start_box, batch_augment=augment if augment in ("drq", "svea") else None)
     if args.episodes is not None:
         config = replace(config, episodes=args.episodes)
     if args.checkpoint_every is not None:
@@ -233,7 +239,7 @@ def run_train(args) -> int:
     metadata = {"image": str(args.image), **box_object(args.box)}
     with file_lock(agent_lock_path(out), f"--out {out}", "another ohpl train"):  # one writer per agent file
         train(image, box, config, args.out, resume=args.resume, extra_metadata=metadata, margin=margin,
-              device=args.device, augment=augment or None, log_dir=args.log_dir)
+              device=args.device, augment=True if augment == "ohpl" else None, log_dir=args.log_dir)
         agent = load_agent(args.out)
     done, share = agent.metadata["progress"], parameter_counts(agent.net)
     print(f"wrote {args.out}: {config.arch}, {done['episode']} episodes, {done['step']} steps; "

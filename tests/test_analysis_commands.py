@@ -21,8 +21,10 @@ from ohpl.analysis import first_actions, paper, recheck, report, run_numbers, sw
 
 REPO = Path(__file__).resolve().parent.parent
 RESULTS = REPO / "results"
-OVER_AGENTS = ["claims.csv", "claims.md", "oracle_steps.csv", "oracle_steps.md", "table1_over_agents.csv", "table1_over_agents.md",
+OVER_AGENTS = ["claims.csv", "claims.md", "oracle_steps.csv", "oracle_steps.md", "view_difference.csv",
+               "view_difference.md", "table1_over_agents.csv", "table1_over_agents.md",
                "table2_over_agents.csv", "table2_over_agents.md"]
+FIELD = ["probability_of_improvement.csv", "probability_of_improvement.md"]  # runs of two models or more
 SWEEP_TABLES = ["tables/sweep_offset.csv", "tables/sweep_offset.md", "tables/sweep_speed.csv",
                 "tables/sweep_speed.md"]
 
@@ -39,13 +41,13 @@ def claims(tmp_path, *runs) -> Path:
 
 
 def test_claims_of_the_one_seed_run_and_the_seed_spread_are_the_committed_ones(tmp_path):
-    assert_same_files(claims(tmp_path, "paper_seed0", "seed_spread"), RESULTS / "claims", OVER_AGENTS)
+    assert_same_files(claims(tmp_path, "paper_seed0", "seed_spread"), RESULTS / "claims", OVER_AGENTS + FIELD)
 
 
 @pytest.mark.slow
 def test_claims_of_the_paper_run_and_ohpl_aug_are_the_committed_ones(tmp_path):
     out = claims(tmp_path, "paper", "paper_aug")
-    assert_same_files(out, RESULTS / "claims_with_aug", OVER_AGENTS + SWEEP_TABLES)
+    assert_same_files(out, RESULTS / "claims_with_aug", OVER_AGENTS + FIELD + SWEEP_TABLES)
     assert not (out / "figures").exists()
 
 
@@ -53,7 +55,7 @@ def test_claims_of_the_paper_run_and_ohpl_aug_are_the_committed_ones(tmp_path):
 def test_a_runs_own_tables_are_the_committed_ones(tmp_path, run):
     out = claims(tmp_path, run)
     tables = RESULTS / run / "tables"
-    assert_same_files(out, tables, OVER_AGENTS)
+    assert_same_files(out, tables, OVER_AGENTS + (FIELD if run == "paper" else []))
     assert_same_files(out / "tables", tables, ["sweep_offset.csv", "sweep_speed.csv"])
     for task, name, make in (("static", "table1_static", report.static_table),
                              ("moving", "table2_moving", report.moving_table)):

@@ -267,3 +267,57 @@ def test_the_goal_distance_claim_is_the_oracles_mean_over_captures():
     near = table(synth(paper_like), oracle=oracle.assign(steps=[5, 6, 5, 6, 6, 5]))
     assert near.loc["g", "verdict"] == "contradicted"
     assert "g" not in table(synth(paper_like)).index  # no captures: no row
+
+
+def with_arch(runs: pd.DataFrame, arch: str, moving_success: int) -> pd.DataFrame:
+    """``runs`` and an OHPL arch of its own (seeds 50-52) whose moving runs all succeed or all fail."""
+    extra = synth(lambda task, *_: task == "static" or bool(moving_success), seeds=(50, 51, 52))
+    extra = extra[extra["method"] == "ohpl"].drop_duplicates(["task", "object", "seed", "start"]).assign(arch=arch)
+    return pd.concat([runs, extra], ignore_index=True)
+
+
+def test_archs_beyond_the_papers_are_compared_with_full_scratch_and_each_other():
+    runs = with_arch(with_arch(synth(paper_like), "aug", 1), "drq", 0)
+    t = table(runs)
+    assert {"k OHPL-aug - OHPL-full", "k OHPL-aug - Scratch", "k OHPL-drq - OHPL-full", "k OHPL-drq - Scratch",
+            "k OHPL-aug - OHPL-drq"} <= set(t.index)
+    assert t.loc["k OHPL-aug - OHPL-drq", "ours"] == 100 and t.loc["k OHPL-aug - OHPL-drq", "verdict"] == "higher"
+    assert t.loc["k OHPL-aug - OHPL-drq", "p_improvement"] == 1.0
+    assert t.loc["k OHPL-drq - Scratch", "verdict"] == "lower" and t.loc["k OHPL-drq - Scratch", "p_improvement"] == 0.0
+    assert t.loc["k OHPL-aug - OHPL-full", "units"] == 12 + 12  # every agent of each side, 4 objects x 3 seeds
+    assert t.loc["a", "p_improvement"] > 0.5 and np.isnan(t.loc["d", "p_improvement"])
+
+
+def test_the_fields_summaries_of_every_model(tmp_path):
+    from ohpl.analysis import field
+
+    runs = with_arch(synth(paper_like), "aug", 1)
+    table = field.improvement_table(runs, resamples=B).set_index(["task", "x", "y"])
+    moving = table.loc["moving"]
+    assert list(moving.index) == [("OHPL-full", "OHPL-base"), ("OHPL-full", "Scratch"), ("OHPL-aug", "OHPL-full"),
+                                  ("OHPL-aug", "Scratch")]
+    # moving: every full agent succeeds everywhere (1.0), every base agent at 6 of 9 starts: P = 1
+    assert moving.loc[("OHPL-full", "OHPL-base"), "p"] == 1.0 and moving.loc[("OHPL-full", "OHPL-base"), "objects"] == 4
+    assert moving.loc[("OHPL-aug", "OHPL-full"), "p"] == 0.5  # both always succeed: ties
+    paths = field.write_field(runs, tmp_path, "dev", ["o1"], "test set", tmp_path)
+    assert sorted(p.name for p in paths) == sorted(
+        ["probability_of_improvement.csv", "probability_of_improvement.md", "probability_of_improvement.png",
+         "probability_of_improvement.pdf", "performance_profile.png", "performance_profile.pdf"])
+    assert pd.read_csv(tmp_path / "probability_of_improvement.csv").shape[0] == 8
+
+
+def test_the_view_difference_of_each_start_from_the_committed_captures(tmp_path):
+    from pathlib import Path
+
+    from ohpl.analysis import view_difference
+
+    paper = Path(__file__).resolve().parent.parent / "results" / "paper"
+    views = view_difference.view_table([paper]).set_index(["object", "start"])
+    assert len(views) == 8 * 9
+    assert (views.xs("M", level="start")["view_difference"] == 0).all()  # M's view is I
+    assert (views.drop(index="M", level="start")["view_difference"] > 0).all()
+    assert views.xs("BL", level="start")["shift_px"].between(47, 51).all()  # about 35 px right and 35 up
+    runs = synth(paper_like, objects=("mug", "can"))
+    paths = view_difference.write_view_difference([paper], runs, tmp_path, "dev", None, tmp_path)
+    assert {p.name for p in paths} == {"view_difference.csv", "view_difference.md", "view_difference.png",
+                                       "view_difference.pdf"}

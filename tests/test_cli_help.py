@@ -51,7 +51,9 @@ def test_the_documented_defaults_are_the_code_defaults():
     assert (cli.EPISODES, cli.CHECKPOINT_EVERY) == (DQNConfig().episodes, DQNConfig().checkpoint_every)
     _, subs = subcommands()
     arch = next(a for a in options(subs["train"]) if a.dest == "arch")
-    assert set(arch.choices) == {"base", "full", "aug"} and "aug" in arch.help
+    assert set(arch.choices) == {"base", "full", "aug", "drq", "svea"}
+    assert all(name in arch.help for name in ("aug", "drq", "svea"))
+    assert cli.DEFAULT_START_BOX == DQNConfig().start_box
 
 
 def documented_commands(text):

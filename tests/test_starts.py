@@ -79,3 +79,15 @@ def test_the_trainer_records_its_start_boxes_and_older_agents_read_as_any(tmp_pa
     del ckpt["config"]["start_box"]
     torch.save(ckpt, tmp_path / "older.pt")
     assert load_agent(tmp_path / "older.pt").config.start_box == "any"
+
+
+def test_the_command_line_names_the_way_out_for_a_target_too_large_for_far_starts(scene, tmp_path, capsys):
+    from ohpl import cli
+    from ohpl.proxy.images import save_image
+
+    image = tmp_path / "scene.png"
+    save_image(image, scene)
+    args = ["localise", "--policy", "oracle", "--image", str(image), "--box", "90,90,180", "--trials", "3"]
+    assert cli.main(args) == 2
+    assert "--start-box any" in capsys.readouterr().err
+    assert cli.main(args + ["--start-box", "any"]) == 0

@@ -228,3 +228,24 @@ def test_resampling_objects_widens_the_interval_by_what_objects_differ():
     assert over["low"] == 0.0 and over["high"] == 1.0
     assert stats.mean_interval([1.0, 1.0, 3.0, 3.0], ["o1", "o1", "o2", "o2"], resamples=B) == (1.0, 3.0)
     assert stats.mean_interval([2.0, 2.0], None, resamples=B) == (2.0, 2.0)
+
+
+def test_probability_of_improvement_by_hand():
+    # o1: a's agents 1.0 and 0.5 against b's 0.5: P = (1 + 1/2) / 2 = 0.75; o2: a 0.0 against b 1.0: P = 0
+    a = scores([("o1", "full", 0, 4, 4), ("o1", "full", 1, 2, 4), ("o2", "full", 0, 0, 4)])
+    b = scores([("o1", "full", 9, 2, 4), ("o2", "full", 9, 4, 4)])
+    p = stats.probability_of_improvement(a, b, resamples=B)
+    assert p["p"] == pytest.approx(0.375) and p["strata"] == 2 and p["low"] <= 0.375 <= p["high"]
+    certain = stats.probability_of_improvement(scores([("o1", "f", 0, 3, 3)]), scores([("o1", "f", 1, 0, 3)]),
+                                               resamples=B)
+    assert certain["p"] == certain["low"] == certain["high"] == 1.0
+    same = stats.probability_of_improvement(scores([("o1", "f", 0, 3, 3)]), scores([("o1", "f", 1, 3, 3)]),
+                                            resamples=B)
+    assert same["p"] == 0.5  # ties count half
+
+
+def test_performance_profile_counts_the_agents_above_each_threshold():
+    prof = stats.performance_profile([0.2, 0.6, 1.0, 1.0], [0.0, 0.5, 0.99, 1.0], resamples=B)
+    assert prof["fraction"].tolist() == [1.0, 0.75, 0.5, 0.0]
+    assert (prof["low"] <= prof["fraction"]).all() and (prof["fraction"] <= prof["high"]).all()
+    assert prof.loc[0, "low"] == prof.loc[0, "high"] == 1.0

@@ -19,7 +19,7 @@ from ohpl.analysis.paper import BOTTOM, MIDDLE_TOP, PAPER_SHARE, PAPER_STEPS, PA
 from ohpl.analysis.report import markdown_table, stamp_text
 from ohpl.provenance.layout import REACH_TASKS, parse_run_name, parse_spread_name
 from ohpl.provenance.manifest import atomic_write, write_text
-from ohpl.proxy.augment import AUG_ARCH
+from ohpl.proxy.defaults import AUG_ARCH
 
 COMPETITIVE_MARGIN = 10.0  # percentage points: "competitive" = at most this far below Scratch
 SHARE_FACTOR = 2.0  # "about X %": within a factor of this of X
@@ -36,6 +36,8 @@ RULES = {
              "paper's share, otherwise contradicted",
     "band": "supported when the 95 % interval lies inside the paper's range, contradicted when it lies wholly "
             "outside, otherwise inconclusive",
+    "comparison": "beyond the paper, no paper number: higher when the 95 % interval is above 0, lower when below, "
+                  "otherwise inconclusive",
     "pre-registered": "OHPL-aug's criteria as committed before its first run (docs/OHPL_AUG_PREREGISTRATION.md): "
                       "met when the mean over agents reaches the criterion, otherwise not met (not measured "
                       "without the runs it compares); the interval is reported beside it",
@@ -53,13 +55,17 @@ COLUMNS = {
     "flag": "what limits the interval",
     "low_objects": "95 % interval with the objects resampled too (a third level), low",
     "high_objects": "the same, high", "verdict_objects": "the verdict that interval gives",
+    "p_improvement": "of a comparison of two models: P(X > Y), the chance that an agent of the first scores above "
+                     "one of the second of the same object (and arch), ties half (rliable)",
+    "p_low": "its 95 % interval, low", "p_high": "its 95 % interval, high",
 }
 
 
 # -- loading ---------------------------------------------------------------------------------------------
 
 NOT_MEASURED = {"ours": np.nan, "low": np.nan, "high": np.nan, "units": 0, "seeds": 0, "unpaired": 0,
-                "low_objects": np.nan, "high_objects": np.nan}
+                "low_objects": np.nan, "high_objects": np.nan, "p_improvement": np.nan, "p_low": np.nan,
+                "p_high": np.nan}
 RUN_KEY = ["task", "method", "arch", "object", "seed", "start", "light", "trial"]
 
 
@@ -181,12 +187,15 @@ class Claim:
 @dataclass(frozen=True)
 class Contrast(Claim):
     """A claim measured as a contrast: ``terms`` (weight, selection) paired by ``pair_on``, or with
-    ``pair_on=None`` the first term's agents against the second's, stratified by ``STRATA``
-    (methods whose seed numbers mean nothing across them); ``drop_objects`` left out."""
+    ``pair_on=None`` the first term's agents against the second's, stratified by ``strata``
+    (methods whose seed numbers mean nothing across them); ``drop_objects`` left out; with
+    ``improvement``, the probability of improvement of the first term's agents over the second's."""
 
     pair_on: tuple | None
     terms: tuple
     drop_objects: tuple = ()
+    strata: tuple = STRATA  # of an unpaired contrast
+    improvement: bool = False  # a comparison of two models on one task: P(X > Y) beside it
 
 
 _D_TERMS = ((1, {**STATIC, "method": "scratch"}), (-1, {**MOVING, "method": "scratch"}))
@@ -195,7 +204,7 @@ _D_STATEMENT = "Scratch models show significant performance decrease when they a
 CONTRASTS = [
     Contrast("a", "OHPL-full, with the additional dynamic filter, records better success rates than OHPL-base on "
              "average", "Sec. IV-C, Table I", "OHPL static success, full - base (pp)", "difference", stats.PAIR_ON,
-             ((1, {**OHPL, **STATIC, "arch": "full"}), (-1, {**OHPL, **STATIC, "arch": "base"}))),
+             ((1, {**OHPL, **STATIC, "arch": "full"}), (-1, {**OHPL, **STATIC, "arch": "base"})), improvement=True),
     Contrast("a'", "... by achieving better performance in bottom cases", "Sec. IV-C, Table I",
              "OHPL static full - base at B/BL/BR minus at the middle and top starts (pp)", "difference",
              stats.PAIR_ON, ((1, {**OHPL, **STATIC, "arch": "full", "start": BOTTOM}),
@@ -204,11 +213,12 @@ CONTRASTS = [
                              (1, {**OHPL, **STATIC, "arch": "base", "start": MIDDLE_TOP}))),
     Contrast("b", "the network has better generalisation when the agent is deployed to perform static and moving "
              "object reaching task", "Sec. V, Table II", "OHPL moving success, full - base (pp)", "difference",
-             stats.PAIR_ON, ((1, {**OHPL, **MOVING, "arch": "full"}), (-1, {**OHPL, **MOVING, "arch": "base"}))),
+             stats.PAIR_ON, ((1, {**OHPL, **MOVING, "arch": "full"}), (-1, {**OHPL, **MOVING, "arch": "base"})),
+             improvement=True),
     Contrast("c", "OHPL agents ... generally show good performance and are competitive to the Scratch agents",
              "Sec. IV-C, Table II", "moving success, OHPL - Scratch, every agent of both archs against every "
              "agent of the other method, stratified by object and arch (pp)", "competitive", None,
-             ((1, {**MOVING, **OHPL}), (-1, {**MOVING, "method": "scratch"}))),
+             ((1, {**MOVING, **OHPL}), (-1, {**MOVING, "method": "scratch"})), improvement=True),
     Contrast("d", _D_STATEMENT, "Sec. IV-C, Tables I-II",
              "Scratch success, static - moving, both archs, paired by object, arch, seed (pp)", "difference",
              PAIR_ARCH, _D_TERMS),
@@ -233,6 +243,8 @@ def verdict(kind: str, low: float, high: float, paper: float | tuple) -> str:
     if kind == "competitive":
         return ("supported" if low > -COMPETITIVE_MARGIN else "contradicted" if high < -COMPETITIVE_MARGIN
                 else "inconclusive")
+    if kind == "comparison":
+        return "higher" if low > 0 else "lower" if high < 0 else "inconclusive"
     if kind == "share":
         return "supported" if paper / SHARE_FACTOR <= low and high <= paper * SHARE_FACTOR else "contradicted"
     lo_p, hi_p = paper
@@ -248,7 +260,8 @@ def _row(spec: Claim, paper, paper_text, ours: dict, flag: str) -> dict:
     return {"claim": spec.claim, "statement": spec.statement, "source": spec.source, "contrast": spec.contrast,
             "paper": paper_text, **{k: ours[k] for k in ("ours", "low", "high", "units", "seeds", "unpaired")},
             "verdict": result, "kind": spec.kind, "flag": flag,
-            **{k: ours[k] for k in ("low_objects", "high_objects")}, "verdict_objects": robust}
+            **{k: ours[k] for k in ("low_objects", "high_objects")}, "verdict_objects": robust,
+            **{k: ours.get(k, np.nan) for k in ("p_improvement", "p_low", "p_high")}}
 
 
 def _paired(runs, spec: Contrast, resamples, seed) -> tuple[dict, str]:
@@ -265,8 +278,8 @@ def _paired(runs, spec: Contrast, resamples, seed) -> tuple[dict, str]:
 
 def _stratified(runs, spec: Contrast, resamples, seed) -> tuple[dict, str]:
     sides = [stats.agent_scores(runs[stats.select(runs, where)]) for _, where in spec.terms]
-    res = stats.stratified_difference(*sides, STRATA, resamples, seed)
-    wide = stats.stratified_difference(*sides, STRATA, resamples, seed, objects=True)
+    res = stats.stratified_difference(*sides, spec.strata, resamples, seed)
+    wide = stats.stratified_difference(*sides, spec.strata, resamples, seed, objects=True)
     seeds = int(pd.concat(sides)["seed"].nunique())
     ours = {"ours": 100 * res["mean"], "low": 100 * res["low"], "high": 100 * res["high"],
             "units": sum(res["agents"]), "seeds": seeds, "unpaired": res["unmatched"],
@@ -276,15 +289,47 @@ def _stratified(runs, spec: Contrast, resamples, seed) -> tuple[dict, str]:
 
 def _contrast_row(runs, spec: Contrast, sides, resamples, seed):
     paper = sides[0] - sides[1]
-    text = f"{paper:+.1f} = {sides[0]:.1f} - {sides[1]:.1f}" if spec.claim != "a'" else \
-        f"{paper:+.1f} = ({sides[0]:+.1f}) - ({sides[1]:+.1f})"
+    text = BEYOND if spec.kind == "comparison" else f"{paper:+.1f} = {sides[0]:.1f} - {sides[1]:.1f}" \
+        if spec.claim != "a'" else f"{paper:+.1f} = ({sides[0]:+.1f}) - ({sides[1]:+.1f})"
     if spec.drop_objects and "object" in runs.columns:
         runs = runs[~runs["object"].isin(spec.drop_objects)]
     absent = [where for _, where in spec.terms if not stats.selects(runs, where)]
     if absent:  # a claim whose runs the study lacks is reported as not measured
         return _row(spec, paper, text, NOT_MEASURED, f"not measured: no runs with {absent[0]}")
     ours, flag = (_paired if spec.pair_on else _stratified)(runs, spec, resamples, seed)
+    if spec.improvement:
+        ours = {**ours, **_improvement(runs, spec, resamples, seed)}
     return _row(spec, paper, text, ours, flag)
+
+
+def _improvement(runs, spec: Contrast, resamples, seed) -> dict:
+    """P(X > Y) of the first term's agents over the second's, per object (and arch where both
+    sides pool their archs, as in (c))."""
+    a, b = (stats.agent_scores(runs[stats.select(runs, where)]) for _, where in spec.terms)
+    strata = ("object", "arch") if a["arch"].nunique() > 1 and b["arch"].nunique() > 1 else ("object",)
+    p = stats.probability_of_improvement(a, b, strata, resamples, seed)
+    return {"p_improvement": p["p"], "p_low": p["low"], "p_high": p["high"]}
+
+
+BEYOND = "— (beyond the paper)"
+
+
+def comparison_specs(runs: pd.DataFrame) -> list[Contrast]:
+    """(k): every OHPL arch beyond the paper's (OHPL-aug, the augmentation baselines) against
+    OHPL-full and against Scratch on moving objects, and against each other, stratified by object."""
+    beyond = sorted(set(runs.loc[runs["method"] == "ohpl", "arch"]) - set(PAPER_ARCHS["arch"]))
+    models = {f"OHPL-{a}": {"method": "ohpl", "arch": a} for a in beyond}
+    others = {"OHPL-full": {"method": "ohpl", "arch": "full"}, "Scratch": {"method": "scratch"},
+              **{name: where for name, where in models.items()}}
+    specs = []
+    for i, (name, where) in enumerate(models.items()):
+        for other, against in list(others.items())[:2] + list(others.items())[2 + i + 1:]:
+            specs.append(Contrast(f"k {name} - {other}", f"{name} reaches moving objects more often than {other}",
+                                  BEYOND, f"moving success, {name} - {other}, every agent against every agent of "
+                                  "its object (pp)", "comparison", None,
+                                  ((1, {**MOVING, **where}), (-1, {**MOVING, **against})), strata=("object",),
+                                  improvement=True))
+    return specs
 
 
 SHARE = Claim("f", "the dynamic filter makes 0.01% parameter increase to the total number of parameters",
@@ -350,6 +395,7 @@ def claims_table(runs: pd.DataFrame, proxy: pd.DataFrame | None = None, filter_s
     if proxy is not None:  # the paper's claim, of OHPL base and full: OHPL-aug's agents have rows of their own
         paper_archs = proxy[proxy["arch"] != AUG_ARCH] if "arch" in proxy.columns else proxy
         rows.append(_steps_row(paper_archs, PROXY_STEPS, resamples, seed))
+    rows += [_contrast_row(runs, spec, (np.nan, np.nan), resamples, seed) for spec in comparison_specs(runs)]
     if stats.selects(runs, {"method": "ohpl", "arch": AUG_ARCH}):
         rows += preregistered_aug_rows(runs, resamples, seed)
     return pd.DataFrame(rows, columns=list(COLUMNS))

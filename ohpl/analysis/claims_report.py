@@ -12,12 +12,12 @@ import numpy as np
 import pandas as pd
 
 from ohpl import IMAGE_SIZE
-from ohpl.analysis import claims, report, seed_figures, sweep_curves
+from ohpl.analysis import claims, field, report, seed_figures, sweep_curves, view_difference
 from ohpl.analysis.paper import TABLE2_OBJECTS
 from ohpl.provenance.layout import object_label, parse_agent_name
 from ohpl.provenance.manifest import atomic_write, write_text
 from ohpl.proxy.agent import LEGACY_START_BOX
-from ohpl.proxy.augment import AUG_ARCH
+from ohpl.proxy.defaults import AUG_ARCH
 from ohpl.proxy.images import parse_box
 from ohpl.proxy.starts import START_BOXES, oracle_steps
 
@@ -147,6 +147,9 @@ def write_claims_report(run_dirs, out_dir, figures: bool = True) -> tuple[pd.Dat
     if figures:
         paths += seed_figures.save_figures(runs, out_dir, "paper", set_name)
         paths += write_learning_curves(run_dirs, out_dir, "paper", set_name)
+    figure_dir = out_dir if figures else None
+    paths += field.write_field(runs, out_dir, "paper", seed_figures.objects_of(runs), set_name, figure_dir)
+    paths += view_difference.write_view_difference(run_dirs, runs, out_dir, "paper", set_name, figure_dir)
     swept = sweep_rows(run_dirs)
     if swept is not None:
         paths += sweep_curves.write_outputs(swept, out_dir, "paper", list(dict.fromkeys(swept["object"])),

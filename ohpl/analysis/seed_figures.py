@@ -22,12 +22,13 @@ from ohpl.analysis import stats  # noqa: E402
 from ohpl.analysis.paper import PAPER_TABLE1, PAPER_TABLE2, TABLE2_OBJECTS  # noqa: E402
 from ohpl.analysis.report import METHOD_NAMES, MODELS, STARTS, save_figure  # noqa: E402
 from ohpl.provenance.manifest import atomic_write, write_text  # noqa: E402
-from ohpl.proxy.augment import AUG_ARCH  # noqa: E402
+from ohpl.proxy.defaults import AUG_ARCH  # noqa: E402
 
 COLOURS = {m: f"C{i}" for i, m in enumerate(MODELS + ((METHOD_NAMES["ohpl"], AUG_ARCH),))}  # as the sweeps' lines
 
 
-def _objects(runs: pd.DataFrame) -> list[str]:
+def objects_of(runs: pd.DataFrame) -> list[str]:
+    """The runs' objects, in Table II's order, then any others."""
     present = list(dict.fromkeys(runs["object"]))
     return [o for o in TABLE2_OBJECTS if o in present] + [o for o in present if o not in TABLE2_OBJECTS]
 
@@ -111,7 +112,7 @@ def table1_figure(runs: pd.DataFrame, **kw):
 def table2_figure(runs: pd.DataFrame, **kw):
     """Table II over agents: moving success per object."""
     moving = _task(runs, "moving")
-    return table_figure(moving, "object", _objects(moving), PAPER_TABLE2,
+    return table_figure(moving, "object", objects_of(moving), PAPER_TABLE2,
                         "Table II over agents: moving reach, per object", **kw)
 
 
@@ -119,7 +120,7 @@ def seed_spread_figure(runs: pd.DataFrame):
     """One dot per agent (its success over all its runs), per object and model; static and moving
     side by side, a bar at each model's mean over seeds."""
     tasks = _tasks(runs)
-    objects, models = _objects(runs), _models(runs)
+    objects, models = objects_of(runs), _models(runs)
     fig, axes = plt.subplots(1, len(tasks), figsize=(6.5 * len(tasks), 3.9), squeeze=False, sharey=True)
     width = 0.8 / len(models)
     for ax, task in zip(axes[0], tasks):
@@ -155,7 +156,7 @@ def differences_figure(runs: pd.DataFrame, resamples: int = stats.RESAMPLES, see
         raise ValueError("no OHPL runs to plot")
     tasks = _tasks(ohpl)
     terms = [(1.0, {"arch": "full"}), (-1.0, {"arch": "base"})]
-    objects = _objects(ohpl)
+    objects = objects_of(ohpl)
     fig, axes = plt.subplots(1, len(tasks), figsize=(6.0 * len(tasks), 3.6), squeeze=False, sharey=True)
     for ax, task in zip(axes[0], tasks):
         rows = ohpl[ohpl["task"] == task]
@@ -180,7 +181,7 @@ def save_figures(runs: pd.DataFrame, out_dir, preset: str, object_set: str | Non
     """Write the four figures to ``<out_dir>/figures/`` (png and pdf, stamped with ``object_set``,
     by default the current one); the full-minus-base differences only when the runs have OHPL agents
     of both archs (not OHPL-aug's run on its own)."""
-    objects = _objects(runs)
+    objects = objects_of(runs)
     figures = {"table1_over_agents": table1_figure(runs, **kw), "table2_over_agents": table2_figure(runs, **kw),
                "seed_spread": seed_spread_figure(runs)}
     if {"base", "full"} <= set(runs.loc[runs["method"] == "ohpl", "arch"]):
@@ -202,7 +203,7 @@ def table_over_agents(runs: pd.DataFrame, task: str, resamples: int = stats.RESA
     above the paper's."""
     rows = _task(runs, task)
     column, columns, paper = (("start", list(STARTS), PAPER_TABLE1) if task == "static"
-                              else ("object", _objects(rows), PAPER_TABLE2))
+                              else ("object", objects_of(rows), PAPER_TABLE2))
     cells = pd.concat([stats.cell_stats(rows, ["method", "arch", column], resamples, seed),
                        stats.cell_stats(rows, ["method", "arch"], resamples, seed).assign(**{column: ALL})])
     columns = [*columns, ALL]

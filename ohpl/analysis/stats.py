@@ -354,3 +354,56 @@ def differences(runs: pd.DataFrame, **kw) -> pd.DataFrame:
     frame = pd.concat(out, ignore_index=True)
     first = ["contrast"] + [c for c in ("task", "method", "arch") if c in frame.columns]
     return frame[first + [c for c in frame.columns if c not in first]]
+
+
+# -- the field's summaries (rliable: Agarwal et al. 2021) ------------------------------------------
+
+def _beats(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """P(X > Y) + P(X = Y) / 2 between the last axes' samples (the Mann-Whitney U over their sizes)."""
+    gt = (x[..., :, None] > y[..., None, :]).mean(axis=(-2, -1))
+    eq = (x[..., :, None] == y[..., None, :]).mean(axis=(-2, -1))
+    return gt + eq / 2
+
+
+def _stratum_beats(a: pd.DataFrame, b: pd.DataFrame, draws: int, rng) -> np.ndarray:
+    sides = []
+    for g in (a, b):
+        k, n = g["k"].to_numpy(), g["n"].to_numpy()
+        sides.append(_resample(k, n, rng.integers(len(g), size=(draws, len(g))), rng))
+    return _beats(*sides)
+
+
+def probability_of_improvement(a: pd.DataFrame, b: pd.DataFrame, strata=("object",), resamples: int = RESAMPLES,
+                               seed: int = 0, level: float = LEVEL) -> dict:
+    """P(X > Y): the chance that an agent of ``a`` scores above an agent of ``b`` of the same
+    stratum (ties count half), averaged over the strata both have, as rliable computes it over
+    tasks; its interval resamples each side's agents and runs within every stratum. ``a`` and
+    ``b``: ``agent_scores`` frames with the ``strata`` columns."""
+    strata = list(strata)
+    if resamples < 1:
+        raise ValueError(f"resamples must be at least 1, got {resamples}")
+    common = sorted(set(map(tuple, a[strata].to_numpy())) & set(map(tuple, b[strata].to_numpy())))
+    if not common:
+        raise ValueError(f"the two sides share no stratum of {', '.join(strata)}")
+    cells = [tuple(g[(g[strata] == pd.Series(key, index=strata)).all(axis=1)] for g in (a, b)) for key in common]
+    point = float(np.mean([_beats(ga["score"].to_numpy(), gb["score"].to_numpy()) for ga, gb in cells]))
+    rng = np.random.default_rng(seed)
+    boot = np.mean([_stratum_beats(ga, gb, resamples, rng) for ga, gb in cells], axis=0)
+    low, high = _interval(boot, level)
+    return {"p": round(point, 12), "low": low, "high": high, "strata": len(common)}
+
+
+def performance_profile(scores, thresholds, resamples: int = RESAMPLES, seed: int = 0,
+                        level: float = LEVEL) -> pd.DataFrame:
+    """The fraction of agents scoring above each threshold (rliable's performance profile over
+    runs, here agents), with a bootstrap interval over agents; ``scores`` in [0, 1]."""
+    x = np.asarray(scores, dtype=float)
+    t = np.asarray(thresholds, dtype=float)
+    if x.size == 0:
+        raise ValueError("a performance profile needs at least one score")
+    rng = np.random.default_rng(seed)
+    boot = x[rng.integers(x.size, size=(resamples, x.size))]
+    above = (boot[:, :, None] > t[None, None, :]).mean(axis=1)
+    bounds = np.array([_interval(above[:, i], level) for i in range(t.size)]).reshape(-1, 2)
+    return pd.DataFrame({"threshold": t, "fraction": (x[:, None] > t[None, :]).mean(axis=0),
+                         "low": bounds[:, 0], "high": bounds[:, 1]})

@@ -11,6 +11,7 @@ import numpy as np
 from ohpl.analysis import report, stats
 from ohpl.analysis.paper import PAPER_BOTTOM, PAPER_SCRATCH_MOVING
 from ohpl.provenance.layout import object_label
+from ohpl.proxy.defaults import AUGMENTED_ARCHS
 from ohpl.proxy.task import START_ROWS
 from ohpl.robot.deploy import lights_only
 from ohpl.robot.scene import MOVE_SPEED, START_OFFSET
@@ -35,7 +36,7 @@ def curve_table(runs, sweep: str, resamples: int = stats.RESAMPLES, seed: int = 
     for col in ("mean", "low", "high", "iqm", "iqm_low", "iqm_high", "pooled", "binomial_se"):
         table[col] = 100 * table[col]
     order = {"row": {r: i for i, r in enumerate(ROWS)}, "method": {"scratch": 0, "ohpl": 1},
-             "arch": {"base": 0, "full": 1, "aug": 2}}  # the paper's models first, then OHPL-aug
+             "arch": {"base": 0, "full": 1, **{a: 2 + i for i, a in enumerate(AUGMENTED_ARCHS)}}}  # the paper's first
     table = table.sort_values(by, key=lambda c: c.map(order[c.name]) if c.name in order else c, ignore_index=True)
     return table[[*by, "agents", "seeds", "runs", "mean", "low", "high", "pooled", "binomial_se", "flag"]]
 

@@ -29,6 +29,7 @@ from ohpl.provenance.code_digest import module_digest
 from ohpl.provenance.layout import history_csv_path, partial_path
 from ohpl.provenance.manifest import atomic_write, provenance, write_text
 from ohpl.proxy.augment import settings as augment_settings
+from ohpl.proxy.batch_augment import BatchAugment, check_batch_augment
 from ohpl.proxy.defaults import CHECKPOINT_EVERY, DEFAULT_START_BOX, EPISODES
 from ohpl.proxy.env import TRAIN_MARGIN, LocalisationEnv
 from ohpl.proxy.network import ARCHS, QNetwork
@@ -55,6 +56,7 @@ class DQNConfig:
     learning_starts: int = 200  # transitions stored before the first update (the paper gives none)
     target_update: int = 200  # steps between target-network syncs (the paper gives none)
     start_box: str = DEFAULT_START_BOX  # the proxy episodes' start boxes (ohpl.proxy.starts; Scratch has none)
+    batch_augment: str | None = None  # the field's baselines: drq or svea (ohpl.proxy.batch_augment)
     eps_start: float = 0.95
     eps_end: float = 0.05
     eps_anneal: float = 0.5  # fraction of the episodes over which eps decays exponentially to eps_end
@@ -66,6 +68,7 @@ class DQNConfig:
         if self.arch not in ARCHS:
             raise ValueError(f"arch must be one of {', '.join(ARCHS)}, got {self.arch!r}")
         check_start_box(self.start_box)
+        check_batch_augment(self.batch_augment)
         for name in ("episodes", "t_max", "batch_size", "replay_size", "target_update", "checkpoint_every"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
@@ -405,9 +408,9 @@ class _Learner:
 
     RESUME_KEYS = {"target", "optimiser", "replay", "rng", "env_rng", "torch_rng"}
 
-    def __init__(self, config: DQNConfig, device: torch.device):
+    def __init__(self, config: DQNConfig, device: torch.device, augment: BatchAugment | None = None):
         torch.manual_seed(config.seed)
-        self.config, self.device = config, device
+        self.config, self.device, self.augment = config, device, augment
         self.rng = np.random.default_rng(config.seed)
         self.q = QNetwork(config.arch).to(device)
         self.q_target = QNetwork(config.arch).to(device)
@@ -467,7 +470,7 @@ class _Learner:
         loss = None
         if len(self.replay) >= max(config.learning_starts, config.batch_size):
             batch = [x.to(self.device) for x in self.replay.sample(self.rng, config.batch_size)]
-            loss = _update(self.q, self.q_target, self.optimiser, batch, config)
+            loss = _update(self.q, self.q_target, self.optimiser, batch, config, self.augment)
         if self.step % config.target_update == 0:
             self.q_target.load_state_dict(self.q.state_dict())
         return loss
@@ -543,7 +546,12 @@ def run_dqn(env, task: dict, config: DQNConfig, out, options: RunOptions = RunOp
     tensors (they load anywhere). The CPU's numbers are the reference.
     """
     device = resolve_device(options.device)
-    learner = _Learner(config, device)
+    augment = None
+    if config.batch_augment is not None:
+        if not hasattr(env, "target"):
+            raise ValueError("batch_augment needs the proxy env (one image and its target box)")
+        augment = BatchAugment(config.batch_augment, env.image, env.target, config.seed)
+    learner = _Learner(config, device, augment)
     env.reset(seed=config.seed)
     files = _Checkpoints(out, task, config)
     complete = files.resume(learner, env, options.resume)
@@ -579,11 +587,16 @@ def run_dqn(env, task: dict, config: DQNConfig, out, options: RunOptions = RunOp
     return Agent(q, config, {**metadata, "task": task}, device)
 
 
-def _update(q, q_target, optimiser, batch, config: DQNConfig) -> float:
+def _update(q, q_target, optimiser, batch, config: DQNConfig, augment: BatchAugment | None = None) -> float:
+    """One DQN update; with ``augment``, on its views of the batch (each target used ``uses`` times)."""
     obs, actions, rewards, next_obs, terminated = batch
+    uses = 1
+    if augment is not None:
+        obs, next_obs, uses = augment.views(obs, next_obs)
     with torch.no_grad():
         target = rewards + config.gamma * (1.0 - terminated) * q_target(next_obs).max(1).values
-    pred = q(obs).gather(1, actions[:, None])[:, 0]
+    pred = q(obs).gather(1, actions.repeat(uses)[:, None])[:, 0]
+    target = target.repeat(uses)
     loss = F.smooth_l1_loss(pred, target)
     optimiser.zero_grad(set_to_none=True)
     loss.backward()

@@ -31,7 +31,6 @@ import cv2
 import numpy as np
 
 VERSION = "ohpl-augment/1"
-AUG_ARCH = "aug"  # an OHPL agent of this arch: the full network trained with this augmentation
 FILLS = ("colour", "noise", "image")
 PLATFORM_TOLERANCE = 6  # colour step (0-255 per channel) between neighbours on the platform
 DEFAULTS = {"probability": 0.5, "ring": 0.5, "fills": list(FILLS), "contrast": 0.3, "brightness": 30.0,

@@ -5,3 +5,8 @@ EPISODES = 500  # training episodes of an OHPL agent
 CHECKPOINT_EVERY = 50  # episodes between checkpoints
 START_BOXES = ("far", "any")  # the proxy's start-box distributions (ohpl.proxy.starts)
 DEFAULT_START_BOX = "far"
+# OHPL archs beyond the paper's base and full: the full network trained with an augmentation,
+# OHPL-aug's own (ohpl.proxy.augment) or one of the field's batch augmentations (ohpl.proxy.batch_augment)
+AUG_ARCH = "aug"
+AUGMENTED_ARCHS = {AUG_ARCH: "ohpl", "drq": "drq", "svea": "svea"}  # arch -> its augmentation
+AUGMENTS = tuple(AUGMENTED_ARCHS.values())

@@ -67,7 +67,8 @@ def draw_start(target, image_shape, rng: np.random.Generator, start_box: str, ma
             return box
         box = random_box_containing(target, image_shape, rng, SUCCESS_JACCARD, margin)
     raise ValueError(f"no box containing the target {tuple(target)} lies {lo}-{hi} oracle steps from it in an "
-                     f"image of {image_shape[1]}x{image_shape[0]} px (margin {margin}): use start_box='any'")
+                     f"image of {image_shape[1]}x{image_shape[0]} px (margin {margin}): use the start boxes 'any' "
+                     "(--start-box any)")
 
 
 def oracle_steps(target, image_shape, start_box: str, n: int, seed: int, margin: int = 0) -> np.ndarray:

@@ -25,6 +25,7 @@ from ohpl.analysis.sweep_curves import ROW_OF, SWEEPS, write_outputs
 from ohpl.provenance.layout import stage_dir, sweep_runs_path
 from ohpl.provenance.manifest import atomic_write
 from ohpl.provenance.run_cache import cached_frame
+from ohpl.proxy.defaults import AUGMENTED_ARCHS
 from ohpl.robot.deploy import ReachSpec
 from ohpl.robot.scene import check_motion
 from ohpl.study import overlap, reach
@@ -92,7 +93,7 @@ def _job_ready(run_dir, job) -> bool:
 def sweep_runs(run_dir, models: Models, sweep: Sweep, spec: ReachSpec, options: JobOptions = JobOptions()):
     """Every model over both sweeps, ``options.workers`` jobs at a time: one row a run, with
     ``sweep``, ``value`` and the start's ``row``."""
-    todo = [m for m in models.all() if not (m[0] == "scratch" and m[1] == "aug")]  # augmentation is OHPL's
+    todo = [m for m in models.all() if not (m[0] == "scratch" and m[1] in AUGMENTED_ARCHS)]  # augmentation is OHPL's
     frames = run_jobs(partial(_sweep_job, run_dir, spec, options.device), sweep.jobs(todo), options.workers,
                       JobSet("sweeps", "job", ready=partial(_job_ready, run_dir)), options.progress)
     runs = pd.concat(frames, ignore_index=True)

@@ -15,8 +15,8 @@ from ohpl.provenance.layout import agent_path, history_csv_path, object_label
 from ohpl.provenance.run_cache import cached_frame
 from ohpl.proxy import agent_files
 from ohpl.proxy.agent import DQNConfig, check_config, localisation_task, train
-from ohpl.proxy.augment import AUG_ARCH
-from ohpl.proxy.defaults import DEFAULT_START_BOX
+from ohpl.proxy.batch_augment import BATCH_AUGMENTS
+from ohpl.proxy.defaults import AUGMENTED_ARCHS, DEFAULT_START_BOX
 from ohpl.proxy.env import TRAIN_MARGIN
 from ohpl.proxy.evaluate import localise
 from ohpl.proxy.images import check_box, check_image
@@ -31,8 +31,10 @@ from ohpl.study.training import to_train, training_set
 def check(values: dict) -> None:
     if values.get("train_config"):
         check_config(values["train_config"])
-        if "start_box" in values["train_config"]:
-            raise ValueError("train_config must not set start_box: set the stage's start_box parameter")
+        for key in ("start_box", "batch_augment"):
+            if key in values["train_config"]:
+                raise ValueError(f"train_config must not set {key}: set the stage's start_box, or an arch "
+                                 f"({', '.join(AUGMENTED_ARCHS)})")
     if "start_box" in values:
         check_start_box(values["start_box"])
 
@@ -107,13 +109,14 @@ def _jobs(run_dir, captures: dict, archs, seeds, training: Training, options: Jo
     jobs = []
     for obj, cap in captures.items():
         for arch, seed in [(a, s) for a in archs for s in seeds]:
-            net = "full" if arch == AUG_ARCH else arch
+            net, augment = ("full", AUGMENTED_ARCHS[arch]) if arch in AUGMENTED_ARCHS else (arch, None)
             config = DQNConfig.from_dict({**training.config, "arch": net, "episodes": training.episodes, "seed": seed,
-                                          "start_box": training.start_box})
+                                          "start_box": training.start_box,
+                                          "batch_augment": augment if augment in BATCH_AUGMENTS else None})
             out = agent_path(run_dir, "ohpl", obj, arch, seed)
             one = JobOptions(options.workers, options.progress and options.workers == 1, options.device)
             jobs.append({"image": cap["image"], "box": cap["box"], "config": config, "training": training,
-                         "arch": arch, "augment": (training.augment or True) if arch == AUG_ARCH else None,
+                         "arch": arch, "augment": (training.augment or True) if augment == "ohpl" else None,
                          "out": out, "label": object_label(obj), "options": one, "object": cap.get("object"),
                          "log_dir": str(Path(run_dir) / "train" / "tensorboard" / out.stem)
                          if training.tensorboard else None})
@@ -123,7 +126,8 @@ def _jobs(run_dir, captures: dict, archs, seeds, training: Training, options: Jo
 def train_agents(run_dir, captures: dict, archs, seeds, training: Training, options: JobOptions = JobOptions()):
     """Every OHPL agent (object x arch x seed) trained and evaluated on the proxy, ``options.workers``
     at a time; returns the proxy table (one row an agent) and the agents' files. Arch ``aug``: the
-    full network trained with the augmentation ``training.augment``."""
+    full network trained with the augmentation ``training.augment``; archs ``drq`` and ``svea``: the
+    full network trained with that batch augmentation (``ohpl.proxy.batch_augment``)."""
     jobs = _jobs(run_dir, captures, archs, seeds, training, options)
     announce("OHPL agents", "train", jobs, to_train, options.workers)
     # finished agents first (their evaluations then start at once), then the full-arch agents, which
