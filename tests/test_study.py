@@ -726,7 +726,7 @@ def overlapped(tmp_path, **stages):
 
 
 def test_independent_stages_run_side_by_side_and_a_stage_waits_for_what_it_reads(tmp_path):
-    go, run = overlapped(tmp_path, train={"sleep_s": 4.0}, scratch={"sleep_s": 4.0})
+    go, run = overlapped(tmp_path, train={"sleep_s": 4.0}, scratch={"sleep_s": 9.0})  # Scratch outlasts train
     report = go()
     assert [r["status"] for r in report.values()] == ["ran"] * len(runner.STAGES)
     span = {s: json.loads((run / s / "out.txt").read_text()) for s in runner.STAGES}
@@ -824,3 +824,27 @@ def test_a_deferred_job_set_lets_the_evaluations_beside_it_go_first(tmp_path):
     trainer.join()
     order = [line.split()[0] for line in sorted(log.read_text().splitlines(), key=lambda l: float(l.split()[1]))]
     assert order == [f"train{i}" for i in range(slots)] + ["eval", f"train{slots}"]
+
+
+def test_stages_side_by_side_share_one_neutral_folder(monkeypatch):
+    """Kernels started from several threads at once all get the process's one empty folder, however
+    slowly the folder is made."""
+    import tempfile
+    import threading
+
+    from ohpl.provenance import manifest
+
+    make = tempfile.mkdtemp
+    monkeypatch.setattr(manifest.tempfile, "mkdtemp", lambda **kw: (time.sleep(0.05), make(**kw))[1])
+    monkeypatch.setattr(manifest, "_process_temps", {})
+    barrier, found = threading.Barrier(16), []
+
+    def start():
+        barrier.wait()
+        found.append(manifest.neutral_dir())
+    threads = [threading.Thread(target=start) for _ in range(16)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert len(set(found)) == 1 and found[0].is_dir()

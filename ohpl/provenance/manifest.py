@@ -14,6 +14,7 @@ import stat
 import subprocess
 import sys
 import tempfile
+import threading
 from datetime import datetime, timezone
 from importlib import metadata
 from pathlib import Path
@@ -187,13 +188,15 @@ def neutral_dir() -> Path:
 
 
 _process_temps: dict[str, Path] = {}
+_process_temps_lock = threading.Lock()  # stages side by side start their kernels from threads
 
 
 def _process_temp(name: str) -> Path:
-    if name not in _process_temps:
-        _process_temps[name] = Path(tempfile.mkdtemp(prefix=f"ohpl-{name}-"))
-        atexit.register(shutil.rmtree, _process_temps[name], ignore_errors=True)
-    return _process_temps[name]
+    with _process_temps_lock:
+        if name not in _process_temps:
+            _process_temps[name] = Path(tempfile.mkdtemp(prefix=f"ohpl-{name}-"))
+            atexit.register(shutil.rmtree, _process_temps[name], ignore_errors=True)
+        return _process_temps[name]
 
 
 def write_text(path, text: str) -> Path:
