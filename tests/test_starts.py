@@ -91,3 +91,12 @@ def test_the_command_line_names_the_way_out_for_a_target_too_large_for_far_start
     assert cli.main(args) == 2
     assert "--start-box any" in capsys.readouterr().err
     assert cli.main(args + ["--start-box", "any"]) == 0
+
+
+def test_an_env_with_its_own_success_threshold_starts_short_of_it(scene):
+    from ohpl.proxy.images import jaccard as j
+
+    for kind in starts.START_BOXES:
+        env = LocalisationEnv(scene, TARGET, margin=0, success_iou=0.5, start_box=kind)
+        boxes = [env.reset(seed=i)[1]["box"] for i in range(200)]
+        assert max(j(b, TARGET) for b in boxes) <= 0.5, kind

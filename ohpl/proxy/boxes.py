@@ -13,6 +13,11 @@ from ohpl.proxy.task import SUCCESS_JACCARD
 SIGMA_RANGE = (0.05, 0.15)
 
 
+def max_width(image_shape, margin: int) -> int:
+    """The widest RoI on an image of ``image_shape`` that may leave it by ``margin`` px a side."""
+    return min(IMAGE_SIZE, *image_shape[:2]) + 2 * margin
+
+
 def transition(box, action: int, sigma: float, image_shape, max_w: int = IMAGE_SIZE, margin: int = 0):
     """Next box after ``action`` with step ratio ``sigma``; the same box if the move is refused
     (it would leave the image grown by ``margin`` on each side)."""

@@ -20,9 +20,9 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from ohpl import IMAGE_SIZE, N_ACTIONS, STATE_SIZE
+from ohpl import N_ACTIONS, STATE_SIZE
 from ohpl.proxy.augment import episode_image, settings
-from ohpl.proxy.boxes import SIGMA_RANGE, transition
+from ohpl.proxy.boxes import SIGMA_RANGE, max_width, transition
 from ohpl.proxy.defaults import DEFAULT_START_BOX
 from ohpl.proxy.images import check_box, check_image, jaccard, to_state
 from ohpl.proxy.starts import check_start_box, draw_start
@@ -67,7 +67,7 @@ class LocalisationEnv(gym.Env):
         self.t_max, self.sigma_range, self.success_iou = t_max, (lo, hi), success_iou
         self.terminate_on_success = terminate_on_success
         self.render_mode = render_mode
-        self.max_w = min(IMAGE_SIZE, *self.image.shape[:2]) + 2 * self.margin
+        self.max_w = max_width(self.image.shape, self.margin)
         self.observation_space = spaces.Box(0, 255, (STATE_SIZE, STATE_SIZE, 3), np.uint8)
         self.action_space = spaces.Discrete(N_ACTIONS)
         self.box = self.target
@@ -99,7 +99,7 @@ class LocalisationEnv(gym.Env):
             self._use(episode_image(self.image, self.target, self.augment, self.np_random))
         box, m = (options or {}).get("box"), self.margin
         self.box = check_box(box, self.image.shape, m) if box is not None else draw_start(
-            self.target, self.image.shape, self.np_random, self.start_box, self.max_w, m)
+            self.target, self.image.shape, self.np_random, self.start_box, self.max_w, m, self.success_iou)
         self.t = 0
         return self.state(), self._info(jaccard(self.box, self.target))
 

@@ -12,23 +12,21 @@ from __future__ import annotations
 import numpy as np
 
 from ohpl import N_ACTIONS
+from ohpl.proxy.boxes import max_width
 from ohpl.proxy.defaults import DEFAULT_START_BOX
 from ohpl.proxy.env import LocalisationEnv
-from ohpl.proxy.starts import check_start_box, draw_start, oracle_action
+from ohpl.proxy.starts import draw_start, oracle_action
 from ohpl.proxy.task import T_MAX, is_success, success_stats
 
 THRESHOLDS = (0.5, 0.6, 0.7, 0.8, 0.9)
 POLICIES = ("oracle", "random")
 
 
-def start_boxes(image_shape, target_box, n: int, seed: int, start_box: str = DEFAULT_START_BOX,
-                margin: int = 0) -> list[tuple[int, int, int]]:
-    """``n`` seeded start boxes of ``start_box``'s distribution (``ohpl.proxy.starts``), drawn as the
-    env's own resets draw them."""
-    check_start_box(start_box)
+def start_boxes(image_shape, target_box, n: int, seed: int, start_box: str = DEFAULT_START_BOX) -> list[tuple[int, int, int]]:
+    """``n`` seeded start boxes of ``start_box``'s distribution (``ohpl.proxy.starts``) inside the
+    image (the paper's proxy), drawn as the env's own resets draw them."""
     rng = np.random.default_rng(seed)
-    max_w = min(image_shape[:2]) + 2 * margin
-    return [draw_start(target_box, image_shape, rng, start_box, max_w, margin) for _ in range(n)]
+    return [draw_start(target_box, image_shape, rng, start_box, max_width(image_shape, 0), 0) for _ in range(n)]
 
 
 class OraclePolicy:

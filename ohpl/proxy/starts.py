@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from ohpl import N_ACTIONS
-from ohpl.proxy.boxes import SIGMA_RANGE, random_box_containing, transition
+from ohpl.proxy.boxes import SIGMA_RANGE, max_width, random_box_containing, transition
 from ohpl.proxy.defaults import START_BOXES
 from ohpl.proxy.images import jaccard
 from ohpl.proxy.task import START_STEPS, SUCCESS_JACCARD, T_MAX, is_success
@@ -42,30 +42,36 @@ def oracle_action(box, target, image_shape, max_w: int, margin: int, sigma: floa
     return int(np.argmax(scores))
 
 
-def oracle_distance(box, target, image_shape, max_w: int, margin: int, limit: int = T_MAX) -> int | None:
-    """Steps the oracle takes from ``box`` to J > 0.8 at the mean step ratio; None past ``limit``."""
+def _walk(box, target, image_shape, max_w: int, margin: int, sigma, limit: int, success_iou: float) -> int | None:
+    """Steps the oracle takes from ``box`` to J above ``success_iou``, the step ratio ``sigma()`` at
+    each move; None when it takes more than ``limit``."""
     for t in range(limit + 1):
-        if is_success(jaccard(box, target)):
+        if is_success(jaccard(box, target), success_iou):
             return t
-        nxt = transition(box, oracle_action(box, target, image_shape, max_w, margin), MEAN_SIGMA, image_shape,
-                         max_w, margin)
-        if nxt == box:  # the oracle is stuck: no move brings it closer
-            return None
-        box = nxt
+        action = oracle_action(box, target, image_shape, max_w, margin)
+        box = transition(box, action, sigma(), image_shape, max_w, margin)
     return None
 
 
-def draw_start(target, image_shape, rng: np.random.Generator, start_box: str, max_w: int, margin: int):
-    """One start box of the named distribution (see the module's docstring)."""
-    box = random_box_containing(target, image_shape, rng, SUCCESS_JACCARD, margin)
+def oracle_distance(box, target, image_shape, max_w: int, margin: int, limit: int = T_MAX,
+                    success_iou: float = SUCCESS_JACCARD) -> int | None:
+    """Steps the oracle takes from ``box`` to success at the mean step ratio; None past ``limit``."""
+    return _walk(box, target, image_shape, max_w, margin, lambda: MEAN_SIGMA, limit, success_iou)
+
+
+def draw_start(target, image_shape, rng: np.random.Generator, start_box: str, max_w: int, margin: int,
+               success_iou: float = SUCCESS_JACCARD):
+    """One start box of the named distribution (see the module's docstring), short of ``success_iou``."""
+    check_start_box(start_box)
+    box = random_box_containing(target, image_shape, rng, success_iou, margin)
     if start_box == "any":
         return box
     lo, hi = START_STEPS
     for _ in range(MAX_DRAWS):
-        d = oracle_distance(box, target, image_shape, max_w, margin, hi)
+        d = oracle_distance(box, target, image_shape, max_w, margin, hi, success_iou)
         if d is not None and lo <= d <= hi:
             return box
-        box = random_box_containing(target, image_shape, rng, SUCCESS_JACCARD, margin)
+        box = random_box_containing(target, image_shape, rng, success_iou, margin)
     raise ValueError(f"no box containing the target {tuple(target)} lies {lo}-{hi} oracle steps from it in an "
                      f"image of {image_shape[1]}x{image_shape[0]} px (margin {margin}): use the start boxes 'any' "
                      "(--start-box any)")
@@ -74,16 +80,9 @@ def draw_start(target, image_shape, rng: np.random.Generator, start_box: str, ma
 def oracle_steps(target, image_shape, start_box: str, n: int, seed: int, margin: int = 0) -> np.ndarray:
     """The oracle's steps to success, sigma drawn per step as in the env, from ``n`` seeded starts of
     ``start_box`` (``ohpl.proxy.evaluate.start_boxes``'s); -1 where it never succeeds in ``T_MAX``."""
-    check_start_box(start_box)
-    max_w = min(image_shape[:2]) + 2 * margin
+    max_w = max_width(image_shape, margin)
     rng, sigmas = np.random.default_rng(seed), np.random.default_rng([seed, 1])
-    out = np.full(n, -1)
-    for i in range(n):
-        box = draw_start(target, image_shape, rng, start_box, max_w, margin)
-        for t in range(T_MAX + 1):
-            if is_success(jaccard(box, target)):
-                out[i] = t
-                break
-            a = oracle_action(box, target, image_shape, max_w, margin)
-            box = transition(box, a, float(sigmas.uniform(*SIGMA_RANGE)), image_shape, max_w, margin)
-    return out
+    drawn = lambda: float(sigmas.uniform(*SIGMA_RANGE))  # noqa: E731
+    walks = [_walk(draw_start(target, image_shape, rng, start_box, max_w, margin), target, image_shape, max_w,
+                   margin, drawn, T_MAX, SUCCESS_JACCARD) for _ in range(n)]
+    return np.array([-1 if w is None else w for w in walks])
