@@ -14,7 +14,8 @@ import torch
 
 from ohpl.proxy import fused_filter
 from ohpl.proxy.agent import DQNConfig, _update
-from ohpl.proxy.batch_augment import BATCH_AUGMENTS, BatchAugment
+from ohpl.proxy.batch_augment import BatchAugment
+from ohpl.proxy.defaults import BATCH_AUGMENTS
 from ohpl.proxy.env import LocalisationEnv
 from ohpl.proxy.network import FALLBACK, FILTER_IMPLS, QNetwork, default_filter_impl
 
@@ -57,8 +58,10 @@ def _update_fn(arch: str, filter_impl: str | None = None, batch_augment: str | N
     g = torch.Generator().manual_seed(0)
     obs = torch.randint(0, 256, (32, 84, 84, 3), dtype=torch.uint8, generator=g)
     batch = (obs, torch.randint(0, 7, (32,), generator=g), torch.rand(32, generator=g), obs.flip(0), torch.zeros(32))
-    image = np.random.default_rng(0).integers(0, 256, (360, 360, 3), dtype=np.uint8)
-    augment = BatchAugment(batch_augment, image, (120, 120, 120), 0) if batch_augment else None
+    augment = None
+    if batch_augment is not None:  # SVEA's overlays are cut from an image: a random one stands in for I
+        image = np.random.default_rng(0).integers(0, 256, (360, 360, 3), dtype=np.uint8)
+        augment = BatchAugment(batch_augment, image, (120, 120, 120), 0)
     return lambda: _update(q, q_target, optimiser, batch, config, augment)
 
 

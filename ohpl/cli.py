@@ -15,7 +15,8 @@ from functools import partial
 from pathlib import Path
 
 from ohpl import threads
-from ohpl.proxy.defaults import AUGMENTED_ARCHS, AUGMENTS, CHECKPOINT_EVERY, DEFAULT_START_BOX, EPISODES, START_BOXES
+from ohpl.proxy.defaults import (AUGMENTED_ARCHS, AUGMENTS, BATCH_AUGMENTS, CHECKPOINT_EVERY, DEFAULT_START_BOX,
+                                 EPISODES, OHPL_AUGMENT, START_BOXES)
 
 DEVICES = ("auto", "cpu", "cuda")
 ARCHS = ("base", "full", *AUGMENTED_ARCHS)  # aug, drq, svea: full, trained with that --augment
@@ -146,7 +147,7 @@ def add_train_command(sub) -> None:
     tr.add_argument("--resume", action="store_true", help="go on from the last checkpoint (--out's .partial.pt)")
     tr.add_argument("--log-dir", default=None,
                     help="also write TensorBoard event files there (return, success, loss, epsilon, learning rate)")
-    tr.add_argument("--augment", nargs="?", const="ohpl", default=None, choices=AUGMENTS,
+    tr.add_argument("--augment", nargs="?", const=OHPL_AUGMENT, default=None, choices=AUGMENTS,
                     help="ohpl (the default with no name: OHPL-aug, the surround of the box in I painted over, "
                          "ohpl.proxy.augment), drq (random shift of every sampled batch) or svea (random overlay, "
                          "targets on the clean states) (ohpl.proxy.batch_augment)")
@@ -229,7 +230,7 @@ def run_train(args) -> int:
     if args.augment is not None and args.augment != augment:
         raise ValueError(f"--arch {args.arch} trains with --augment {augment}, not {args.augment}")
     config = DQNConfig(arch="full" if args.arch in AUGMENTED_ARCHS else args.arch, seed=args.seed,
-                       start_box=args.start_box, batch_augment=augment if augment in ("drq", "svea") else None)
+                       start_box=args.start_box, batch_augment=augment if augment in BATCH_AUGMENTS else None)
     if args.episodes is not None:
         config = replace(config, episodes=args.episodes)
     if args.checkpoint_every is not None:
@@ -239,7 +240,7 @@ def run_train(args) -> int:
     metadata = {"image": str(args.image), **box_object(args.box)}
     with file_lock(agent_lock_path(out), f"--out {out}", "another ohpl train"):  # one writer per agent file
         train(image, box, config, args.out, resume=args.resume, extra_metadata=metadata, margin=margin,
-              device=args.device, augment=True if augment == "ohpl" else None, log_dir=args.log_dir)
+              device=args.device, augment=True if augment == OHPL_AUGMENT else None, log_dir=args.log_dir)
         agent = load_agent(args.out)
     done, share = agent.metadata["progress"], parameter_counts(agent.net)
     print(f"wrote {args.out}: {config.arch}, {done['episode']} episodes, {done['step']} steps; "

@@ -773,6 +773,9 @@ def _closed_port() -> int:
     ({"corruption": {"blur_kernels": [4]}}, "blur_kernels .* odd integers"),
     ({"train": {"train_config": {"batch_size": 0}}}, "batch_size must be a positive integer"),
     ({"static_reach": {"methods": ["ohpl", "magic"]}}, "methods .* must name distinct values"),
+    ({"train": {"start_box": "near"}}, "start_box of stage train .* must name distinct values of far, any"),
+    ({"corruption": {"start_box": "near"}}, "start_box of stage corruption .* must name distinct values of far, any"),
+    ({"train": {"train_config": {"batch_augment": "drq"}}}, "train_config must not set batch_augment"),
 ])
 def test_bad_stage_values_are_refused_before_any_stage(tmp_path, monkeypatch, capsys, stages, match):
     from ohpl.study import runner

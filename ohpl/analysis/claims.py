@@ -318,18 +318,14 @@ def comparison_specs(runs: pd.DataFrame) -> list[Contrast]:
     """(k): every OHPL arch beyond the paper's (OHPL-aug, the augmentation baselines) against
     OHPL-full and against Scratch on moving objects, and against each other, stratified by object."""
     beyond = sorted(set(runs.loc[runs["method"] == "ohpl", "arch"]) - set(PAPER_ARCHS["arch"]))
-    models = {f"OHPL-{a}": {"method": "ohpl", "arch": a} for a in beyond}
-    others = {"OHPL-full": {"method": "ohpl", "arch": "full"}, "Scratch": {"method": "scratch"},
-              **{name: where for name, where in models.items()}}
-    specs = []
-    for i, (name, where) in enumerate(models.items()):
-        for other, against in list(others.items())[:2] + list(others.items())[2 + i + 1:]:
-            specs.append(Contrast(f"k {name} - {other}", f"{name} reaches moving objects more often than {other}",
-                                  BEYOND, f"moving success, {name} - {other}, every agent against every agent of "
-                                  "its object (pp)", "comparison", None,
-                                  ((1, {**MOVING, **where}), (-1, {**MOVING, **against})), strata=("object",),
-                                  improvement=True))
-    return specs
+    names = [f"OHPL-{a}" for a in beyond]
+    where = {"OHPL-full": {"method": "ohpl", "arch": "full"}, "Scratch": {"method": "scratch"},
+             **{name: {"method": "ohpl", "arch": a} for name, a in zip(names, beyond)}}
+    return [Contrast(f"k {name} - {other}", f"{name} reaches moving objects more often than {other}", BEYOND,
+                     f"moving success, {name} - {other}, every agent against every agent of its object (pp)",
+                     "comparison", None, ((1, {**MOVING, **where[name]}), (-1, {**MOVING, **where[other]})),
+                     strata=("object",), improvement=True)
+            for i, name in enumerate(names) for other in ["OHPL-full", "Scratch", *names[i + 1:]]]
 
 
 SHARE = Claim("f", "the dynamic filter makes 0.01% parameter increase to the total number of parameters",

@@ -15,9 +15,8 @@ from ohpl import IMAGE_SIZE
 from ohpl.analysis import claims, field, report, seed_figures, sweep_curves, view_difference
 from ohpl.analysis.paper import TABLE2_OBJECTS
 from ohpl.provenance.layout import object_label, parse_agent_name
-from ohpl.provenance.manifest import atomic_write, write_text
 from ohpl.proxy.agent import LEGACY_START_BOX
-from ohpl.proxy.defaults import AUG_ARCH
+from ohpl.proxy.defaults import AUGMENTED_ARCHS
 from ohpl.proxy.images import parse_box
 from ohpl.proxy.starts import START_BOXES, oracle_steps
 
@@ -76,13 +75,12 @@ def oracle_summary(rows: pd.DataFrame) -> pd.DataFrame:
 def write_oracle_table(rows: pd.DataFrame, out_dir) -> list[Path]:
     """``<out_dir>/oracle_steps.csv`` and ``.md``: ``oracle_summary`` of ``rows``."""
     table = oracle_summary(rows)
-    csv = atomic_write(Path(out_dir) / "oracle_steps.csv", lambda tmp: table.to_csv(tmp, index=False, float_format="%.3f"))
     text = ("# The oracle's steps to success from the proxy's start boxes\n\n"
             f"Per capture, {int(table['starts'].iloc[0])} seeded start boxes of each distribution "
             "(`ohpl.proxy.starts`: far, the boxes 7-15 oracle steps from the goal at the mean step ratio; any, every "
             "box containing the target), the RoI inside I, the step ratio drawn every step as in the env.\n\n"
             + report.markdown_table(table.round(2)) + "\n")
-    return [csv, write_text(Path(out_dir) / "oracle_steps.md", text)]
+    return report.write_frame(table, text, out_dir, "oracle_steps", "%.3f")
 
 
 def oracle_of_runs(run_dirs) -> tuple[pd.DataFrame | None, pd.DataFrame | None]:
@@ -110,7 +108,7 @@ def learning_curves(run_dirs, stage: str) -> dict:
             if meta:
                 found.setdefault(meta["object"], {}).setdefault(meta["arch"], []).append(pd.read_csv(path))
     order = [o for o in TABLE2_OBJECTS if o in found] + sorted(set(found) - set(TABLE2_OBJECTS))
-    rank = {arch: i for i, arch in enumerate(("base", "full", AUG_ARCH))}  # the paper's archs first
+    rank = {arch: i for i, arch in enumerate(("base", "full", *AUGMENTED_ARCHS))}  # the paper's archs first
     return {object_label(o): dict(sorted(found[o].items(), key=lambda kv: (rank.get(kv[0], len(rank)), kv[0])))
             for o in order}
 

@@ -15,8 +15,7 @@ import numpy as np
 import pandas as pd
 
 from ohpl.analysis import stats
-from ohpl.analysis.report import markdown_table, save_figure
-from ohpl.provenance.manifest import atomic_write, write_text
+from ohpl.analysis.report import legend_outside, markdown_table, save_figure, write_frame
 
 PAPER_ARCHS = ("base", "full")
 SCRATCH = ("scratch", None)  # Scratch's two archs as one model
@@ -98,13 +97,13 @@ def profile_figure(runs: pd.DataFrame, resamples: int = stats.RESAMPLES, seed: i
             prof = stats.performance_profile(s["score"], PROFILE_LEVELS, resamples, seed)
             line, = ax.plot(100 * prof["threshold"], prof["fraction"], label=f"{model_name(model)} ({len(s)} agents)")
             ax.fill_between(100 * prof["threshold"], prof["low"], prof["high"], color=line.get_color(), alpha=0.15,
-                            lw=0, step=None)
+                            lw=0)
         ax.set_xlabel("success level (%)")
         ax.set_title(f"{task} reach", fontsize=10)
         ax.set_ylim(-0.02, 1.02)
         ax.grid(alpha=0.3)
     axes[0, 0].set_ylabel("fraction of agents above the level")
-    axes[0, -1].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
+    legend_outside(axes[0, -1])
     fig.tight_layout(rect=(0, 0.05, 1, 1))
     return fig
 
@@ -121,11 +120,8 @@ def write_field(runs: pd.DataFrame, out_dir, preset: str, objects, object_set: s
     table = improvement_table(runs)
     if table.empty:
         return []
-    out_dir = Path(out_dir)
-    paths = [atomic_write(out_dir / "probability_of_improvement.csv",
-                          lambda tmp: table.to_csv(tmp, index=False, float_format="%.4f")),
-             write_text(out_dir / "probability_of_improvement.md",
-                        f"# Probability of improvement\n\n{NOTE}\n\n{markdown_table(table.round(3))}\n")]
+    text = f"# Probability of improvement\n\n{NOTE}\n\n{markdown_table(table.round(3))}\n"
+    paths = write_frame(table, text, out_dir, "probability_of_improvement", "%.4f")
     if figure_dir is not None:
         paths += save_figure(improvement_figure(table), figure_dir, "probability_of_improvement", preset, objects,
                              object_set)

@@ -107,12 +107,16 @@ def write_table(long, markdown: str, out_dir, name: str, title: str = "", note: 
                 caption: str | None = None) -> list[Path]:
     """``<out_dir>/<name>.csv`` and ``<name>.md`` (atomic). The Markdown's header: ``title``,
     then ``caption`` (what the cells are; by default ``default_caption(long)``, "" for none)."""
-    out_dir = Path(out_dir)
-    csv = atomic_write(out_dir / f"{name}.csv", lambda tmp: long.to_csv(tmp, index=False, float_format="%.2f"))
     caption = default_caption(long) if caption is None else caption
     text = (f"# {title}\n\n" if title else "") + (f"{caption}\n\n" if caption else "") + markdown
-    md = write_text(out_dir / f"{name}.md", text + (f"\n{note}\n" if note else ""))
-    return [csv, md]
+    return write_frame(long, text + (f"\n{note}\n" if note else ""), out_dir, name)
+
+
+def write_frame(frame, text: str, out_dir, name: str, float_format: str = "%.2f") -> list[Path]:
+    """``<out_dir>/<name>.csv`` (``frame``, floats as ``float_format``) and ``<name>.md`` (``text``), atomic."""
+    out_dir = Path(out_dir)
+    csv = atomic_write(out_dir / f"{name}.csv", lambda tmp: frame.to_csv(tmp, index=False, float_format=float_format))
+    return [csv, write_text(out_dir / f"{name}.md", text)]
 
 
 # -- figures --------------------------------------------------------------------------------------------
@@ -125,6 +129,11 @@ def stamp_text(preset: str, objects, object_set: str | None = None) -> tuple[str
     footer = f"object set: {object_set or current_set()} ({names}) | preset: {preset}"
     warn = None if preset == "paper" else f"{str(preset).upper()} SMOKE RUN — not paper scale"
     return footer, warn
+
+
+def legend_outside(ax) -> None:
+    """The axes' legend beside them, to the right, in small type."""
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
 
 
 def save_figure(fig, run_dir, name: str, preset: str, objects, object_set: str | None = None) -> list[Path]:

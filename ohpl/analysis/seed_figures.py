@@ -20,7 +20,7 @@ import pandas as pd  # noqa: E402
 
 from ohpl.analysis import stats  # noqa: E402
 from ohpl.analysis.paper import PAPER_TABLE1, PAPER_TABLE2, TABLE2_OBJECTS  # noqa: E402
-from ohpl.analysis.report import METHOD_NAMES, MODELS, STARTS, save_figure  # noqa: E402
+from ohpl.analysis.report import METHOD_NAMES, MODELS, STARTS, legend_outside, save_figure  # noqa: E402
 from ohpl.provenance.manifest import atomic_write, write_text  # noqa: E402
 from ohpl.proxy.defaults import AUG_ARCH  # noqa: E402
 
@@ -49,10 +49,6 @@ def _by_seed(frame: pd.DataFrame, objects, centre: float, width: float) -> np.nd
     count = frame.groupby("object", sort=False)["seed"].transform("size").to_numpy()
     base = np.array([objects.index(o) for o in frame["object"]], dtype=float) + centre
     return base + (rank - (count - 1) / 2) * width / np.maximum(count, 1)
-
-
-def _legend(ax):
-    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
 
 
 def _tasks(runs: pd.DataFrame) -> list[str]:
@@ -98,7 +94,7 @@ def table_figure(runs: pd.DataFrame, column: str, columns, paper: dict, title: s
     ax.set_ylim(-3, 103)
     ax.set_ylabel("success % (mean over agents, 95 % CI)")
     ax.set_title(title, fontsize=10)
-    _legend(ax)
+    legend_outside(ax)
     fig.tight_layout(rect=(0, 0.03, 1, 0.95))
     return fig
 
@@ -143,7 +139,7 @@ def seed_spread_figure(runs: pd.DataFrame):
 
 def _finish(fig, axes, ylabel: str):
     axes[0, 0].set_ylabel(ylabel)
-    _legend(axes[0, -1])
+    legend_outside(axes[0, -1])
     fig.tight_layout(rect=(0, 0.03, 1, 0.95))
     return fig
 

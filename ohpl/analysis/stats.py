@@ -262,13 +262,29 @@ def mean_interval(values, objects=None, resamples: int = RESAMPLES, seed: int = 
     return _interval(_over_objects(frame, draw_object, resamples, rng), level)
 
 
+def _sides_draws(a: pd.DataFrame, b: pd.DataFrame, draws: int, rng) -> tuple[np.ndarray, np.ndarray]:
+    """Each side's agents resampled ``draws`` times, then each one's runs: (draws, agents) ratios."""
+    return tuple(_resample(g["k"].to_numpy(), g["n"].to_numpy(), rng.integers(len(g), size=(draws, len(g))), rng)
+                 for g in (a, b))
+
+
 def _stratum_draws(a: pd.DataFrame, b: pd.DataFrame, draws: int, rng) -> np.ndarray:
     """Resampled (mean over ``a``'s agents) - (mean over ``b``'s), two-level on each side."""
-    sides = []
-    for g in (a, b):
-        k, n = g["k"].to_numpy(), g["n"].to_numpy()
-        sides.append(_resample(k, n, rng.integers(len(g), size=(draws, len(g))), rng).mean(axis=1))
-    return sides[0] - sides[1]
+    ra, rb = _sides_draws(a, b, draws, rng)
+    return ra.mean(axis=1) - rb.mean(axis=1)
+
+
+def _strata_cells(a: pd.DataFrame, b: pd.DataFrame, strata: list, resamples: int) -> tuple[list, list, int]:
+    """The strata both sides have (sorted), each one's (a rows, b rows), and how many strata only
+    one side has; refuses sides with none in common."""
+    if resamples < 1:
+        raise ValueError(f"resamples must be at least 1, got {resamples}")
+    keys = [set(map(tuple, g[strata].to_numpy())) for g in (a, b)]
+    common = sorted(keys[0] & keys[1])
+    if not common:
+        raise ValueError(f"the two sides share no stratum of {', '.join(strata)}")
+    cells = [tuple(g[(g[strata] == pd.Series(key, index=strata)).all(axis=1)] for g in (a, b)) for key in common]
+    return common, cells, len(keys[0] ^ keys[1])
 
 
 def stratified_difference(a: pd.DataFrame, b: pd.DataFrame, strata=("object", "arch"), resamples: int = RESAMPLES,
@@ -279,13 +295,7 @@ def stratified_difference(a: pd.DataFrame, b: pd.DataFrame, strata=("object", "a
     its stratum. Strata that only one side has are counted in ``unmatched`` and left out. Each side
     of a stratum is resampled on its own (agents, then runs); ``objects``: objects first."""
     strata = list(strata)
-    if resamples < 1:
-        raise ValueError(f"resamples must be at least 1, got {resamples}")
-    keys = [set(map(tuple, g[strata].to_numpy())) for g in (a, b)]
-    common = sorted(keys[0] & keys[1])
-    if not common:
-        raise ValueError(f"the two sides share no stratum of {', '.join(strata)}")
-    cells = [tuple(g[(g[strata] == pd.Series(key, index=strata)).all(axis=1)] for g in (a, b)) for key in common]
+    common, cells, unmatched = _strata_cells(a, b, strata, resamples)
     point = float(np.mean([ga["score"].mean() - gb["score"].mean() for ga, gb in cells]))
     rng = np.random.default_rng(seed)
     if objects:
@@ -299,7 +309,7 @@ def stratified_difference(a: pd.DataFrame, b: pd.DataFrame, strata=("object", "a
     low, high = _interval(boot, level)
     return {"mean": round(point, 12), "low": low, "high": high, "strata": len(common),
             "agents": (int(sum(len(ga) for ga, _ in cells)), int(sum(len(gb) for _, gb in cells))),
-            "unmatched": len(keys[0] ^ keys[1])}
+            "unmatched": unmatched}
 
 
 def paired_contrast(runs: pd.DataFrame, terms, pair_on=PAIR_ON, by=(), resamples: int = RESAMPLES,
@@ -365,30 +375,16 @@ def _beats(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     return gt + eq / 2
 
 
-def _stratum_beats(a: pd.DataFrame, b: pd.DataFrame, draws: int, rng) -> np.ndarray:
-    sides = []
-    for g in (a, b):
-        k, n = g["k"].to_numpy(), g["n"].to_numpy()
-        sides.append(_resample(k, n, rng.integers(len(g), size=(draws, len(g))), rng))
-    return _beats(*sides)
-
-
 def probability_of_improvement(a: pd.DataFrame, b: pd.DataFrame, strata=("object",), resamples: int = RESAMPLES,
                                seed: int = 0, level: float = LEVEL) -> dict:
     """P(X > Y): the chance that an agent of ``a`` scores above an agent of ``b`` of the same
     stratum (ties count half), averaged over the strata both have, as rliable computes it over
     tasks; its interval resamples each side's agents and runs within every stratum. ``a`` and
     ``b``: ``agent_scores`` frames with the ``strata`` columns."""
-    strata = list(strata)
-    if resamples < 1:
-        raise ValueError(f"resamples must be at least 1, got {resamples}")
-    common = sorted(set(map(tuple, a[strata].to_numpy())) & set(map(tuple, b[strata].to_numpy())))
-    if not common:
-        raise ValueError(f"the two sides share no stratum of {', '.join(strata)}")
-    cells = [tuple(g[(g[strata] == pd.Series(key, index=strata)).all(axis=1)] for g in (a, b)) for key in common]
+    common, cells, _ = _strata_cells(a, b, list(strata), resamples)
     point = float(np.mean([_beats(ga["score"].to_numpy(), gb["score"].to_numpy()) for ga, gb in cells]))
     rng = np.random.default_rng(seed)
-    boot = np.mean([_stratum_beats(ga, gb, resamples, rng) for ga, gb in cells], axis=0)
+    boot = np.mean([_beats(*_sides_draws(ga, gb, resamples, rng)) for ga, gb in cells], axis=0)
     low, high = _interval(boot, level)
     return {"p": round(point, 12), "low": low, "high": high, "strata": len(common)}
 

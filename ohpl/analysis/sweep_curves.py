@@ -103,7 +103,7 @@ def curve_figure(table, sweep: str, lights: int = 3):
         ax.set_ylim(-2, 102)
         ax.grid(alpha=0.3)
     axes[0][0].set_ylabel("success % (mean over agents, 95 % interval)")
-    axes[0][-1].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
+    report.legend_outside(axes[0][-1])
     fig.tight_layout()
     title = f"Success against {SWEEPS[sweep][2].split(' (')[0]}. {scratch_note(table)}"
     fig.suptitle(title.strip(), fontsize=9, y=1.09)

@@ -19,9 +19,8 @@ import numpy as np
 import pandas as pd
 
 from ohpl.analysis import stats
-from ohpl.analysis.report import markdown_table, save_figure
+from ohpl.analysis.report import legend_outside, markdown_table, save_figure, write_frame
 from ohpl.analysis.seed_figures import COLOURS, METHOD_NAMES, objects_of
-from ohpl.provenance.manifest import atomic_write, write_text
 from ohpl.proxy.images import load_image, to_state
 from ohpl.proxy.task import START_ROWS
 
@@ -92,7 +91,7 @@ def view_figure(views: pd.DataFrame, success: pd.DataFrame):
         ax.set_ylim(-3, 103)
         ax.grid(alpha=0.3)
     axes[0, 0].set_ylabel("static success % (mean over agents)")
-    axes[0, -1].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
+    legend_outside(axes[0, -1])
     fig.tight_layout(rect=(0, 0.05, 1, 1))
     return fig
 
@@ -110,11 +109,10 @@ def write_view_difference(run_dirs, runs: pd.DataFrame, out_dir, preset: str, ob
     views = view_table(run_dirs)
     if views.empty:
         return []
-    out_dir = Path(out_dir)
     summary = views.groupby("row", sort=False)["view_difference"].agg(["mean", "min", "max"]).reset_index()
-    paths = [atomic_write(out_dir / "view_difference.csv", lambda tmp: views.to_csv(tmp, index=False, float_format="%.3f")),
-             write_text(out_dir / "view_difference.md", f"# How different each start's view is from I\n\n{NOTE}\n\n"
-                        f"{markdown_table(summary.round(2))}\n{markdown_table(views.round(2))}")]
+    text = (f"# How different each start's view is from I\n\n{NOTE}\n\n{markdown_table(summary.round(2))}\n"
+            f"{markdown_table(views.round(2))}")
+    paths = write_frame(views, text, out_dir, "view_difference", "%.3f")
     if figure_dir is not None:
         fig = view_figure(views, success_by_start(runs))
         paths += save_figure(fig, figure_dir, "view_difference", preset, objects_of(runs), object_set)

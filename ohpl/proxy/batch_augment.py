@@ -25,9 +25,9 @@ import numpy as np
 import torch
 
 from ohpl.proxy.augment import without_object
+from ohpl.proxy.defaults import BATCH_AUGMENTS
 from ohpl.proxy.images import to_state
 
-BATCH_AUGMENTS = ("drq", "svea")
 PAD = 4  # px of DrQ's random shift
 OVERLAY_ALPHA = 0.5  # SVEA's overlay: (1 - alpha) s + alpha x
 OVERLAYS = 256  # overlay images drawn from I

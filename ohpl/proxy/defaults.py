@@ -8,5 +8,7 @@ DEFAULT_START_BOX = "far"
 # OHPL archs beyond the paper's base and full: the full network trained with an augmentation,
 # OHPL-aug's own (ohpl.proxy.augment) or one of the field's batch augmentations (ohpl.proxy.batch_augment)
 AUG_ARCH = "aug"
-AUGMENTED_ARCHS = {AUG_ARCH: "ohpl", "drq": "drq", "svea": "svea"}  # arch -> its augmentation
-AUGMENTS = tuple(AUGMENTED_ARCHS.values())
+OHPL_AUGMENT = "ohpl"  # OHPL-aug's painted episodes
+BATCH_AUGMENTS = ("drq", "svea")  # the field's, on every sampled batch
+AUGMENTED_ARCHS = {AUG_ARCH: OHPL_AUGMENT, **{name: name for name in BATCH_AUGMENTS}}  # arch -> its augmentation
+AUGMENTS = (OHPL_AUGMENT, *BATCH_AUGMENTS)

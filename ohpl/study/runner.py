@@ -43,7 +43,7 @@ from ohpl.provenance.code_digest import notebook_digest
 from ohpl.provenance.layout import MARKERS, marker_path, progress_dir, running_path
 from ohpl.provenance.manifest import check_writable_dir, write_json
 from ohpl.provenance.runlock import run_lock
-from ohpl.proxy.defaults import AUGMENTED_ARCHS
+from ohpl.proxy.defaults import AUGMENTED_ARCHS, START_BOXES
 from ohpl.study import jobs, overlap
 from ohpl.study.notebooks import notebook_parameters, source_digest
 from ohpl.study.params import MAX_SEED, _short, load_params, seeds_of
@@ -106,7 +106,8 @@ LIMITS = {  # integer parameters: (lowest, highest)
     "workers": (1, 4096), "random_steps": (0, 10**8), "fig7_objects": (1, 1000), "window": (1, 10**6),
     "margin": (0, 360), "eval_seed": (0, MAX_SEED),
 }
-CHOICES = {"archs": ("base", "full", *AUGMENTED_ARCHS), "methods": ("ohpl", "scratch"), "renderer": ("auto", "egl", "tiny")}
+CHOICES = {"archs": ("base", "full", *AUGMENTED_ARCHS), "methods": ("ohpl", "scratch"), "renderer": ("auto", "egl", "tiny"),
+           "start_box": START_BOXES}
 MAX_ITEMS = 10_000  # items of a list parameter
 MAX_CHARS = 4096  # characters of a string parameter
 

@@ -15,7 +15,6 @@ from ohpl.provenance.run_cache import cached_frame
 from ohpl.proxy import corruption
 from ohpl.proxy.agent_files import agent_digest, load_weights
 from ohpl.proxy.defaults import DEFAULT_START_BOX
-from ohpl.proxy.starts import check_start_box
 from ohpl.proxy.task import T_MAX
 from ohpl.robot.deploy import check_lights
 from ohpl.study.jobs import JobOptions, JobSet, run_jobs
@@ -26,8 +25,6 @@ from ohpl.study.stages.capture import load_capture
 
 def check(values: dict) -> None:
     check_lights(values.get("lights"))
-    if "start_box" in values:
-        check_start_box(values["start_box"])
 
 
 STAGE = Stage("corruption", "03_corruption", reads=("capture", "train"), check=check)

@@ -15,12 +15,10 @@ from ohpl.provenance.layout import agent_path, history_csv_path, object_label
 from ohpl.provenance.run_cache import cached_frame
 from ohpl.proxy import agent_files
 from ohpl.proxy.agent import DQNConfig, check_config, localisation_task, train
-from ohpl.proxy.batch_augment import BATCH_AUGMENTS
-from ohpl.proxy.defaults import AUGMENTED_ARCHS, DEFAULT_START_BOX
+from ohpl.proxy.defaults import AUGMENTED_ARCHS, BATCH_AUGMENTS, DEFAULT_START_BOX, OHPL_AUGMENT
 from ohpl.proxy.env import TRAIN_MARGIN
 from ohpl.proxy.evaluate import localise
 from ohpl.proxy.images import check_box, check_image
-from ohpl.proxy.starts import check_start_box
 from ohpl.proxy.task import success_column
 from ohpl.study.estimate import announce
 from ohpl.study.jobs import JobOptions, run_jobs
@@ -35,8 +33,6 @@ def check(values: dict) -> None:
             if key in values["train_config"]:
                 raise ValueError(f"train_config must not set {key}: set the stage's start_box, or an arch "
                                  f"({', '.join(AUGMENTED_ARCHS)})")
-    if "start_box" in values:
-        check_start_box(values["start_box"])
 
 
 STAGE = Stage("train", "02_train", reads=("capture",), check=check)
@@ -116,7 +112,7 @@ def _jobs(run_dir, captures: dict, archs, seeds, training: Training, options: Jo
             out = agent_path(run_dir, "ohpl", obj, arch, seed)
             one = JobOptions(options.workers, options.progress and options.workers == 1, options.device)
             jobs.append({"image": cap["image"], "box": cap["box"], "config": config, "training": training,
-                         "arch": arch, "augment": (training.augment or True) if augment == "ohpl" else None,
+                         "arch": arch, "augment": (training.augment or True) if augment == OHPL_AUGMENT else None,
                          "out": out, "label": object_label(obj), "options": one, "object": cap.get("object"),
                          "log_dir": str(Path(run_dir) / "train" / "tensorboard" / out.stem)
                          if training.tensorboard else None})
