@@ -15,7 +15,7 @@ import numpy as np
 import pandas as pd
 
 from ohpl.analysis import stats
-from ohpl.analysis.report import legend_outside, markdown_table, save_figure, write_frame
+from ohpl.analysis.report import finish_panels, markdown_table, save_figure, write_frame
 
 PAPER_ARCHS = ("base", "full")
 SCRATCH = ("scratch", None)  # Scratch's two archs as one model
@@ -102,10 +102,7 @@ def profile_figure(runs: pd.DataFrame, resamples: int = stats.RESAMPLES, seed: i
         ax.set_title(f"{task} reach", fontsize=10)
         ax.set_ylim(-0.02, 1.02)
         ax.grid(alpha=0.3)
-    axes[0, 0].set_ylabel("fraction of agents above the level")
-    legend_outside(axes[0, -1])
-    fig.tight_layout(rect=(0, 0.05, 1, 1))
-    return fig
+    return finish_panels(fig, axes, "fraction of agents above the level", rect=(0, 0.05, 1, 1))
 
 
 NOTE = ("P(X > Y): the chance that an agent of X scores above an agent of Y of the same object (ties count "

@@ -136,6 +136,14 @@ def legend_outside(ax) -> None:
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
 
 
+def finish_panels(fig, axes, ylabel: str, rect=(0, 0.03, 1, 0.95)):
+    """A row of panels: ``ylabel`` on the first, the legend beside the last, laid out in ``rect``."""
+    axes[0, 0].set_ylabel(ylabel)
+    legend_outside(axes[0, -1])
+    fig.tight_layout(rect=rect)
+    return fig
+
+
 def save_figure(fig, run_dir, name: str, preset: str, objects, object_set: str | None = None) -> list[Path]:
     """Stamp ``fig`` and write ``<run_dir>/figures/<name>.png`` and ``.pdf`` atomically."""
     import matplotlib.pyplot as plt  # deferred: matplotlib

@@ -20,7 +20,7 @@ import pandas as pd  # noqa: E402
 
 from ohpl.analysis import stats  # noqa: E402
 from ohpl.analysis.paper import PAPER_TABLE1, PAPER_TABLE2, TABLE2_OBJECTS  # noqa: E402
-from ohpl.analysis.report import METHOD_NAMES, MODELS, STARTS, legend_outside, save_figure  # noqa: E402
+from ohpl.analysis.report import METHOD_NAMES, MODELS, STARTS, finish_panels, legend_outside, save_figure  # noqa: E402
 from ohpl.provenance.manifest import atomic_write, write_text  # noqa: E402
 from ohpl.proxy.defaults import AUG_ARCH  # noqa: E402
 
@@ -134,14 +134,7 @@ def seed_spread_figure(runs: pd.DataFrame):
             ax.axvline(x, color="0.9", lw=0.8)
         ax.set_ylim(-3, 103)
         ax.set_title(f"{task} reach: one dot per agent (seed), bar = mean over seeds", fontsize=9)
-    return _finish(fig, axes, "agent's success %")
-
-
-def _finish(fig, axes, ylabel: str):
-    axes[0, 0].set_ylabel(ylabel)
-    legend_outside(axes[0, -1])
-    fig.tight_layout(rect=(0, 0.03, 1, 0.95))
-    return fig
+    return finish_panels(fig, axes, "agent's success %")
 
 
 def differences_figure(runs: pd.DataFrame, resamples: int = stats.RESAMPLES, seed: int = 0):
@@ -170,7 +163,7 @@ def differences_figure(runs: pd.DataFrame, resamples: int = stats.RESAMPLES, see
         ax.set_xticks(np.arange(len(objects) + 1), objects + ["all"], fontsize=8)
         ax.set_ylim(-105, 105)
         ax.set_title(f"{task} reach: OHPL full - base, paired by object and seed", fontsize=9)
-    return _finish(fig, axes, "success difference (pp)")
+    return finish_panels(fig, axes, "success difference (pp)")
 
 
 def save_figures(runs: pd.DataFrame, out_dir, preset: str, object_set: str | None = None, **kw) -> list:

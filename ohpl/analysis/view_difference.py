@@ -19,7 +19,7 @@ import numpy as np
 import pandas as pd
 
 from ohpl.analysis import stats
-from ohpl.analysis.report import legend_outside, markdown_table, save_figure, write_frame
+from ohpl.analysis.report import finish_panels, markdown_table, save_figure, write_frame
 from ohpl.analysis.seed_figures import COLOURS, METHOD_NAMES, objects_of
 from ohpl.proxy.images import load_image, to_state
 from ohpl.proxy.task import START_ROWS
@@ -90,10 +90,7 @@ def view_figure(views: pd.DataFrame, success: pd.DataFrame):
         ax.set_xlabel("view difference from I (mean |px|)", fontsize=8)
         ax.set_ylim(-3, 103)
         ax.grid(alpha=0.3)
-    axes[0, 0].set_ylabel("static success % (mean over agents)")
-    legend_outside(axes[0, -1])
-    fig.tight_layout(rect=(0, 0.05, 1, 1))
-    return fig
+    return finish_panels(fig, axes, "static success % (mean over agents)", rect=(0, 0.05, 1, 1))
 
 
 NOTE = (f"Per capture and start under the {LIGHT} light: the goal box's shift against I's target box (px), "
