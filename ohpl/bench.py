@@ -12,12 +12,12 @@ import cv2
 import numpy as np
 import torch
 
-from ohpl.proxy import fused_filter
+from ohpl.proxy import fused_filter, numba_filter
 from ohpl.proxy.agent import DQNConfig, _update
 from ohpl.proxy.batch_augment import BatchAugment
 from ohpl.proxy.defaults import BATCH_AUGMENTS
 from ohpl.proxy.env import LocalisationEnv
-from ohpl.proxy.network import FALLBACK, FILTER_IMPLS, QNetwork, default_filter_impl
+from ohpl.proxy.network import FILTER_IMPLS, QNetwork, default_filter_impl, fallback_impl
 
 
 def _per_call_s(fn, seconds: float = 1.0, min_calls: int = 5) -> float:
@@ -65,15 +65,25 @@ def _update_fn(arch: str, filter_impl: str | None = None, batch_augment: str | N
     return lambda: _update(q, q_target, optimiser, batch, config, augment)
 
 
-def update_ms(variants: dict[str, tuple], rounds: int = 5, seconds: float = 0.4) -> dict[str, float]:
-    """Median ms per update of each (arch, filter_impl[, batch_augment]), measured in interleaved
-    rounds so that the machine's drift hits every variant alike."""
+def update_rounds(variants: dict[str, tuple], rounds: int = 5, seconds: float = 0.4) -> dict[str, list[float]]:
+    """ms per update of each (arch, filter_impl[, batch_augment]) in each of ``rounds``
+    interleaved rounds, so that the machine's drift hits every variant alike."""
     fns = {name: _update_fn(*variant) for name, variant in variants.items()}
     times = {name: [] for name in fns}
     for _ in range(rounds):
         for name, fn in fns.items():
             times[name].append(1000 * _per_call_s(fn, seconds))
-    return {name: float(np.median(t)) for name, t in times.items()}
+    return times
+
+
+def update_ms(variants: dict[str, tuple], rounds: int = 5, seconds: float = 0.4) -> dict[str, float]:
+    """Median ms per update of each variant over ``update_rounds``."""
+    return {name: float(np.median(t)) for name, t in update_rounds(variants, rounds, seconds).items()}
+
+
+def _ratio(times: dict[str, list[float]], name: str, over: str) -> float:
+    """The median over rounds of one variant's time over another's in the same round."""
+    return float(np.median(np.divide(times[name], times[over])))
 
 
 def _conv_flops(conv: torch.nn.Conv2d, out_hw: tuple[int, int]) -> int:
@@ -225,15 +235,17 @@ def bench(robot: bool = True, beside: bool = False, parts: bool = False, peer: s
           peer_episodes: int = 200) -> dict:
     """The figures of ``ohpl bench``; ``beside``, ``parts`` and ``peer`` add the optional groups."""
     out = {"torch_threads": torch.get_num_threads(), "env_steps_per_s_1core": env_steps_per_s()}
-    impls = [i for i in FILTER_IMPLS if i != "fused" or fused_filter.available()[0]]
+    built = {"fused": fused_filter.available()[0], "numba": numba_filter.available()[0]}
+    impls = [i for i in FILTER_IMPLS if built.get(i, True)]
     variants = {"update_ms_base": ("base", None)} | {f"update_ms_full_{i}": ("full", i) for i in impls}
-    out.update(update_ms(variants))
-    default = default_filter_impl()
+    times = update_rounds(variants, rounds=7)
+    out.update({name: float(np.median(t)) for name, t in times.items()})
+    default, fallback = default_filter_impl(), fallback_impl()
     out["update_ms_full"] = out[f"update_ms_full_{default}"]
-    out["full_over_base"] = out["update_ms_full"] / out["update_ms_base"]
-    out["filter_impl"] = default
-    out["update_ms_full_fallback"] = out[f"update_ms_full_{FALLBACK}"]  # what runs without a C compiler
-    out["fallback_over_base"] = out["update_ms_full_fallback"] / out["update_ms_base"]
+    out["full_over_base"] = _ratio(times, f"update_ms_full_{default}", "update_ms_base")  # per round: drift cancels
+    out["filter_impl"], out["fallback_impl"] = default, fallback
+    out["update_ms_full_fallback"] = out[f"update_ms_full_{fallback}"]  # what runs without a C compiler
+    out["fallback_over_base"] = _ratio(times, f"update_ms_full_{fallback}", "update_ms_base")
     out["act_ms_base"], out["act_ms_full"] = act_ms("base"), act_ms("full")
     out.update(filter_parts())
     if robot:

@@ -116,10 +116,14 @@ def test_filter_parts_report_time_and_gflops_beside_the_base_convs():
 
 def test_bench_reports_the_fallback_beside_the_default(monkeypatch):
     monkeypatch.setattr(bench, "env_steps_per_s", lambda: 1.0)
-    monkeypatch.setattr(bench, "update_ms", lambda variants: {name: 10.0 * (i + 1) for i, name in enumerate(variants)})
+    times = {"update_ms_base": [10.0, 40.0, 20.0], "update_ms_full_numba": [30.0, 50.0, 60.0]}
+    monkeypatch.setattr(bench, "update_rounds", lambda variants, rounds: {
+        name: times.get(name, [25.0, 45.0, 50.0]) for name in variants})
     monkeypatch.setattr(bench, "act_ms", lambda arch: 1.0)
     monkeypatch.setattr(bench, "filter_parts", lambda: {})
     out = bench.bench(robot=False)
-    assert out["update_ms_full_fallback"] == out[f"update_ms_full_{bench.FALLBACK}"]
-    assert out["fallback_over_base"] == pytest.approx(out["update_ms_full_fallback"] / out["update_ms_base"], abs=1e-3)
-    assert out["full_over_base"] == pytest.approx(out["update_ms_full"] / out["update_ms_base"], abs=1e-3)
+    assert out["fallback_impl"] == "numba"
+    assert out["update_ms_full_fallback"] == out["update_ms_full_numba"] == 50.0
+    # the median over rounds of each round's ratio (3, 1.25, 3), not the ratio of the medians (2.5)
+    assert out["fallback_over_base"] == pytest.approx(3.0)
+    assert out["full_over_base"] == pytest.approx(2.5 if out["filter_impl"] == "fused" else 3.0)

@@ -151,10 +151,10 @@ def test_planted_kernel_in_a_shared_cache_never_runs(tmp_path, kernel_cache):
     kernels.chmod(0o777)  # a world-writable cache folder
     marker = tmp_path / "ran"
     _evil_library(fused_filter.library_path(kernels, fused_filter.marches()[0]), marker, with_symbols=True)
-    with pytest.warns(UserWarning, match="writable by others.*falls back to PyTorch's convs"):
-        from ohpl.proxy.network import QNetwork
+    with pytest.warns(UserWarning, match="writable by others.*falls back to"):
+        from ohpl.proxy.network import QNetwork, fallback_impl
 
-        assert QNetwork("full").filter.impl == "channels_last"
+        assert QNetwork("full").filter.impl == fallback_impl()
     assert not marker.exists()
 
 
@@ -295,19 +295,21 @@ def test_checkpoints_and_provenance_record_the_filter(tmp_path, scene):
     config = DQNConfig(arch="full", episodes=1, t_max=3, learning_starts=2, batch_size=2)
     train(scene, (150, 130, 80), config, tmp_path / "a.pt", progress=False)
     meta = load_agent(tmp_path / "a.pt").metadata
-    expected = "fused" if fused_filter.available()[0] else "channels_last"
+    from ohpl.proxy.network import fallback_impl
+
+    expected = "fused" if fused_filter.available()[0] else fallback_impl()
     assert meta["filter_impl"] == expected and meta["dynamic_filter"]["impl"] == expected
     kernel = meta["dynamic_filter"]["kernel"]
     if kernel["available"]:
         assert kernel["target"].split()[0] in ("x86-64", "aarch64", "other")
-        assert "-ffp-contract=off" in kernel["flags"]
+        assert "-ffp-contract=fast" in kernel["flags"]
         assert "-march=native" not in kernel["flags"] or os.environ.get(fused_filter.MARCH_VAR) == "native"
 
 
 def test_the_fallback_is_recorded(tmp_path, kernel_cache, monkeypatch):
     monkeypatch.setenv("CC", str(tmp_path / "no-cc"))
     info = manifest.provenance()["dynamic_filter"]
-    assert info["impl"] == "channels_last" and not info["kernel"]["available"]
+    assert info["impl"] == "numba" and not info["kernel"]["available"] and info["numba"]["available"]
     assert "no-cc" in info["kernel"]["reason"]
 
 

@@ -4,8 +4,8 @@ import pytest
 import torch
 from torch.nn import functional as F
 
-from ohpl.proxy import fused_filter
-from ohpl.proxy.network import FALLBACK, QNetwork, filter_provenance, parameter_counts
+from ohpl.proxy import fused_filter, numba_filter
+from ohpl.proxy.network import QNetwork, filter_provenance, parameter_counts
 from ohpl.proxy.strided_grad import StridedConv2d
 
 
@@ -34,7 +34,7 @@ def test_attention_map_has_the_state_size_and_lies_in_0_1():
     assert att.shape == x.shape and float(att.min()) >= 0 and float(att.max()) <= 1
 
 
-@pytest.mark.parametrize("impl", ["fused", FALLBACK])
+@pytest.mark.parametrize("impl", ["fused", "numba", "channels_last"])
 @pytest.mark.parametrize("batch", [1, 32])
 def test_fast_filter_equals_reference(impl, batch):
     torch.manual_seed(0)
@@ -65,11 +65,12 @@ def _filter_grads(net, x):
     return y.detach(), x.grad, [p.grad.clone() for p in net.filter.parameters()]
 
 
+@pytest.mark.parametrize("impl", ["fused", "numba"])
 @pytest.mark.parametrize("shape", [(3, 3, 37, 53), (2, 3, 84, 84)])
-def test_fused_filter_input_gradient_and_odd_sizes_match_reference(shape):
+def test_compiled_filter_input_gradient_and_odd_sizes_match_reference(shape, impl):
     """Sizes that are not multiples of the kernel's 4-row and 16-pixel blocks; channels-last input."""
     torch.manual_seed(1)
-    ref, fused = QNetwork("full", filter_impl="reference"), QNetwork("full", filter_impl="fused")
+    ref, fused = QNetwork("full", filter_impl="reference"), QNetwork("full", filter_impl=impl)
     fused.load_state_dict(ref.state_dict())
     x = torch.rand(shape[0], shape[2], shape[3], 3).permute(0, 3, 1, 2)  # strides as from prepare()
     y_ref, gx_ref, gp_ref = _filter_grads(ref, x)
@@ -78,6 +79,18 @@ def test_fused_filter_input_gradient_and_odd_sizes_match_reference(shape):
     assert torch.allclose(gx, gx_ref, atol=1e-5)
     for a, b in zip(gp, gp_ref):
         assert torch.allclose(a, b, atol=1e-4, rtol=1e-4)
+
+
+def test_numba_filter_gives_the_same_bits_each_run():
+    torch.manual_seed(2)
+    net = QNetwork("full", filter_impl="numba")
+    states = torch.randint(0, 256, (4, 84, 84, 3), dtype=torch.uint8)
+    runs = []
+    for _ in range(2):
+        net.zero_grad()
+        net(states).sum().backward()
+        runs.append([p.grad.clone() for p in net.parameters()])
+    assert all(torch.equal(a, b) for a, b in zip(*runs))
 
 
 def test_fused_filter_gives_the_same_bits_for_any_thread_count():
@@ -112,12 +125,17 @@ def test_strided_conv_gradients_match_conv2d():
             assert torch.allclose(a, b, atol=1e-5)
 
 
-def test_without_a_compiler_the_fallback_runs_with_one_warning_and_the_reference_gradients(monkeypatch, tmp_path):
-    """No compiler: the default networks (an agent builds two) take the PyTorch fallback, say so in
-    one warning line, record it, and give the reference's forward and gradients (relative error
-    at most 1e-5)."""
+@pytest.mark.parametrize("with_numba", [True, False])
+def test_without_a_compiler_the_fallback_runs_with_one_warning_and_the_reference_gradients(monkeypatch, tmp_path,
+                                                                                         with_numba):
+    """No compiler: the default networks (an agent builds two) take the Numba fallback, or without
+    Numba PyTorch's convs, say which and why in one warning line, record it, and give the
+    reference's forward and gradients (relative error at most 1e-5)."""
     monkeypatch.setenv("CC", str(tmp_path / "no-such-compiler"))
     monkeypatch.setenv("OHPL_CACHE_DIR", str(tmp_path / "cache"))
+    if not with_numba:
+        monkeypatch.setattr(numba_filter, "_numba", lambda: "Numba is not importable (hidden)")
+    expected = "numba" if with_numba else "channels_last"
     fused_filter._library.cache_clear()
     try:
         ok, reason = fused_filter.available()
@@ -127,9 +145,10 @@ def test_without_a_compiler_the_fallback_runs_with_one_warning_and_the_reference
             nets = [QNetwork("full") for _ in range(2)]
         assert len(caught) == 1 and issubclass(caught[0].category, UserWarning)
         message = str(caught[0].message)
-        assert "\n" not in message and "no-such-compiler" in message
-        assert "falls back to PyTorch's convs" in message and repr(FALLBACK) in message
-        assert all(net.filter.impl == FALLBACK for net in nets) and filter_provenance()["impl"] == FALLBACK
+        assert "\n" not in message and "no-such-compiler" in message and repr(expected) in message
+        assert ("compiled by Numba" if with_numba else "PyTorch's convs") in message
+        assert with_numba or "(hidden)" in message
+        assert all(net.filter.impl == expected for net in nets) and filter_provenance()["impl"] == expected
         torch.manual_seed(7)
         ref = QNetwork("full", filter_impl="reference")
         nets[0].load_state_dict(ref.state_dict())
@@ -159,25 +178,37 @@ def _run_with(lib, monkeypatch, net, x):
 # Every build the tests compile: (march, extra flags). "" is the portable baseline; VW=16 is the
 # AVX-512 code shape (16-float vectors, 4-row tiles) lowered to whatever this CPU has.
 def _builds():
+    """(march, extra flags) of the builds this CPU runs, in the groups claimed to agree bit for
+    bit: without FMA (the portable baseline, at each vector width), and with it (the levels this
+    CPU has, all with FMA, and the other vector widths at the lowest level). A build for this CPU
+    (``native``) is tuned to it, which may split chains of FMAs (GCC does for AMD's Zen): it is
+    checked against the reference only."""
     levels = [m for m in fused_filter.marches() if m]
-    return [("", ()), *((m, ()) for m in levels), ("native", ()), ("", ("-DVW=16",)), ("", ("-DVW=8",))]
+    plain = [("", ()), ("", ("-DVW=16",)), ("", ("-DVW=8",))]
+    if not levels:
+        return [plain]
+    return [plain, [*((m, ()) for m in levels), *((levels[-1], (f"-DVW={vw}",)) for vw in (16, 4))]]
 
 
 @pytest.mark.slow
 def test_every_build_gives_the_same_bits(tmp_path, monkeypatch):
-    """The portable build (no -march), the levels this CPU has (default: the best), a build for
-    this CPU (maybe FMA units) and the other vector widths compute the same forward and backward
-    bits; each build says which vector width and tile it was compiled with."""
+    """Within each group of ``_builds`` (without FMA: the portable build at every vector width; with
+    FMA: the levels this CPU has, a build for this CPU, the other vector widths) every build
+    computes the same forward and backward bits; each says which vector width and tile it has."""
     folder = tmp_path / "kernels"
     folder.mkdir()
-    builds = _builds()
-    libs = [fused_filter.load(fused_filter.build(folder, march, extra)) for march, extra in builds]
-    widths = {lib.ohpl_filter_target().decode().split("vectors of ")[1].split()[0] for lib in libs}
-    assert {"4", "8", "16"} <= widths
+    for builds in _builds():
+        libs = [fused_filter.load(fused_filter.build(folder, march, extra)) for march, extra in builds]
+        widths = {lib.ohpl_filter_target().decode().split("vectors of ")[1].split()[0] for lib in libs}
+        assert {"4", "8", "16"} <= widths, builds
+        _assert_same_bits(builds, libs, monkeypatch)
     assert "-march=native" in fused_filter.build_flags("native")
     assert not any(f.startswith("-march") for f in fused_filter.build_flags(""))
     monkeypatch.delenv(fused_filter.MARCH_VAR, raising=False)
     assert fused_filter.marches()[-1] == "" and "native" not in fused_filter.marches()
+
+
+def _assert_same_bits(builds, libs, monkeypatch):
     torch.manual_seed(4)
     net = QNetwork("full", filter_impl="fused")
     for shape in [(3, 3, 37, 53), (2, 3, 84, 84)]:
@@ -200,7 +231,7 @@ def test_every_build_matches_the_reference_gradients(tmp_path, monkeypatch):
     fused.load_state_dict(ref.state_dict())
     x = torch.rand(4, 84, 84, 3).permute(0, 3, 1, 2)
     y_ref, gx_ref, gp_ref = _filter_grads(ref, x)
-    for march, extra in _builds():
+    for march, extra in [*(build for group in _builds() for build in group), ("native", ())]:
         lib = fused_filter.load(fused_filter.build(folder, march, extra))
         y, gx, gp = _run_with(lib, monkeypatch, fused, x)
         for a, b in zip([y, gx, *gp], [y_ref, gx_ref, *gp_ref]):

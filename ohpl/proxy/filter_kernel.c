@@ -7,10 +7,11 @@
    tile of TILE_ROWS rows x TILE_VECS vectors at once, in registers.
 
    Vectors are the instruction set's own width (VW floats: 16 with AVX-512, 8 with AVX, 4
-   otherwise) and the tile is sized to its register file, so no level spills. Every level
-   computes the same bits: each pixel's sum runs over the taps in one fixed order, and every
-   reduction over pixels keeps BLOCK (16) partial sums, pixel j in partial j % 16, added in order
-   at the end, whatever VW is (with -ffp-contract=off, as fused_filter.py builds it).
+   otherwise) and the tile is sized to its register file, so no level spills. Every level with
+   FMA computes the same bits, and every level without it: each pixel's sum runs over the taps in
+   one fixed order, and every reduction over pixels keeps BLOCK (16) partial sums, pixel j in
+   partial j % 16, added in order at the end, whatever VW is (with -ffp-contract=fast, as
+   fused_filter.py builds it: a product and its add are one FMA wherever the level has FMA).
 
    Each image's activations live in zero-bordered planes (4 rows above and below; 16 columns on
    the left, so that runs start aligned; rows padded to a multiple of 16 with at least 4 spare), so
@@ -28,8 +29,9 @@
 #else
 #define VW 4
 #endif
-/* Tile of a conv pass: 3 * TILE_ROWS * TILE_VECS accumulators, beside 3 weights, a load and a
-   product (no fused multiply-add): 17 of 32 registers with AVX-512, 14 of 16 otherwise. */
+/* Tile of a conv pass: 3 * TILE_ROWS * TILE_VECS accumulators, beside 3 weights, a load and (without
+   FMA) a product: 17 of 32 registers with AVX-512, 14 of 16 otherwise (4 rows with AVX2 and FMA
+   were no faster). */
 #ifndef TILE_ROWS
 #if VW == 16
 #define TILE_ROWS 4

@@ -3,12 +3,16 @@ C compiler (``CC``, default ``cc``; about a second) and cached in the private fo
 ``<cache>/kernels`` (``ohpl.provenance.manifest.cache_root``), named by a hash of the source, compiler, flags,
 dilations and OpenMP runtime. A cached library is loaded only if it is a regular file of this
 user that nobody else can write; any build or load failure leaves ``available()`` false with the
-reason, and ``ohpl.proxy.network`` falls back to PyTorch's convs with a warning.
+reason, and ``ohpl.proxy.network`` falls back with a warning (``ohpl.proxy.numba_filter``).
 
-Every build computes the same bits: no fused multiply-add contraction (``-ffp-contract=off``), no
-reassociation, and sums over pixels kept in 16 partial sums whatever the vector width, so the
-instruction set changes the speed, never the numbers (the tests compare the portable build, the
-levels this CPU runs and the AVX-512 code shape built for this CPU). The source sizes its vectors
+Builds with fused multiply-add (``x86-64-v3``, ``x86-64-v4``) compute the same bits as each
+other, and builds without it (the portable baseline) the same bits as each other: every product-and-add is contracted where the instruction set has FMA
+(``-ffp-contract=fast``; about 17 % faster than separate products on AVX2), nothing is
+reassociated, and sums over pixels are kept in 16 partial sums whatever the vector width, so
+within a group the instruction set changes the speed, never the numbers (the tests compare the
+portable build, the levels this CPU runs and the other vector widths' code built for this CPU,
+in each group). The two groups differ by float32 rounding, and ``native``, tuned to this CPU, may
+differ from both (GCC splits chains of FMAs for AMD's Zen). The source sizes its vectors
 and register tiles to the level it is compiled for (``ohpl_filter_target`` says which, in the
 provenance). By default the best of a few fixed instruction-set levels the CPU has is used
 (``x86-64-v4``: AVX-512; ``x86-64-v3``: AVX2; the compiler's baseline); ``OHPL_KERNEL_MARCH`` picks
@@ -40,7 +44,7 @@ from ohpl.proxy.strided_grad import strided_conv_backward
 
 SOURCE = Path(__file__).with_name("filter_kernel.c")
 LEGACY_SOURCE = Path(__file__).with_name("filter_kernel_legacy.c")
-FLAGS = ("-O3", "-fPIC", "-ffp-contract=off")
+FLAGS = ("-O3", "-fPIC", "-ffp-contract=fast")
 MARCH_VAR = "OHPL_KERNEL_MARCH"
 _SYMBOLS = ("ohpl_filter_n_params", "ohpl_filter_max_threads", "ohpl_filter_target", "ohpl_filter_scratch",
             "ohpl_filter_forward", "ohpl_filter_backward")

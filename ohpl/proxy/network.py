@@ -11,42 +11,50 @@ from torch.nn import functional as F
 
 from ohpl import N_ACTIONS, STATE_SIZE
 from ohpl.provenance import manifest
-from ohpl.proxy import fused_filter
+from ohpl.proxy import fused_filter, numba_filter
 from ohpl.proxy.fused_filter import FILTER_DILATIONS
 from ohpl.proxy.strided_grad import StridedConv2d
 
 ARCHS = ("base", "full")
-# The filter's backends, fastest first: the C kernel; PyTorch's convs in channels-last memory (the
-# fallback where the kernel does not build, and on other devices); the same convs in the default
-# NCHW layout (the plain form: ONNX export, the tests' reference). ``ohpl bench`` times them.
-FILTER_IMPLS = ("fused", "channels_last", "reference")
-FALLBACK = "channels_last"
+# The filter's backends, fastest first: the C kernel; the same loops compiled by Numba (the fallback
+# where no C compiler builds the kernel); PyTorch's convs in channels-last memory (the fallback's
+# fallback, and other devices); the same convs in the default NCHW layout (the plain form: ONNX
+# export, the tests' reference). ``ohpl bench`` times them.
+FILTER_IMPLS = ("fused", "numba", "channels_last", "reference")
+FALLBACKS = {"numba": "the same loops compiled by Numba", "channels_last": "PyTorch's convs in channels-last memory"}
 INPUT_CENTRE = 0.5  # subtracted from the [0, 1] pixels (QNetwork.prepare)
 
 
+def fallback_impl() -> str:
+    """The backend that runs where the C kernel does not: "numba" where Numba imports, else "channels_last"."""
+    return "numba" if numba_filter.available()[0] else "channels_last"
+
+
 @functools.lru_cache(maxsize=None)
-def _warn_fallback(reason: str) -> None:
+def _warn_fallback(reason: str, impl: str) -> None:
     """One warning line per reason the kernel is not available, however many networks are built."""
-    warnings.warn(f"{reason}; the dynamic filter falls back to PyTorch's convs in channels-last memory "
-                  f"({FALLBACK!r}: slower; same math, other rounding: the same seed trains another agent)",
-                  stacklevel=4)
+    warnings.warn(f"{reason}; the dynamic filter falls back to {FALLBACKS[impl]} ({impl!r}: same math, "
+                  f"other rounding: the same seed trains another agent)", stacklevel=4)
 
 
 def default_filter_impl() -> str:
-    """"fused" (the C kernel) where it builds, else the fallback, with a warning saying why."""
+    """"fused" (the C kernel) where it builds, else the fallback, with a warning saying which and why."""
     ok, reason = fused_filter.available()
-    if not ok:
-        _warn_fallback(reason)
-    return "fused" if ok else FALLBACK
+    if ok:
+        return "fused"
+    impl = fallback_impl()
+    _warn_fallback(reason if impl == "numba" else f"{reason}; {numba_filter.available()[1]}", impl)
+    return impl
 
 
 def filter_provenance() -> dict:
     """Which filter implementation a default network runs, and what the C kernel was built for
-    (compiler, flags, instruction sets, OpenMP runtime) or why it is not available. The fallback
-    sums in another order than the kernel: the same seed gives another agent."""
-    ok, _ = fused_filter.available()
-    return {"impl": "fused" if ok else FALLBACK, "dilations": list(FILTER_DILATIONS),
-            "kernel": fused_filter.build_info()}
+    (compiler, flags, instruction sets, OpenMP runtime) or why it is not available, and where the
+    Numba fallback runs, its build (version, LLVM's target CPU). The fallbacks sum in another order than the kernel: the
+    same seed gives another agent."""
+    impl = "fused" if fused_filter.available()[0] else fallback_impl()
+    numba = {"numba": numba_filter.build_info()} if impl == "numba" else {}
+    return {"impl": impl, "dilations": list(FILTER_DILATIONS), "kernel": fused_filter.build_info(), **numba}
 
 
 manifest.add_section("dynamic_filter", filter_provenance)
@@ -57,9 +65,10 @@ class DynamicFilter(nn.Module):
     of the state's size that multiplies the state element-wise (Yu & Koltun 2016; Jia et al. 2016).
 
     ``impl`` (one of ``FILTER_IMPLS``; default ``default_filter_impl()``) picks the backend: "fused",
-    the C kernel for all five convs and the product (``ohpl.proxy.fused_filter``), on float32 CPU
-    tensors, other tensors taking PyTorch's convs; "channels_last" or "reference", PyTorch's convs
-    in that memory layout. The same parameters and math whatever the backend.
+    the C kernel for all five convs and the product (``ohpl.proxy.fused_filter``), or "numba", the
+    same compiled by Numba (``ohpl.proxy.numba_filter``), on float32 CPU tensors, other tensors
+    taking PyTorch's convs; "channels_last" or "reference", PyTorch's convs in that memory layout.
+    The same parameters and math whatever the backend.
     """
 
     def __init__(self, channels: int = 3, impl: str | None = None):
@@ -67,8 +76,9 @@ class DynamicFilter(nn.Module):
         impl = impl or default_filter_impl()
         if impl not in FILTER_IMPLS:
             raise ValueError(f"filter_impl must be one of {', '.join(FILTER_IMPLS)}, got {impl!r}")
-        if impl == "fused" and not fused_filter.available()[0]:
-            raise ValueError(fused_filter.available()[1])
+        for name, module in (("fused", fused_filter), ("numba", numba_filter)):
+            if impl == name and not module.available()[0]:
+                raise ValueError(module.available()[1])
         self.impl = impl
         self.convs = nn.ModuleList(
             nn.Conv2d(channels, channels, 3, padding=d, dilation=d) for d in FILTER_DILATIONS
@@ -87,19 +97,20 @@ class DynamicFilter(nn.Module):
         return torch.cat([p.reshape(-1) for p in self.parameters()])
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        if self._fused(x):
-            return fused_filter.dynamic_filter(x, self.flat_parameters())
+        if self._compiled(x):
+            return (fused_filter if self.impl == "fused" else numba_filter).dynamic_filter(x, self.flat_parameters())
         return x * self.attention(x)
 
     def then_conv(self, x: torch.Tensor, conv: StridedConv2d) -> torch.Tensor:
         """``conv(self(x))``; with the kernel and a plain conv, the two as one function (a faster
         backward, the same bits)."""
-        if self._fused(x) and conv.plain():
-            return fused_filter.filter_then_conv(x, self.flat_parameters(), conv.weight, conv.bias, conv.stride[0])
+        if self._compiled(x) and conv.plain():
+            backend = fused_filter if self.impl == "fused" else numba_filter
+            return backend.filter_then_conv(x, self.flat_parameters(), conv.weight, conv.bias, conv.stride[0])
         return conv(self(x))
 
-    def _fused(self, x: torch.Tensor) -> bool:
-        return self.impl == "fused" and x.device.type == "cpu" and x.dtype == torch.float32
+    def _compiled(self, x: torch.Tensor) -> bool:
+        return self.impl in ("fused", "numba") and x.device.type == "cpu" and x.dtype == torch.float32
 
 
 class QNetwork(nn.Module):
