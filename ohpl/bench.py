@@ -29,8 +29,9 @@ def _per_call_s(fn, seconds: float = 1.0, min_calls: int = 5) -> float:
     return (time.perf_counter() - t0) / n
 
 
-def env_steps_per_s(seconds: float = 2.0) -> float:
-    """Localisation env steps per second on one core, random actions, resets included."""
+def env_steps_per_s(seconds: float = 0.5, rounds: int = 5) -> float:
+    """Localisation env steps per second on one core, random actions, resets included: the median
+    of ``rounds`` runs of ``seconds`` each."""
     threads = cv2.getNumThreads()
     cv2.setNumThreads(1)
     try:
@@ -43,7 +44,7 @@ def env_steps_per_s(seconds: float = 2.0) -> float:
             if any(env.step(int(rng.integers(7)))[2:4]):
                 env.reset()
 
-        return 1.0 / _per_call_s(step, seconds, 100)
+        return float(np.median([1.0 / _per_call_s(step, seconds, 100) for _ in range(rounds)]))
     finally:
         cv2.setNumThreads(threads)
 

@@ -16,12 +16,12 @@ from ohpl.proxy.fused_filter import FILTER_DILATIONS
 from ohpl.proxy.strided_grad import StridedConv2d
 
 ARCHS = ("base", "full")
-# The filter's backends, fastest first: the C kernel; the same loops compiled by Numba (the fallback
+# The filter's backends, fastest first: the C kernel; loops of its own compiled by Numba (the fallback
 # where no C compiler builds the kernel); PyTorch's convs in channels-last memory (the fallback's
 # fallback, and other devices); the same convs in the default NCHW layout (the plain form: ONNX
 # export, the tests' reference). ``ohpl bench`` times them.
 FILTER_IMPLS = ("fused", "numba", "channels_last", "reference")
-FALLBACKS = {"numba": "the same loops compiled by Numba", "channels_last": "PyTorch's convs in channels-last memory"}
+FALLBACKS = {"numba": "loops of its own compiled by Numba", "channels_last": "PyTorch's convs in channels-last memory"}
 INPUT_CENTRE = 0.5  # subtracted from the [0, 1] pixels (QNetwork.prepare)
 
 
@@ -66,7 +66,7 @@ class DynamicFilter(nn.Module):
 
     ``impl`` (one of ``FILTER_IMPLS``; default ``default_filter_impl()``) picks the backend: "fused",
     the C kernel for all five convs and the product (``ohpl.proxy.fused_filter``), or "numba", the
-    same compiled by Numba (``ohpl.proxy.numba_filter``), on float32 CPU tensors, other tensors
+    same math compiled by Numba (``ohpl.proxy.numba_filter``), on float32 CPU tensors, other tensors
     taking PyTorch's convs; "channels_last" or "reference", PyTorch's convs in that memory layout.
     The same parameters and math whatever the backend.
     """
