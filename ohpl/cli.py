@@ -10,6 +10,7 @@ import importlib.util
 import json
 import pkgutil
 import sys
+import warnings
 from dataclasses import replace
 from functools import partial
 from pathlib import Path
@@ -474,8 +475,14 @@ def run_first_actions(args) -> int:
     return 0
 
 
+def _one_line(message, category, filename, lineno, line=None) -> str:
+    """A warning as the user reads it: its category and message on one line, no source line."""
+    return f"{category.__name__}: {message}\n"
+
+
 def main(argv=None) -> int:
     threads.set_wait_policy()  # before anything imports PyTorch: libgomp reads it once
+    warnings.formatwarning = _one_line
     args = build_parser().parse_args(argv)
     try:
         if hasattr(args, "threads"):

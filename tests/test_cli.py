@@ -1,4 +1,5 @@
 import json
+import os
 import subprocess
 import sys
 
@@ -7,6 +8,7 @@ import numpy as np
 import pytest
 from conftest import TARGET
 
+from ohpl.proxy.agent import load_agent
 from ohpl.proxy.images import save_image
 
 
@@ -104,3 +106,16 @@ def test_bench_json_is_one_object():
     for key in ("env_steps_per_s_1core", "update_ms_base", "update_ms_full", "update_ms_full_reference",
                 "full_over_base", "act_ms_full", "torch_threads"):
         assert figures[key] > 0, key
+
+
+def test_without_a_compiler_train_says_which_filter_runs_in_one_line(files, tmp_path):
+    """No C compiler: ``ohpl train --arch full`` trains on the Numba fallback and says so, and why,
+    in one stderr line; the agent records it."""
+    env = {**os.environ, "CC": str(tmp_path / "no-cc"), "OHPL_CACHE_DIR": str(tmp_path / "cache")}
+    res = ohpl("train", "--image", files / "scene.png", "--box", BOX, "--arch", "full", "--episodes", "1",
+               "--out", tmp_path / "a.pt", env=env)
+    assert res.returncode == 0, res.stderr
+    warned = [line for line in res.stderr.replace("\r", "\n").splitlines() if "Warning" in line]
+    assert len(warned) == 1 and warned[0].startswith("UserWarning: cannot build the fused filter kernel"), res.stderr
+    assert "no-cc" in warned[0] and "'numba'" in warned[0]
+    assert load_agent(tmp_path / "a.pt").metadata["filter_impl"] == "numba"
