@@ -10,6 +10,7 @@ publish: true  # copies the run's figures and tables into figures/ at the repo r
 run_dir: results/paper  # tracked by git: a run across sessions goes on from what was committed
 
 objects: [baseball, cup-H, cup-J, rubiks, apple, mug, can, cracker]
+start_box: any  # the committed run's proxy start boxes, about 6 oracle steps away (params/paper_far.yaml: 7-15)
 seeds: [0, 1, 2, 3, 4]  # five OHPL agents per object and arch
 scratch_seeds: [0, 1, 2]  # three Scratch agents per object and arch
 

@@ -8,6 +8,7 @@ run_dir: results/paper_aug
 
 objects: [baseball, cup-H, cup-J, rubiks, apple, mug, can, cracker]
 archs: [aug]
+start_box: any  # the committed run's proxy start boxes (params/paper_aug_far.yaml: the far ones)
 seeds: [100, 101, 102]  # pre-registered: never used before this run
 
 stages:

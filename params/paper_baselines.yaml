@@ -3,7 +3,7 @@
 # network, trained on the same one image I and box in the same DQN, with the paper preset's grids:
 #   ohpl study --params params/paper_baselines.yaml --stages capture train static_reach moving_reach sweeps
 # Fresh seeds, fixed before any of these agents was trained. Its comparators are the OHPL-full,
-# OHPL-aug and Scratch agents of the run it is read beside (ohpl claims --runs RUN results/paper_baselines):
+# OHPL-aug and Scratch agents of the run it is read beside (ohpl claims --runs results/paper_far results/paper_baselines):
 # read it beside a run made by the same code and start boxes.
 preset: paper
 publish: false  # the paper run's figures/ stay those of params/paper.yaml
@@ -11,6 +11,7 @@ run_dir: results/paper_baselines
 
 objects: [baseball, cup-H, cup-J, rubiks, apple, mug, can, cracker]
 archs: [drq, svea]
+start_box: far  # as results/paper_far, the run it is read beside
 seeds: [200, 201, 202]
 
 stages:
