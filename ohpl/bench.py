@@ -77,9 +77,13 @@ def update_rounds(variants: dict[str, tuple], rounds: int = 5, seconds: float = 
     return times
 
 
+def _medians(times: dict[str, list[float]]) -> dict[str, float]:
+    return {name: float(np.median(t)) for name, t in times.items()}
+
+
 def update_ms(variants: dict[str, tuple], rounds: int = 5, seconds: float = 0.4) -> dict[str, float]:
     """Median ms per update of each variant over ``update_rounds``."""
-    return {name: float(np.median(t)) for name, t in update_rounds(variants, rounds, seconds).items()}
+    return _medians(update_rounds(variants, rounds, seconds))
 
 
 def _ratio(times: dict[str, list[float]], name: str, over: str) -> float:
@@ -240,7 +244,7 @@ def bench(robot: bool = True, beside: bool = False, parts: bool = False, peer: s
     impls = [i for i in FILTER_IMPLS if built.get(i, True)]
     variants = {"update_ms_base": ("base", None)} | {f"update_ms_full_{i}": ("full", i) for i in impls}
     times = update_rounds(variants, rounds=7)
-    out.update({name: float(np.median(t)) for name, t in times.items()})
+    out.update(_medians(times))
     default, fallback = default_filter_impl(), fallback_impl()
     out["update_ms_full"] = out[f"update_ms_full_{default}"]
     out["full_over_base"] = _ratio(times, f"update_ms_full_{default}", "update_ms_base")  # per round: drift cancels
